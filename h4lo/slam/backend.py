@@ -47,7 +47,7 @@ class BackendParams:
     loop_min_score: float = 0.60      # minimum match score of a loop closure (mean probability)
     loop_max_distance: float = 12.0   # only submaps whose centre is this close to the node (m)
     loop_skip_recent: int = 2         # skip the submaps containing the last n*submap_scans nodes
-    loop_recheck: int = 0             # after a loop to a submap, search it again only this many nodes later (0: always)
+    loop_recheck_distance: float = 2.5  # after a loop to a submap, search it again only this much path later (m)
     loop_max_correction: float = 0.5  # a loop may move its node at most this far (m) ...
     loop_drift: float = 0.08          # ... plus this fraction of the path since the submap (front-end drift)
     optimise_every: int = 90          # optimise after this many nodes when there are new loops ...
@@ -58,6 +58,7 @@ class BackendParams:
     loop_sigma_xy: float = 0.05       # std of loop edges (m)
     loop_sigma_yaw_deg: float = 1.0
     huber: float = 2.0                # Huber threshold on whitened loop residuals (sigmas)
+    loop_prune: float = 4.0           # after an optimisation, drop loops whose residual exceeds this (sigmas; 0: keep all)
     iterations: int = 20              # Gauss-Newton iterations per optimisation (maximum)
     map_resolution: float = 0.05      # cell size of the output occupancy map (m)
     pyramid_cache: int = 16           # finished-submap pyramids kept in memory
@@ -73,8 +74,9 @@ class BackendParams:
                      "loop_beam"]:
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"expected {name} >= 1, got {getattr(self, name)!r}")
-        if self.loop_recheck < 0:
-            raise ValueError(f"expected loop_recheck >= 0, got {self.loop_recheck!r}")
+        if not (self.loop_recheck_distance >= 0 and self.loop_prune >= 0):
+            raise ValueError(f"expected loop_recheck_distance and loop_prune >= 0, got {self.loop_recheck_distance!r}, "
+                             f"{self.loop_prune!r}")
         if not 0 < self.loop_min_score < 1:
             raise ValueError(f"expected 0 < loop_min_score < 1, got {self.loop_min_score!r}")
         if self.loop_skip_recent < 0 or self.insert_min_distance < 0 or self.insert_min_angle_deg < 0:
@@ -97,6 +99,7 @@ class _Edges:
     j: list[int] = field(default_factory=list)
     z: list[np.ndarray] = field(default_factory=list)
     score: list[float] = field(default_factory=list)
+    active: list[bool] = field(default_factory=list)
 
 
 def optimise_graph(
@@ -146,9 +149,39 @@ def optimise_graph(
         step = spla.spsolve(H, -g).reshape(n, 3)
         x += step
         x[:, 2] = wrap_angle(x[:, 2])
-        if np.max(np.abs(step[:, :2])) < 1e-5 and np.max(np.abs(step[:, 2])) < 1e-6:
+        if np.max(np.abs(step[:, :2])) < 1e-3 and np.max(np.abs(step[:, 2])) < 1e-4:
             break
     return x
+
+
+def optimise_pruned(
+    x0: np.ndarray,
+    ei: np.ndarray,
+    ej: np.ndarray,
+    z: np.ndarray,
+    sqrt_info: np.ndarray,
+    robust: np.ndarray,
+    huber: float,
+    prune: float,
+    iterations: int = 20,
+) -> tuple[np.ndarray, np.ndarray]:
+    """``optimise_graph``, then drop the ``robust`` edges whose whitened residual exceeds ``prune``
+    (0: none) and optimise again without them. Returns the poses and the mask of dropped edges.
+
+    The Huber loss bounds the pull of a wrong loop but does not remove it: loops that slid along a
+    corridor keep bending the trajectory between the right ones. Once the consensus is found,
+    such loops stand out by their residual."""
+    x = optimise_graph(x0, ei, ej, z, sqrt_info, robust, huber, iterations)
+    outlier = np.zeros(len(ei), bool)
+    if prune <= 0 or not robust.any():
+        return x, outlier
+    res = relative(x[ei], x[ej]) - z
+    res[:, 2] = wrap_angle(res[:, 2])
+    outlier = robust & (np.linalg.norm(res * sqrt_info, axis=1) > prune)
+    if outlier.any():
+        good = ~outlier
+        x = optimise_graph(x, ei[good], ej[good], z[good], sqrt_info[good], robust[good], huber, iterations)
+    return x, outlier
 
 
 def _submaps_from_poses(poses: np.ndarray, scans_xy: list[np.ndarray], params: BackendParams) -> list[Submap]:
@@ -202,7 +235,7 @@ def close_loops_and_optimise(
     win_cells = int(np.ceil(params.loop_linear_window / params.resolution))
     depth = max(int(np.ceil(np.log2(2 * win_cells + 1))) - 1, 0)
     queries = rejected = 0
-    closed_until: dict[int, int] = {}  # submap -> node before which it is not searched again
+    closed_until: dict[int, float] = {}  # submap -> path length before which it is not searched again
     path = np.r_[0.0, np.cumsum(np.hypot(*np.diff(poses[:, :2], axis=0).T))] if n > 1 else np.zeros(n)
     for k in range(n):
         if params.close_loops and k % params.loop_every == 0 and len(scans_xy[k]) and available:
@@ -211,7 +244,7 @@ def close_loops_and_optimise(
             for sub in available:
                 if max(sub.nodes) > recent and params.loop_skip_recent > 0:
                     continue
-                if closed_until.get(sub.index, -1) > k:
+                if closed_until.get(sub.index, -1.0) > path[k]:
                     continue  # just tied to this node's neighbours: another loop adds little
                 guess = compose(poses[sub.anchor], relative(est[sub.anchor], est[k]))
                 if np.hypot(*(guess[:2] - sub.center)) > params.loop_max_distance:
@@ -236,11 +269,12 @@ def close_loops_and_optimise(
                 if correction > params.loop_max_correction + params.loop_drift * (path[k] - path[max(sub.nodes)]):
                     rejected += 1  # more than the front end can have drifted: an aliased place
                     continue
-                closed_until[sub.index] = k + params.loop_recheck
+                closed_until[sub.index] = path[k] + params.loop_recheck_distance
                 loops.i.append(sub.anchor)
                 loops.j.append(k)
                 loops.z.append(relative(poses[sub.anchor], pose))
                 loops.score.append(score)
+                loops.active.append(True)
                 pending += 1
                 if np.hypot(*(pose[:2] - guess[:2])) > params.correction_distance or \
                         abs(wrap_angle(pose[2] - guess[2])) > np.radians(params.correction_angle_deg):
@@ -258,15 +292,16 @@ def close_loops_and_optimise(
         est = _optimise_prefix(est, poses, odo_z, loops, n, params)
     occupancy = build_map(est, scans_xy, params.map_resolution)
     graph = _graph_json(t, est, odo_z, loops, len(submaps))
-    return BackendResult(est, graph, occupancy, {"loop_queries": queries, "loop_closures": len(loops.i),
-                                                        "loops_rejected_by_drift": rejected})
+    return BackendResult(est, graph, occupancy, {"loop_queries": queries, "loop_closures": loops.active.count(True),
+                                                        "loops_rejected_by_drift": rejected,
+                                                        "loops_pruned": loops.active.count(False)})
 
 
 def _optimise_prefix(est: np.ndarray, poses: np.ndarray, odo_z: np.ndarray, loops: _Edges, m: int,
                      params: BackendParams) -> np.ndarray:
     """Optimise nodes [0, m) and carry the later nodes along with node m-1."""
     li, lj = np.array(loops.i, int), np.array(loops.j, int)
-    keep = (li < m) & (lj < m)
+    keep = (li < m) & (lj < m) & np.array(loops.active, bool)
     ei = np.concatenate([np.arange(m - 1), li[keep]])
     ej = np.concatenate([np.arange(1, m), lj[keep]])
     z = np.concatenate([odo_z[: m - 1], np.array(loops.z).reshape(-1, 3)[keep]])
@@ -274,7 +309,10 @@ def _optimise_prefix(est: np.ndarray, poses: np.ndarray, odo_z: np.ndarray, loop
     loop_w = np.array([1 / params.loop_sigma_xy] * 2 + [1 / np.radians(params.loop_sigma_yaw_deg)])
     sqrt_info = np.vstack([np.tile(odo_w, (m - 1, 1)), np.tile(loop_w, (int(keep.sum()), 1))])
     robust = np.concatenate([np.zeros(m - 1, bool), np.ones(int(keep.sum()), bool)])
-    x = optimise_graph(est[:m], ei, ej, z, sqrt_info, robust, params.huber, params.iterations)
+    x, outlier = optimise_pruned(est[:m], ei, ej, z, sqrt_info, robust, params.huber, params.loop_prune,
+                                 params.iterations)
+    for k in np.flatnonzero(keep)[outlier[m - 1:]]:
+        loops.active[k] = False
     out = est.copy()
     out[:m] = x
     if m < len(est):
@@ -287,7 +325,8 @@ def _graph_json(t: np.ndarray, est: np.ndarray, odo_z: np.ndarray, loops: _Edges
              for k, p in enumerate(est)]
     edges = [{"from": k, "to": k + 1, "kind": "odometry", "dx": float(z[0]), "dy": float(z[1]),
               "dyaw": float(z[2]), "score": None} for k, z in enumerate(odo_z)]
-    edges += [{"from": int(i), "to": int(j), "kind": "loop", "dx": float(z[0]), "dy": float(z[1]),
-               "dyaw": float(z[2]), "score": round(float(s), 4)}
-              for i, j, z, s in zip(loops.i, loops.j, loops.z, loops.score)]
-    return {"nodes": nodes, "edges": edges, "loop_closures": len(loops.i), "submaps": n_submaps}
+    edges += [{"from": int(i), "to": int(j), "kind": "loop" if active else "pruned_loop", "dx": float(z[0]),
+               "dy": float(z[1]), "dyaw": float(z[2]), "score": round(float(s), 4)}
+              for i, j, z, s, active in zip(loops.i, loops.j, loops.z, loops.score, loops.active)]
+    return {"nodes": nodes, "edges": edges, "loop_closures": loops.active.count(True),
+            "loops_pruned": loops.active.count(False), "submaps": n_submaps}

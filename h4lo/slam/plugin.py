@@ -45,7 +45,8 @@ class GridSlamParams:
     loop_max_distance: float = 12.0     # only submaps whose centre is this close (m)
     loop_max_correction: float = 0.5    # a loop may move its scan at most this far (m) ...
     loop_drift: float = 0.08            # ... plus this fraction of the path since the submap
-    loop_recheck: int = 0               # after a loop to a submap, skip it for this many scans (0: never)
+    loop_recheck_distance: float = 2.5  # after a loop to a submap, search it again only this much path later (m)
+    loop_prune: float = 4.0             # drop loops whose residual after optimisation exceeds this (sigmas; 0: keep all)
     optimise_every: int = 90            # scans between optimisations when there are new loops
     huber: float = 2.0                  # Huber threshold of loop edges (in standard deviations)
     map_resolution: float = 0.05        # cell size of map.pgm (m)
@@ -61,6 +62,8 @@ class GridSlamParams:
         for name in positive:
             if not getattr(self, name) > 0:
                 raise ValueError(f"expected {name} > 0, got {getattr(self, name)!r}")
+        if self.loop_prune < 0 or self.loop_recheck_distance < 0:
+            raise ValueError("expected loop_prune and loop_recheck_distance >= 0")
         for name in ("submap_scans", "loop_every", "optimise_every"):
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"expected {name} >= 1, got {getattr(self, name)!r}")
@@ -137,7 +140,7 @@ class GridSlam:
             loop_angular_window_deg=params.loop_angular_window_deg, loop_min_score=params.loop_min_score,
             loop_max_distance=params.loop_max_distance, optimise_every=params.optimise_every,
             loop_max_correction=params.loop_max_correction, loop_drift=params.loop_drift,
-            loop_recheck=params.loop_recheck, huber=params.huber, map_resolution=params.map_resolution)
+            loop_recheck_distance=params.loop_recheck_distance, loop_prune=params.loop_prune, huber=params.huber, map_resolution=params.map_resolution)
         result = close_loops_and_optimise(t, local.poses, points, backend_params,
                                           lambda d, _: progress(n // 2 + d // 2, n), submaps=local.submaps)
         progress(n, n)
