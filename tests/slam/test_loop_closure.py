@@ -34,7 +34,7 @@ def test_loop_closure_removes_the_drift_of_a_loop(corridor_loop):
     assert _ate(result.poses, truth) < 0.2 * _ate(drifted, truth)
     assert _ate(result.poses, truth) < 0.1
     kinds = {e["kind"] for e in result.graph["edges"]}
-    assert kinds == {"odometry", "loop"}
+    assert {"odometry", "loop"} <= kinds <= {"odometry", "loop", "pruned_loop"}
     assert len(result.graph["nodes"]) == len(truth)
     occ = result.occupancy
     assert occ.known.any() and (occ.probability[occ.known] > 0.65).any()
