@@ -58,7 +58,9 @@ class BackendParams:
     loop_sigma_xy: float = 0.05       # std of loop edges (m)
     loop_sigma_yaw_deg: float = 1.0
     huber: float = 2.0                # Huber threshold on whitened loop residuals (sigmas)
-    loop_prune: float = 4.0           # after an optimisation, drop loops whose residual exceeds this (sigmas; 0: keep all)
+    odometry_huber: float = 0.0       # the same for the front end's edges (0: plain least squares)
+    loop_prune: float = 4.0           # after an optimisation, drop loops whose residual exceeds this (sigmas; 0: keep all) ...
+    prune_while_closing: bool = True  # ... at every optimisation (False: only at the final one)
     iterations: int = 20              # Gauss-Newton iterations per optimisation (maximum)
     map_resolution: float = 0.05      # cell size of the output occupancy map (m)
     pyramid_cache: int = 16           # finished-submap pyramids kept in memory
@@ -108,11 +110,11 @@ def optimise_graph(
     ej: np.ndarray,
     z: np.ndarray,
     sqrt_info: np.ndarray,
-    robust: np.ndarray,
-    huber: float,
+    huber: np.ndarray | float,
     iterations: int = 20,
 ) -> np.ndarray:
-    """Gauss-Newton on an SE(2) pose graph; node 0 is held fixed; Huber loss on ``robust`` edges.
+    """Gauss-Newton on an SE(2) pose graph; node 0 is held fixed; a Huber loss with per-edge
+    thresholds ``huber`` on the whitened residual (``inf``: plain least squares).
 
     Edge k says ``relative(x[ei[k]], x[ej[k]]) ≈ z[k]`` with per-component ``sqrt_info`` (m, 3)."""
     x = x0.copy()
@@ -133,7 +135,7 @@ def optimise_graph(
                              wrap_angle(xj[:, 2] - xi[:, 2] - z[:, 2])])
         ew = e * sqrt_info
         norm = np.linalg.norm(ew, axis=1)
-        w = np.where(robust & (norm > huber), huber / np.maximum(norm, 1e-12), 1.0)
+        w = np.where(norm > huber, huber / np.maximum(norm, 1e-12), 1.0)
         sw = np.sqrt(w)[:, None] * sqrt_info  # (m, 3)
         jac = np.zeros((m, 3, 6))
         jac[:, 0, 0], jac[:, 0, 1], jac[:, 0, 2] = -c, -s, -s * dx + c * dy
@@ -160,27 +162,27 @@ def optimise_pruned(
     ej: np.ndarray,
     z: np.ndarray,
     sqrt_info: np.ndarray,
-    robust: np.ndarray,
-    huber: float,
+    huber: np.ndarray,
+    prunable: np.ndarray,
     prune: float,
     iterations: int = 20,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """``optimise_graph``, then drop the ``robust`` edges whose whitened residual exceeds ``prune``
+    """``optimise_graph``, then drop the ``prunable`` edges whose whitened residual exceeds ``prune``
     (0: none) and optimise again without them. Returns the poses and the mask of dropped edges.
 
     The Huber loss bounds the pull of a wrong loop but does not remove it: loops that slid along a
     corridor keep bending the trajectory between the right ones. Once the consensus is found,
     such loops stand out by their residual."""
-    x = optimise_graph(x0, ei, ej, z, sqrt_info, robust, huber, iterations)
+    x = optimise_graph(x0, ei, ej, z, sqrt_info, huber, iterations)
     outlier = np.zeros(len(ei), bool)
-    if prune <= 0 or not robust.any():
+    if prune <= 0 or not prunable.any():
         return x, outlier
     res = relative(x[ei], x[ej]) - z
     res[:, 2] = wrap_angle(res[:, 2])
-    outlier = robust & (np.linalg.norm(res * sqrt_info, axis=1) > prune)
+    outlier = prunable & (np.linalg.norm(res * sqrt_info, axis=1) > prune)
     if outlier.any():
         good = ~outlier
-        x = optimise_graph(x, ei[good], ej[good], z[good], sqrt_info[good], robust[good], huber, iterations)
+        x = optimise_graph(x, ei[good], ej[good], z[good], sqrt_info[good], huber[good], iterations)
     return x, outlier
 
 
@@ -284,12 +286,12 @@ def close_loops_and_optimise(
         # the interval grows with the graph (10 % of it), so a long survey does not re-solve its
         # whole graph every few seconds: the optimisations then cost O(N log N), not O(N²)
         if pending and (urgent or k - last_opt >= max(params.optimise_every, k // 10) or k == n - 1):
-            est = _optimise_prefix(est, poses, odo_z, loops, k + 1, params)
+            est = _optimise_prefix(est, poses, odo_z, loops, k + 1, params, prune=params.prune_while_closing and k < n - 1)
             last_opt, pending, urgent = k, 0, False
         if progress is not None and (k % 50 == 0 or k == n - 1):
             progress(k + 1, n)
-    if pending:
-        est = _optimise_prefix(est, poses, odo_z, loops, n, params)
+    if loops.i:
+        est = _optimise_prefix(est, poses, odo_z, loops, n, params, prune=True)
     occupancy = build_map(est, scans_xy, params.map_resolution)
     graph = _graph_json(t, est, odo_z, loops, len(submaps))
     return BackendResult(est, graph, occupancy, {"loop_queries": queries, "loop_closures": loops.active.count(True),
@@ -298,21 +300,23 @@ def close_loops_and_optimise(
 
 
 def _optimise_prefix(est: np.ndarray, poses: np.ndarray, odo_z: np.ndarray, loops: _Edges, m: int,
-                     params: BackendParams) -> np.ndarray:
+                     params: BackendParams, prune: bool) -> np.ndarray:
     """Optimise nodes [0, m) and carry the later nodes along with node m-1."""
     li, lj = np.array(loops.i, int), np.array(loops.j, int)
-    keep = (li < m) & (lj < m) & np.array(loops.active, bool)
+    keep = (li < m) & (lj < m)
     ei = np.concatenate([np.arange(m - 1), li[keep]])
     ej = np.concatenate([np.arange(1, m), lj[keep]])
     z = np.concatenate([odo_z[: m - 1], np.array(loops.z).reshape(-1, 3)[keep]])
     odo_w = np.array([1 / params.odometry_sigma_xy] * 2 + [1 / np.radians(params.odometry_sigma_yaw_deg)])
     loop_w = np.array([1 / params.loop_sigma_xy] * 2 + [1 / np.radians(params.loop_sigma_yaw_deg)])
     sqrt_info = np.vstack([np.tile(odo_w, (m - 1, 1)), np.tile(loop_w, (int(keep.sum()), 1))])
-    robust = np.concatenate([np.zeros(m - 1, bool), np.ones(int(keep.sum()), bool)])
-    x, outlier = optimise_pruned(est[:m], ei, ej, z, sqrt_info, robust, params.huber, params.loop_prune,
+    n_loops = int(keep.sum())
+    huber = np.r_[np.full(m - 1, params.odometry_huber or np.inf), np.full(n_loops, params.huber)]
+    is_loop = np.r_[np.zeros(m - 1, bool), np.ones(n_loops, bool)]
+    x, outlier = optimise_pruned(est[:m], ei, ej, z, sqrt_info, huber, is_loop, params.loop_prune if prune else 0.0,
                                  params.iterations)
-    for k in np.flatnonzero(keep)[outlier[m - 1:]]:
-        loops.active[k] = False
+    for k, dropped in zip(np.flatnonzero(keep), outlier[m - 1:]):
+        loops.active[k] = not dropped  # judged again by every optimisation, from all loops
     out = est.copy()
     out[:m] = x
     if m < len(est):

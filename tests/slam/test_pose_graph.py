@@ -32,11 +32,12 @@ def _graph(truth: np.ndarray, wrong_loop: bool):
     ej = np.r_[np.arange(1, n), loops_j]
     z = np.vstack([odo, z_loop])
     sqrt_info = np.vstack([np.tile([50.0, 50.0, 115.0], (n - 1, 1)), np.tile([20.0, 20.0, 57.0], (len(loops_i), 1))])
-    robust = np.r_[np.zeros(n - 1, bool), np.ones(len(loops_i), bool)]
+    is_loop = np.r_[np.zeros(n - 1, bool), np.ones(len(loops_i), bool)]
+    huber = np.where(is_loop, 2.0, np.inf)
     x0 = [truth[0]]
     for d in odo:
         x0.append(compose(x0[-1], d))
-    return np.array(x0), ei, ej, z, sqrt_info, robust
+    return np.array(x0), ei, ej, z, sqrt_info, huber, is_loop
 
 
 def _error(x: np.ndarray, truth: np.ndarray) -> float:
@@ -45,8 +46,8 @@ def _error(x: np.ndarray, truth: np.ndarray) -> float:
 
 def test_consistent_loops_remove_the_drift_and_none_is_pruned():
     truth = _square_walk()
-    x0, ei, ej, z, sqrt_info, robust = _graph(truth, wrong_loop=False)
-    x, pruned = optimise_pruned(x0, ei, ej, z, sqrt_info, robust, huber=2.0, prune=4.0)
+    x0, ei, ej, z, sqrt_info, huber, is_loop = _graph(truth, wrong_loop=False)
+    x, pruned = optimise_pruned(x0, ei, ej, z, sqrt_info, huber, is_loop, prune=4.0)
     assert _error(x0, truth) > 2.0
     assert _error(x, truth) < 0.1 * _error(x0, truth)
     assert not pruned.any()
@@ -54,12 +55,12 @@ def test_consistent_loops_remove_the_drift_and_none_is_pruned():
 
 def test_a_loop_that_disagrees_with_the_others_is_pruned():
     truth = _square_walk()
-    consistent, _ = optimise_pruned(*_graph(truth, wrong_loop=False), huber=2.0, prune=4.0)
-    x0, ei, ej, z, sqrt_info, robust = _graph(truth, wrong_loop=True)
-    huber_only = optimise_graph(x0, ei, ej, z, sqrt_info, robust, huber=2.0)
-    x, pruned = optimise_pruned(x0, ei, ej, z, sqrt_info, robust, huber=2.0, prune=4.0)
+    consistent, _ = optimise_pruned(*_graph(truth, wrong_loop=False), prune=4.0)
+    x0, ei, ej, z, sqrt_info, huber, is_loop = _graph(truth, wrong_loop=True)
+    huber_only = optimise_graph(x0, ei, ej, z, sqrt_info, huber)
+    x, pruned = optimise_pruned(x0, ei, ej, z, sqrt_info, huber, is_loop, prune=4.0)
     assert np.flatnonzero(pruned).tolist() == [len(ei) - 1]
     assert _error(huber_only, consistent) > 0.05  # the Huber loss alone still lets the wrong loop bend the path
     assert _error(x, consistent) < 0.01
-    same, none = optimise_pruned(x0, ei, ej, z, sqrt_info, robust, huber=2.0, prune=0.0)
+    same, none = optimise_pruned(x0, ei, ej, z, sqrt_info, huber, is_loop, prune=0.0)
     assert not none.any() and np.allclose(same, huber_only)

@@ -49,6 +49,11 @@ class Params:
     loop_angular_window_deg: float = 60.0  # deg: half-size of the angular loop search window (twice
                                         # grid's: KISS-ICP's yaw drifts more between revisits)
     loop_max_distance: float = 12.0     # m: only submaps whose centre is this close are searched
+    loop_recheck_distance: float = 2.5  # m: after a loop to a submap, search it again only this much path later
+    loop_prune: float = 4.0             # drop loops whose residual after the final optimisation exceeds this
+                                        # (sigmas; 0: keep all); only at the end, unlike grid: KISS-ICP's own
+                                        # motion can break locally (a 40 deg jump on MIT CSAIL), so it is no
+                                        # referee of new loops until all of them are in
     odometry_sigma_xy: float = 0.02     # m: std of the KISS-ICP motion between scans in the graph
     odometry_sigma_yaw_deg: float = 0.5  # deg: the same for yaw
 
@@ -87,6 +92,9 @@ class Params:
                 loop_linear_window=self.loop_linear_window,
                 loop_angular_window_deg=self.loop_angular_window_deg,
                 loop_max_distance=self.loop_max_distance,
+                loop_recheck_distance=self.loop_recheck_distance,
+                loop_prune=self.loop_prune,
+                prune_while_closing=False,
                 odometry_sigma_xy=self.odometry_sigma_xy,
                 odometry_sigma_yaw_deg=self.odometry_sigma_yaw_deg,
             )
