@@ -58,7 +58,6 @@ class BackendParams:
     loop_sigma_xy: float = 0.05       # std of loop edges (m)
     loop_sigma_yaw_deg: float = 1.0
     huber: float = 2.0                # Huber threshold on whitened loop residuals (sigmas)
-    odometry_huber: float = 0.0       # the same for the front end's edges (0: plain least squares)
     loop_prune: float = 4.0           # after an optimisation, drop loops whose residual exceeds this (sigmas; 0: keep all) ...
     prune_while_closing: bool = True  # ... at every optimisation (False: only at the final one)
     iterations: int = 20              # Gauss-Newton iterations per optimisation (maximum)
@@ -311,7 +310,7 @@ def _optimise_prefix(est: np.ndarray, poses: np.ndarray, odo_z: np.ndarray, loop
     loop_w = np.array([1 / params.loop_sigma_xy] * 2 + [1 / np.radians(params.loop_sigma_yaw_deg)])
     sqrt_info = np.vstack([np.tile(odo_w, (m - 1, 1)), np.tile(loop_w, (int(keep.sum()), 1))])
     n_loops = int(keep.sum())
-    huber = np.r_[np.full(m - 1, params.odometry_huber or np.inf), np.full(n_loops, params.huber)]
+    huber = np.r_[np.full(m - 1, np.inf), np.full(n_loops, params.huber)]
     is_loop = np.r_[np.zeros(m - 1, bool), np.ones(n_loops, bool)]
     x, outlier = optimise_pruned(est[:m], ei, ej, z, sqrt_info, huber, is_loop, params.loop_prune if prune else 0.0,
                                  params.iterations)
