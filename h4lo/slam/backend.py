@@ -24,7 +24,7 @@ import scipy.sparse.linalg as spla
 from h4lo.geometry import compose, relative, transform_points, wrap_angle
 from h4lo.slam.grid import adaptive_voxel_filter
 from h4lo.slam.mapping import OccupancyMap, build_map
-from h4lo.slam.matcher import refine, search
+from h4lo.slam.matcher import Pyramid, refine, search
 from h4lo.slam.submaps import Submap, SubmapBuilder
 
 
@@ -63,6 +63,7 @@ class BackendParams:
     iterations: int = 20              # Gauss-Newton iterations per optimisation (maximum)
     map_resolution: float = 0.05      # cell size of the output occupancy map (m)
     pyramid_cache: int = 16           # finished-submap pyramids kept in memory
+    loop_max_per_query: int = 0       # stop searching a node's submaps (nearest first) after this many loops (0: all)
 
     def __post_init__(self) -> None:
         positive = ["resolution", "loop_voxel", "loop_linear_window", "loop_angular_window_deg",
@@ -71,6 +72,8 @@ class BackendParams:
         for name in positive:
             if not getattr(self, name) > 0:
                 raise ValueError(f"expected {name} > 0, got {getattr(self, name)!r}")
+        if self.loop_max_per_query < 0:
+            raise ValueError(f"expected loop_max_per_query >= 0, got {self.loop_max_per_query!r}")
         for name in ["submap_scans", "loop_every", "optimise_every", "iterations", "pyramid_cache", "loop_max_points",
                      "loop_beam"]:
             if int(getattr(self, name)) < 1:
@@ -101,6 +104,13 @@ class _Edges:
     z: list[np.ndarray] = field(default_factory=list)
     score: list[float] = field(default_factory=list)
     active: list[bool] = field(default_factory=list)
+
+    def add(self, i: int, j: int, z: np.ndarray, score: float) -> None:
+        self.i.append(i)
+        self.j.append(j)
+        self.z.append(z)
+        self.score.append(score)
+        self.active.append(True)
 
 
 def optimise_graph(
@@ -232,7 +242,6 @@ def close_loops_and_optimise(
     est = poses.copy()
     available: list[Submap] = []
     last_opt, pending, urgent = 0, 0, False
-    ang_window = np.radians(params.loop_angular_window_deg)
     win_cells = int(np.ceil(params.loop_linear_window / params.resolution))
     depth = max(int(np.ceil(np.log2(2 * win_cells + 1))) - 1, 0)
     queries = rejected = 0
@@ -241,43 +250,29 @@ def close_loops_and_optimise(
     for k in range(n):
         if params.close_loops and k % params.loop_every == 0 and len(scans_xy[k]) and available:
             pts = adaptive_voxel_filter(scans_xy[k], params.loop_voxel, params.loop_max_points)
-            recent = k - params.loop_skip_recent * params.submap_scans
-            for sub in available:
-                if max(sub.nodes) > recent and params.loop_skip_recent > 0:
-                    continue
-                if closed_until.get(sub.index, -1.0) > path[k]:
-                    continue  # just tied to this node's neighbours: another loop adds little
-                guess = compose(poses[sub.anchor], relative(est[sub.anchor], est[k]))
-                if np.hypot(*(guess[:2] - sub.center)) > params.loop_max_distance:
-                    continue
+            found_here = 0
+            for sub, guess in _loop_candidates(k, available, poses, est, path, closed_until, params):
+                if params.loop_max_per_query and found_here >= params.loop_max_per_query:
+                    break
                 if sub.index not in cache:
                     cache[sub.index] = sub.pyramid(depth)
                     if len(cache) > params.pyramid_cache:
                         cache.popitem(last=False)
                 cache.move_to_end(sub.index)
                 queries += 1
-                found = search(cache[sub.index], pts, guess, params.loop_linear_window, ang_window,
-                               params.loop_min_score, params.loop_beam,
-                               np.radians(params.loop_angular_step_deg))
-                if found is None:
+                match = _match_loop(cache[sub.index], sub, pts, scans_xy[k], guess, params)
+                if match is None:
                     continue
-                pose, _ = refine([sub.view()], scans_xy[k], found[0], translation_weight=0.0, rotation_weight=0.0,
-                                 iterations=10)
-                score = sub.grid.score(transform_points(pose, scans_xy[k]))
-                if score < params.loop_min_score:
-                    continue
+                pose, score = match
                 correction = np.hypot(*(pose[:2] - guess[:2]))
                 if correction > params.loop_max_correction + params.loop_drift * (path[k] - path[max(sub.nodes)]):
                     rejected += 1  # more than the front end can have drifted: an aliased place
                     continue
+                found_here += 1
                 closed_until[sub.index] = path[k] + params.loop_recheck_distance
-                loops.i.append(sub.anchor)
-                loops.j.append(k)
-                loops.z.append(relative(poses[sub.anchor], pose))
-                loops.score.append(score)
-                loops.active.append(True)
+                loops.add(sub.anchor, k, relative(poses[sub.anchor], pose), score)
                 pending += 1
-                if np.hypot(*(pose[:2] - guess[:2])) > params.correction_distance or \
+                if correction > params.correction_distance or \
                         abs(wrap_angle(pose[2] - guess[2])) > np.radians(params.correction_angle_deg):
                     urgent = True
         for sub in finished_at.get(k, []):
@@ -298,11 +293,43 @@ def close_loops_and_optimise(
                                                         "loops_pruned": loops.active.count(False)})
 
 
+def _loop_candidates(k: int, available: list[Submap], poses: np.ndarray, est: np.ndarray, path: np.ndarray,
+                     closed_until: dict[int, float], params: BackendParams) -> list[tuple[Submap, np.ndarray]]:
+    """Finished submaps to search for node k with the node's guessed pose in each submap's frame,
+    nearest first (by the distance from the guess to the path the submap was built along)."""
+    recent = k - params.loop_skip_recent * params.submap_scans
+    found = []
+    for sub in available:
+        if params.loop_skip_recent > 0 and max(sub.nodes) > recent:
+            continue
+        if closed_until.get(sub.index, -1.0) > path[k]:
+            continue  # just tied to this node's neighbours: another loop adds little
+        guess = compose(poses[sub.anchor], relative(est[sub.anchor], est[k]))
+        if np.hypot(*(guess[:2] - sub.center)) > params.loop_max_distance:
+            continue
+        found.append((float(np.min(np.hypot(*(sub.path_xy - guess[:2]).T))), sub.index, sub, guess))
+    found.sort(key=lambda item: item[:2])
+    return [(sub, guess) for _, _, sub, guess in found]
+
+
+def _match_loop(pyramid: Pyramid, sub: Submap, points: np.ndarray, scan: np.ndarray, guess: np.ndarray,
+                params: BackendParams) -> tuple[np.ndarray, float] | None:
+    """Branch-and-bound search of the scan in the submap around ``guess``, refined on the full scan;
+    the pose and score, or None below ``loop_min_score``."""
+    found = search(pyramid, points, guess, params.loop_linear_window, np.radians(params.loop_angular_window_deg),
+                   params.loop_min_score, params.loop_beam, np.radians(params.loop_angular_step_deg))
+    if found is None:
+        return None
+    pose, _ = refine([sub.view()], scan, found[0], translation_weight=0.0, rotation_weight=0.0, iterations=10)
+    score = sub.grid.score(transform_points(pose, scan))
+    return (pose, score) if score >= params.loop_min_score else None
+
+
 def _optimise_prefix(est: np.ndarray, poses: np.ndarray, odo_z: np.ndarray, loops: _Edges, m: int,
                      params: BackendParams, prune: bool) -> np.ndarray:
     """Optimise nodes [0, m) and carry the later nodes along with node m-1."""
     li, lj = np.array(loops.i, int), np.array(loops.j, int)
-    keep = (li < m) & (lj < m)
+    keep = (li < m) & (lj < m) & np.array(loops.active, bool)
     ei = np.concatenate([np.arange(m - 1), li[keep]])
     ej = np.concatenate([np.arange(1, m), lj[keep]])
     z = np.concatenate([odo_z[: m - 1], np.array(loops.z).reshape(-1, 3)[keep]])
@@ -314,8 +341,8 @@ def _optimise_prefix(est: np.ndarray, poses: np.ndarray, odo_z: np.ndarray, loop
     is_loop = np.r_[np.zeros(m - 1, bool), np.ones(n_loops, bool)]
     x, outlier = optimise_pruned(est[:m], ei, ej, z, sqrt_info, huber, is_loop, params.loop_prune if prune else 0.0,
                                  params.iterations)
-    for k, dropped in zip(np.flatnonzero(keep), outlier[m - 1:]):
-        loops.active[k] = not dropped  # judged again by every optimisation, from all loops
+    for k in np.flatnonzero(keep)[outlier[m - 1:]]:
+        loops.active[k] = False  # for good: judged again, a pruned loop bent ACES more (0.0377 vs 0.0361 m)
     out = est.copy()
     out[:m] = x
     if m < len(est):

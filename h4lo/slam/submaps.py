@@ -26,6 +26,7 @@ class Submap:
     positions: list[np.ndarray] = field(default_factory=list)
     finished: bool = False
     center: np.ndarray = field(default_factory=lambda: np.zeros(2))
+    path_xy: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
     _levels: list[GridView] | None = None
     _levels_inserts: int = -1
 
@@ -42,7 +43,8 @@ class Submap:
         self.grid.logodds = self.grid.logodds[:0, :0]
         self.grid.known = self.grid.known[:0, :0]
         self._levels = None
-        self.center = np.mean(self.positions, axis=0)
+        self.path_xy = np.array(self.positions)
+        self.center = self.path_xy.mean(axis=0)
         self.finished = True
 
     def view(self) -> GridView:
