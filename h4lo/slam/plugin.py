@@ -42,7 +42,8 @@ class GridSlamParams:
     loop_linear_window: float = 4.0     # half-size of the loop-closure search window (m)
     loop_angular_window_deg: float = 30.0  # half-size of its angular window (deg)
     loop_min_score: float = 0.6         # minimum score of a loop closure
-    loop_max_distance: float = 12.0     # only submaps whose centre is this close (m)
+    loop_max_distance: float = 3.0      # only submaps built along a path this close to the scan's estimate (m)
+    loop_max_per_query: int = 3         # at most this many loops per searched scan, nearest submaps first (0: all)
     loop_max_correction: float = 0.5    # a loop may move its scan at most this far (m) ...
     loop_drift: float = 0.08            # ... plus this fraction of the path since the submap
     loop_recheck_distance: float = 2.5  # after a loop to a submap, search it again only this much path later (m)
@@ -62,8 +63,8 @@ class GridSlamParams:
         for name in positive:
             if not getattr(self, name) > 0:
                 raise ValueError(f"expected {name} > 0, got {getattr(self, name)!r}")
-        if self.loop_prune < 0 or self.loop_recheck_distance < 0:
-            raise ValueError("expected loop_prune and loop_recheck_distance >= 0")
+        if self.loop_prune < 0 or self.loop_recheck_distance < 0 or self.loop_max_per_query < 0:
+            raise ValueError("expected loop_prune, loop_recheck_distance and loop_max_per_query >= 0")
         for name in ("submap_scans", "loop_every", "optimise_every"):
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"expected {name} >= 1, got {getattr(self, name)!r}")
@@ -138,7 +139,7 @@ class GridSlam:
             close_loops=params.loop_closure, resolution=params.resolution, submap_scans=params.submap_scans,
             loop_every=params.loop_every, loop_linear_window=params.loop_linear_window,
             loop_angular_window_deg=params.loop_angular_window_deg, loop_min_score=params.loop_min_score,
-            loop_max_distance=params.loop_max_distance, optimise_every=params.optimise_every,
+            loop_max_distance=params.loop_max_distance, loop_max_per_query=params.loop_max_per_query, optimise_every=params.optimise_every,
             loop_max_correction=params.loop_max_correction, loop_drift=params.loop_drift,
             loop_recheck_distance=params.loop_recheck_distance, loop_prune=params.loop_prune, huber=params.huber, map_resolution=params.map_resolution)
         result = close_loops_and_optimise(t, local.poses, points, backend_params,

@@ -25,7 +25,6 @@ class Submap:
     nodes: list[int] = field(default_factory=list)
     positions: list[np.ndarray] = field(default_factory=list)
     finished: bool = False
-    center: np.ndarray = field(default_factory=lambda: np.zeros(2))
     path_xy: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
     _levels: list[GridView] | None = None
     _levels_inserts: int = -1
@@ -44,7 +43,6 @@ class Submap:
         self.grid.known = self.grid.known[:0, :0]
         self._levels = None
         self.path_xy = np.array(self.positions)
-        self.center = self.path_xy.mean(axis=0)
         self.finished = True
 
     def view(self) -> GridView:

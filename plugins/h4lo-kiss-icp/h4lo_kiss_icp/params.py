@@ -48,7 +48,8 @@ class Params:
                                         # more than grid between revisits: twice grid's 4 m)
     loop_angular_window_deg: float = 60.0  # deg: half-size of the angular loop search window (twice
                                         # grid's: KISS-ICP's yaw drifts more between revisits)
-    loop_max_distance: float = 12.0     # m: only submaps whose centre is this close are searched
+    loop_max_distance: float = 8.0      # m: only submaps built along a path this close to the scan's
+                                        # estimate are searched (the loop window: grid's is 3 m)
     loop_recheck_distance: float = 2.5  # m: after a loop to a submap, search it again only this much path later
     loop_prune: float = 4.0             # drop loops whose residual after the final optimisation exceeds this
                                         # (sigmas; 0: keep all); only at the end, unlike grid: KISS-ICP's own
