@@ -9,7 +9,9 @@ Every ``*.clf`` / ``*.bag`` with a ``*.relations`` beside it (``mit-csail.orig.b
 per run. Variant ``full`` uses the plugin defaults; ``6m`` cuts ranges to 6 m and ignores odometry,
 as the helmet's RPLIDAR would see the building (run once per relations file). A ``ble-rss-robot``
 folder adds its calib3/calib4 runs, compared with the authors' poses (ATE after SE(2) alignment).
-Prints one line per run and a final JSON line.
+``--simulate MINUTES`` adds a simulated helmet survey of that length (seed 16, one floor, 10 Hz
+RPLIDAR in a 13 m building, simulation not timed), compared with its ground truth: the long
+survey where every place is revisited many times. Prints one line per run and a final JSON line.
 """
 
 from __future__ import annotations
@@ -62,10 +64,15 @@ def run_job(job: dict) -> dict:
     from h4lo.plugins import load_plugin, make_params, no_progress
 
     with tempfile.TemporaryDirectory(prefix="h4lo-bench-") as tmp:
+        if job["importer"] == "simulate":
+            from h4lo.simulate import simulate_session
+
+            session = simulate_session(Path(tmp) / "s", **job["import_params"])
         t0, c0 = time.perf_counter(), time.process_time()
-        importer = load_plugin("importers", job["importer"])
-        session = importer.import_session(Path(job["source"]), Path(tmp) / "s",
-                                          make_params(importer, job["import_params"], "import"))
+        if job["importer"] != "simulate":
+            importer = load_plugin("importers", job["importer"])
+            session = importer.import_session(Path(job["source"]), Path(tmp) / "s",
+                                              make_params(importer, job["import_params"], "import"))
         t_import = time.perf_counter() - t0
         plugin = load_plugin("poses", job["plugin"])
         params = make_params(plugin, {**job.get("set", {}), **VARIANTS[job["variant"]]}, "poses")
@@ -86,7 +93,8 @@ def run_job(job: dict) -> dict:
             out.update({k: round(res[k], 4) for k in ("trans_mean", "trans_std", "rot_mean_deg", "rot_std_deg",
                                                       "trans_median")})
         else:
-            res = ate(traj, session.poses())
+            simulated = job["importer"] == "simulate"
+            res = ate(traj, session.read_trajectory("ground_truth") if simulated else session.poses())
             out.update({"ate_rmse": round(res["rmse"], 4), "ate_median": round(res["median"], 4), "ate_n": res["n"]})
         return out
 
@@ -97,6 +105,8 @@ def main() -> None:
     parser.add_argument("--plugins", default="grid,kiss-icp", help="poses plugins to run (missing ones skipped)")
     parser.add_argument("--variants", default="full,6m")
     parser.add_argument("--jobs", type=int, default=1, help="runs in parallel (timings then share the CPU)")
+    parser.add_argument("--simulate", type=float, default=0.0, metavar="MINUTES",
+                        help="add a simulated helmet survey of this many minutes")
     parser.add_argument("--only", default="", help="only datasets whose name contains this")
     parser.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                         help="extra grid parameter for every run (repeatable)")
@@ -109,7 +119,12 @@ def main() -> None:
 
     installed = {p.name for p in list_plugins("poses")}
     plugins = [p for p in args.plugins.split(",") if p in installed]
-    jobs = [j for j in find_jobs(args.dirs, plugins, args.variants.split(",")) if args.only in j["dataset"]]
+    jobs = find_jobs(args.dirs, plugins, args.variants.split(","))
+    if args.simulate > 0:
+        jobs += [{"dataset": f"simulated-{args.simulate:g}min", "source": "", "importer": "simulate",
+                  "import_params": {"seed": 16, "floors": 1, "minutes": args.simulate}, "plugin": plugin,
+                  "variant": "full", "relations": None} for plugin in plugins]
+    jobs = [j for j in jobs if args.only in j["dataset"]]
     extra = dict(item.split("=", 1) for item in args.set)
     for job in jobs:
         job["set"] = extra if job["plugin"] == "grid" else {}
