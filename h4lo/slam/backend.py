@@ -59,7 +59,8 @@ class BackendParams:
     loop_sigma_yaw_deg: float = 1.0
     huber: float = 2.0                # Huber threshold on whitened loop residuals (sigmas)
     loop_prune: float = 4.0           # after an optimisation, drop loops whose residual exceeds this (sigmas; 0: keep all) ...
-    prune_while_closing: bool = True  # ... at every optimisation (False: only at the final one)
+    prune_after: float = 0.0          # ... once the path has grown this much past the loop (m; the final
+                                      # optimisation judges all loops)
     iterations: int = 20              # Gauss-Newton iterations per optimisation (maximum)
     map_resolution: float = 0.05      # cell size of the output occupancy map (m)
     pyramid_cache: int = 16           # finished-submap pyramids kept in memory
@@ -79,9 +80,9 @@ class BackendParams:
                      "loop_beam", "graph_stride"]:
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"expected {name} >= 1, got {getattr(self, name)!r}")
-        if not (self.loop_recheck_distance >= 0 and self.loop_prune >= 0):
-            raise ValueError(f"expected loop_recheck_distance and loop_prune >= 0, got {self.loop_recheck_distance!r}, "
-                             f"{self.loop_prune!r}")
+        if not (self.loop_recheck_distance >= 0 and self.loop_prune >= 0 and self.prune_after >= 0):
+            raise ValueError(f"expected loop_recheck_distance, loop_prune and prune_after >= 0, got "
+                             f"{self.loop_recheck_distance!r}, {self.loop_prune!r}, {self.prune_after!r}")
         if not 0 < self.loop_min_score < 1:
             raise ValueError(f"expected 0 < loop_min_score < 1, got {self.loop_min_score!r}")
         if self.loop_skip_recent < 0 or self.insert_min_distance < 0 or self.insert_min_angle_deg < 0:
@@ -283,13 +284,13 @@ def close_loops_and_optimise(
             available.append(sub)
         # the interval grows with the graph (10 % of it), so a long survey does not re-solve its
         # whole graph every few seconds: the optimisations then cost O(N log N), not O(N²)
-        if pending and (urgent or k - last_opt >= max(params.optimise_every, k // 10) or k == n - 1):
-            est = _optimise_prefix(est, poses, loops, k + 1, params, prune=params.prune_while_closing and k < n - 1)
+        if pending and (urgent or k - last_opt >= max(params.optimise_every, k // 10)):
+            est = _optimise_prefix(est, poses, loops, k + 1, params, path, final=False)
             last_opt, pending, urgent = k, 0, False
         if progress is not None and (k % 50 == 0 or k == n - 1):
             progress(k + 1, n)
     if loops.i:
-        est = _optimise_prefix(est, poses, loops, n, params, prune=True)
+        est = _optimise_prefix(est, poses, loops, n, params, path, final=True)
     occupancy = build_map(est, scans_xy, params.map_resolution)
     graph = _graph_json(t, est, odo_z, loops, len(submaps))
     return BackendResult(est, graph, occupancy, {"loop_queries": queries, "loop_closures": loops.active.count(True),
@@ -330,7 +331,7 @@ def _match_loop(pyramid: Pyramid, sub: Submap, points: np.ndarray, scan: np.ndar
 
 
 def _optimise_prefix(est: np.ndarray, poses: np.ndarray, loops: _Edges, m: int,
-                     params: BackendParams, prune: bool) -> np.ndarray:
+                     params: BackendParams, path: np.ndarray, final: bool) -> np.ndarray:
     """Optimise nodes [0, m) and carry the later nodes along with node m-1.
 
     The graph is solved on key nodes only (every ``graph_stride``-th node, the loops' ends and
@@ -350,9 +351,10 @@ def _optimise_prefix(est: np.ndarray, poses: np.ndarray, loops: _Edges, m: int,
     chain_w = odo_w[None, :] / np.sqrt(np.diff(keys))[:, None]
     sqrt_info = np.vstack([chain_w, np.tile(loop_w, (n_loops, 1))])
     huber = np.r_[np.full(n_keys - 1, np.inf), np.full(n_loops, params.huber)]
-    is_loop = np.r_[np.zeros(n_keys - 1, bool), np.ones(n_loops, bool)]
-    x, outlier = optimise_pruned(est[keys], ei, ej, z, sqrt_info, huber, is_loop,
-                                 params.loop_prune if prune else 0.0, params.iterations)
+    settled = final | (path[m - 1] - path[lj[keep]] >= params.prune_after)
+    prunable = np.r_[np.zeros(n_keys - 1, bool), settled]
+    x, outlier = optimise_pruned(est[keys], ei, ej, z, sqrt_info, huber, prunable, params.loop_prune,
+                                 params.iterations)
     for k in np.flatnonzero(keep)[outlier[n_keys - 1:]]:
         loops.active[k] = False  # for good: judged again, a pruned loop bent ACES more (0.0377 vs 0.0361 m)
     out = est.copy()

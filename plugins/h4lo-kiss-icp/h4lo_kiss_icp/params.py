@@ -51,10 +51,12 @@ class Params:
     loop_max_distance: float = 8.0      # m: only submaps built along a path this close to the scan's
                                         # estimate are searched (the loop window: grid's is 3 m)
     loop_recheck_distance: float = 2.5  # m: after a loop to a submap, search it again only this much path later
-    loop_prune: float = 4.0             # drop loops whose residual after the final optimisation exceeds this
-                                        # (sigmas; 0: keep all); only at the end, unlike grid: KISS-ICP's own
-                                        # motion can break locally (a 40 deg jump on MIT CSAIL), so it is no
-                                        # referee of new loops until all of them are in
+    loop_prune: float = 4.0             # drop loops whose residual after an optimisation exceeds this (sigmas;
+                                        # 0: keep all) ...
+    prune_after: float = 20.0           # m: ... once the path has grown this much past them (the final
+                                        # optimisation judges all). grid uses 0: KISS-ICP's own motion can
+                                        # break (40 deg on MIT CSAIL where the wheel odometry stalls) and the
+                                        # loops that repair it need time to outnumber that motion
     odometry_sigma_xy: float = 0.02     # m: std of the KISS-ICP motion between scans in the graph
     odometry_sigma_yaw_deg: float = 0.5  # deg: the same for yaw
 
@@ -95,7 +97,7 @@ class Params:
                 loop_max_distance=self.loop_max_distance,
                 loop_recheck_distance=self.loop_recheck_distance,
                 loop_prune=self.loop_prune,
-                prune_while_closing=False,
+                prune_after=self.prune_after,
                 odometry_sigma_xy=self.odometry_sigma_xy,
                 odometry_sigma_yaw_deg=self.odometry_sigma_yaw_deg,
             )
