@@ -15,19 +15,23 @@ def _ate(est, truth):
     return float(np.sqrt(np.mean(np.sum((xy - truth[:, :2]) ** 2, axis=1))))
 
 
-def test_loop_closure_removes_the_drift_of_a_loop(corridor_loop):
+def _drifted_corridor(corridor_loop):
+    """Times, front-end poses with a yaw bias of 0.08 deg per step, scans and truth of the loop."""
     walls, truth = corridor_loop
     rng = np.random.default_rng(5)
     scans = [scan_at(walls, p, noise=0.01, rng=rng) for p in truth]
     steps = relative(truth[:-1], truth[1:])
-    steps[:, 2] += np.radians(0.08)  # a yaw bias per step, as an uncalibrated gyro would give
+    steps[:, 2] += np.radians(0.08)
     drifted = [truth[0]]
     for d in steps:
         drifted.append(compose(drifted[-1], d))
-    drifted = np.array(drifted)
+    return np.arange(len(truth)) * 0.5, np.array(drifted), scans, truth
+
+
+def test_loop_closure_removes_the_drift_of_a_loop(corridor_loop):
+    t, drifted, scans, truth = _drifted_corridor(corridor_loop)
     end_gap = np.hypot(*(drifted[-1, :2] - truth[-1, :2]))
     assert end_gap > 1.0  # the front end ends far from where it started
-    t = np.arange(len(truth)) * 0.5
     params = BackendParams(submap_scans=20, loop_every=3, loop_max_distance=15.0)
     result = close_loops_and_optimise(t, drifted, scans, params)
     assert result.graph["loop_closures"] >= 3
@@ -38,3 +42,29 @@ def test_loop_closure_removes_the_drift_of_a_loop(corridor_loop):
     assert len(result.graph["nodes"]) == len(truth)
     occ = result.occupancy
     assert occ.known.any() and (occ.probability[occ.known] > 0.65).any()
+
+
+def test_loops_per_scan_are_capped(corridor_loop):
+    t, drifted, scans, truth = _drifted_corridor(corridor_loop)
+    per_node = {}
+    for cap in (0, 1):
+        params = BackendParams(submap_scans=10, loop_every=3, loop_max_distance=15.0, loop_recheck_distance=0.0,
+                               loop_max_per_query=cap)
+        result = close_loops_and_optimise(t, drifted, scans, params)
+        loops = [e["to"] for e in result.graph["edges"] if e["kind"] in ("loop", "pruned_loop")]
+        per_node[cap] = np.bincount(loops).max()
+        assert _ate(result.poses, truth) < 0.1
+    assert per_node[0] > 1 and per_node[1] == 1
+
+
+def test_the_key_node_graph_gives_the_poses_of_the_full_graph(corridor_loop):
+    t, drifted, scans, truth = _drifted_corridor(corridor_loop)
+    full = close_loops_and_optimise(t, drifted, scans, BackendParams(submap_scans=20, loop_every=3, graph_stride=1))
+    keyed = close_loops_and_optimise(t, drifted, scans, BackendParams(submap_scans=20, loop_every=3, graph_stride=10))
+    assert full.graph["loop_closures"] >= 3
+    # the summed chain variance ignores the lever arm of yaw noise, so the two least-squares
+    # solutions differ a little along the loop (here < 0.1 m of a 0.8 m correction), not in accuracy
+    correction = np.hypot(*(full.poses[:, :2] - drifted[:, :2]).T).max()
+    gap = np.hypot(*(full.poses[:, :2] - keyed.poses[:, :2]).T).max()
+    assert gap < 0.15 * correction
+    assert abs(_ate(keyed.poses, truth) - _ate(full.poses, truth)) < 0.005
