@@ -129,8 +129,11 @@ def test_every_injected_fault_is_survived_and_accounted(tmp_path, short_feed):
     lost_by_faults = sum(f.get("samples_lost", 0) for f in lidar.injected)
     assert resync >= lost_by_faults
     unplug_gap = drops["count"][(drops["stream"] == "lidar") & (drops["kind"] == "reconnect")].sum()
-    # the unplug may take what was in the pty's buffer with it; nothing else goes missing
-    assert 0 <= lidar.sent - len(scans.angle) - lost_by_faults <= unplug_gap
+    # ``sent`` counts the intact samples; of those, only what the decoder skipped while resynchronising
+    # (counted in resync with the destroyed ones) and what the unplug took from the pty's buffer may
+    # be missing (the old bound, missing >= lost_by_faults, failed once in CI with missing = 1)
+    missing = lidar.sent - len(scans.angle)
+    assert 0 <= missing <= resync - lost_by_faults + unplug_gap
     assert replay_session(Session.open(tmp_path / "s")) == []
 
 
