@@ -107,7 +107,8 @@ class PoseGraphSection:
             g["node"]["id"], g["node"]["x"], g["node"]["y"], g["edge"]["from"], g["edge"]["to"],
             g["edge_kind"], "pose graph",
         )
-        facts = (f"<p>{len(g['node']['id'])} nodes, {int(g.get('loop_closures', 0))} loop closures, "
+        pruned = f" ({int(g['loops_pruned'])} more pruned as outliers)" if g.get("loops_pruned") else ""
+        facts = (f"<p>{len(g['node']['id'])} nodes, {int(g.get('loop_closures', 0))} loop closures{pruned}, "
                  f"{int(g.get('submaps', 0))} submaps.</p>")
         return Section(self.title, facts + ctx.png(fig, "pose graph"), order=self.order)
 

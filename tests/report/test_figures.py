@@ -82,3 +82,16 @@ def test_shared_kernels_give_the_same_fields_as_one_regression_each():
         shown = np.isfinite(fields[name])
         assert 0.3 < shown.mean() < 1.0  # masked away from the measured cells
         assert np.allclose(fields[name][shown], alone[shown])
+
+
+def test_pose_graph_draws_pruned_loops_apart_from_odometry_and_kept_loops():
+    from h4lo.report.figures.pose_graph import pose_graph_figure
+
+    ids = np.arange(6)
+    x, y = np.arange(6.0), np.zeros(6)
+    kinds = np.array(["odometry"] * 5 + ["loop", "pruned_loop"])
+    fig = pose_graph_figure(ids, x, y, np.r_[ids[:-1], 0, 1], np.r_[ids[1:], 5, 4], kinds, "g")
+    labels = [t.get_text() for t in fig.axes[0].get_legend().get_texts()]
+    assert labels == ["6 nodes", "5 odometry edges", "1 loop closures", "1 pruned loops"]
+    segments = [len(c.get_segments()) for c in fig.axes[0].collections]
+    assert sorted(segments) == [1, 1, 5]
