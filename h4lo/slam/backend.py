@@ -3,11 +3,13 @@ pose graph with a robust loss.
 
 ``close_loops_and_optimise`` takes the poses of any front end (the ``grid`` plugin's local SLAM or
 KISS-ICP) with the scans, builds submaps from them (or reuses the front end's), walks the nodes in
-time order and, every ``loop_every`` nodes, searches the finished submaps near the current estimate
-by branch-and-bound; a match whose score reaches ``loop_min_score`` becomes a loop edge. The graph
-(one node per scan, an odometry edge between consecutive scans, the loop edges) is optimised by
-Gauss-Newton with a Huber loss on loop edges every ``optimise_every`` nodes and at the end, and the
-nodes not yet optimised follow the last optimised one rigidly, so later searches start from
+time order and, every ``loop_every`` nodes, searches the finished submaps built near the current
+estimate (nearest first, at most ``loop_max_per_query`` loops) by branch-and-bound; a match whose
+score reaches ``loop_min_score`` and whose correction the front end's drift can explain becomes a
+loop edge. The graph (one node per scan with the front end's motion between them, and the loop
+edges) is solved on key nodes by Gauss-Newton with a Huber loss on loop edges, every
+``optimise_every`` nodes and at the end; loops that still disagree with the solution are pruned.
+The nodes not yet optimised follow the last optimised one rigidly, so later searches start from
 corrected poses. The occupancy map is rebuilt from the final poses.
 """
 
