@@ -60,7 +60,7 @@ class BackendParams:
     loop_sigma_xy: float = 0.05       # std of loop edges (m)
     loop_sigma_yaw_deg: float = 1.0
     huber: float = 2.0                # Huber threshold on whitened loop residuals (sigmas)
-    loop_prune: float = 4.0           # after an optimisation, drop loops whose residual exceeds this (sigmas; 0: keep all) ...
+    loop_prune: float = 4.0           # after an optimisation, drop loops whose residual exceeds this (sigmas; 0: none)
     prune_after: float = 0.0          # ... once the path has grown this much past the loop (m; the final
                                       # optimisation judges all loops)
     iterations: int = 20              # Gauss-Newton iterations per optimisation (maximum)
@@ -360,18 +360,18 @@ def _optimise_prefix(est: np.ndarray, poses: np.ndarray, loops: _Edges, m: int,
     for k in np.flatnonzero(keep)[outlier[n_keys - 1:]]:
         loops.active[k] = False  # for good: judged again, a pruned loop bent ACES more (0.0377 vs 0.0361 m)
     out = est.copy()
-    out[:m] = _spread_corrections(poses[:m], keys, x)
+    out[:m] = _spread_corrections(poses[:m], path[:m], keys, x)
     if m < len(est):
         out[m:] = compose(out[m - 1], relative(poses[m - 1], poses[m:]))
     return out
 
 
-def _spread_corrections(poses: np.ndarray, keys: np.ndarray, key_poses: np.ndarray) -> np.ndarray:
+def _spread_corrections(poses: np.ndarray, path: np.ndarray, keys: np.ndarray,
+                        key_poses: np.ndarray) -> np.ndarray:
     """Poses of all nodes from optimised ``key_poses``: each node gets the world correction
-    (optimised ∘ front end⁻¹) interpolated between its two keys by path length."""
+    (optimised ∘ front end⁻¹) interpolated between its two keys by path length ``path``."""
     corr = compose(key_poses, inverse(poses[keys]))
     corr[:, 2] = np.unwrap(corr[:, 2])
-    path = np.r_[0.0, np.cumsum(np.hypot(*np.diff(poses[:, :2], axis=0).T))]
     # index as a tie-breaker where the path does not grow (standing still)
     along = path + 1e-9 * np.arange(len(poses))
     c = np.column_stack([np.interp(along, along[keys], corr[:, i]) for i in range(3)])

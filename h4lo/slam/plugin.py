@@ -47,7 +47,7 @@ class GridSlamParams:
     loop_max_correction: float = 0.5    # a loop may move its scan at most this far (m) ...
     loop_drift: float = 0.08            # ... plus this fraction of the path since the submap
     loop_recheck_distance: float = 2.5  # after a loop to a submap, search it again only this much path later (m)
-    loop_prune: float = 4.0             # drop loops whose residual after optimisation exceeds this (sigmas; 0: keep all)
+    loop_prune: float = 4.0             # drop loops whose residual after optimisation exceeds this (sigmas; 0: none)
     optimise_every: int = 90            # scans between optimisations when there are new loops
     huber: float = 2.0                  # Huber threshold of loop edges (in standard deviations)
     map_resolution: float = 0.05        # cell size of map.pgm (m)
@@ -139,9 +139,10 @@ class GridSlam:
             close_loops=params.loop_closure, resolution=params.resolution, submap_scans=params.submap_scans,
             loop_every=params.loop_every, loop_linear_window=params.loop_linear_window,
             loop_angular_window_deg=params.loop_angular_window_deg, loop_min_score=params.loop_min_score,
-            loop_max_distance=params.loop_max_distance, loop_max_per_query=params.loop_max_per_query, optimise_every=params.optimise_every,
-            loop_max_correction=params.loop_max_correction, loop_drift=params.loop_drift,
-            loop_recheck_distance=params.loop_recheck_distance, loop_prune=params.loop_prune, huber=params.huber, map_resolution=params.map_resolution)
+            loop_max_distance=params.loop_max_distance, loop_max_per_query=params.loop_max_per_query,
+            optimise_every=params.optimise_every, loop_max_correction=params.loop_max_correction,
+            loop_drift=params.loop_drift, loop_recheck_distance=params.loop_recheck_distance,
+            loop_prune=params.loop_prune, huber=params.huber, map_resolution=params.map_resolution)
         result = close_loops_and_optimise(t, local.poses, points, backend_params,
                                           lambda d, _: progress(n // 2 + d // 2, n), submaps=local.submaps)
         progress(n, n)
