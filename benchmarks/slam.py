@@ -63,13 +63,14 @@ def run_job(job: dict) -> dict:
     from h4lo.geometry import read_tum
     from h4lo.plugins import load_plugin, make_params, no_progress
 
+    simulated = job["importer"] == "simulate"
     with tempfile.TemporaryDirectory(prefix="h4lo-bench-") as tmp:
-        if job["importer"] == "simulate":
+        if simulated:  # the simulation is not timed
             from h4lo.simulate import simulate_session
 
             session = simulate_session(Path(tmp) / "s", **job["import_params"])
         t0, c0 = time.perf_counter(), time.process_time()
-        if job["importer"] != "simulate":
+        if not simulated:
             importer = load_plugin("importers", job["importer"])
             session = importer.import_session(Path(job["source"]), Path(tmp) / "s",
                                               make_params(importer, job["import_params"], "import"))
@@ -93,7 +94,6 @@ def run_job(job: dict) -> dict:
             out.update({k: round(res[k], 4) for k in ("trans_mean", "trans_std", "rot_mean_deg", "rot_std_deg",
                                                       "trans_median")})
         else:
-            simulated = job["importer"] == "simulate"
             res = ate(traj, session.read_trajectory("ground_truth") if simulated else session.poses())
             out.update({"ate_rmse": round(res["rmse"], 4), "ate_median": round(res["median"], 4), "ate_n": res["n"]})
         return out

@@ -37,8 +37,6 @@ class BackendParams:
     close_loops: bool = True          # search loop closures (False: only the graph and the map)
     resolution: float = 0.05          # submap cell size (m) when the back end builds submaps
     submap_scans: int = 60            # scans per submap (each submap ends up with twice as many)
-    insert_min_distance: float = 0.0  # only scans that moved this far (m) enter submaps ...
-    insert_min_angle_deg: float = 0.0  # ... or turned this much (deg)
     loop_voxel: float = 0.1           # voxel filter of the scan points used for loop search (m) ...
     loop_max_points: int = 150        # ... grown until at most this many points remain
     loop_every: int = 5               # search loop closures for every n-th node
@@ -87,8 +85,8 @@ class BackendParams:
                              f"{self.loop_recheck_distance!r}, {self.loop_prune!r}, {self.prune_after!r}")
         if not 0 < self.loop_min_score < 1:
             raise ValueError(f"expected 0 < loop_min_score < 1, got {self.loop_min_score!r}")
-        if self.loop_skip_recent < 0 or self.insert_min_distance < 0 or self.insert_min_angle_deg < 0:
-            raise ValueError("expected loop_skip_recent, insert_min_distance, insert_min_angle_deg >= 0")
+        if self.loop_skip_recent < 0:
+            raise ValueError(f"expected loop_skip_recent >= 0, got {self.loop_skip_recent!r}")
 
 
 @dataclass
@@ -204,17 +202,9 @@ def optimise_pruned(
 
 def _submaps_from_poses(poses: np.ndarray, scans_xy: list[np.ndarray], params: BackendParams) -> list[Submap]:
     builder = SubmapBuilder(params.resolution, params.submap_scans)
-    last = None
     for k, (pose, pts) in enumerate(zip(poses, scans_xy)):
-        if len(pts) == 0:
-            continue
-        if last is not None and (params.insert_min_distance > 0 or params.insert_min_angle_deg > 0):
-            moved = np.hypot(*(pose[:2] - last[:2]))
-            turned = abs(wrap_angle(pose[2] - last[2]))
-            if moved < params.insert_min_distance and turned < np.radians(params.insert_min_angle_deg):
-                continue
-        builder.insert(k, pose, transform_points(pose, pts))
-        last = pose
+        if len(pts):
+            builder.insert(k, pose, transform_points(pose, pts))
     builder.finish_all()
     return builder.submaps
 
@@ -242,7 +232,7 @@ def close_loops_and_optimise(
         submaps = _submaps_from_poses(poses, scans_xy, params) if params.close_loops else []
     finished_at = {}  # node index after which a submap is complete -> submaps
     for sub in submaps:
-        finished_at.setdefault(max(sub.nodes), []).append(sub)
+        finished_at.setdefault(sub.nodes[-1], []).append(sub)
     odo_z = relative(poses[:-1], poses[1:]) if n > 1 else np.zeros((0, 3))
     loops = _Edges()
     cache: OrderedDict[int, object] = OrderedDict()
@@ -272,7 +262,7 @@ def close_loops_and_optimise(
                     continue
                 pose, score = match
                 correction = np.hypot(*(pose[:2] - guess[:2]))
-                if correction > params.loop_max_correction + params.loop_drift * (path[k] - path[max(sub.nodes)]):
+                if correction > params.loop_max_correction + params.loop_drift * (path[k] - path[sub.nodes[-1]]):
                     rejected += 1  # more than the front end can have drifted: an aliased place
                     continue
                 found_here += 1
@@ -307,7 +297,7 @@ def _loop_candidates(k: int, available: list[Submap], poses: np.ndarray, est: np
     recent = k - params.loop_skip_recent * params.submap_scans
     found = []
     for sub in available:
-        if params.loop_skip_recent > 0 and max(sub.nodes) > recent:
+        if params.loop_skip_recent > 0 and sub.nodes[-1] > recent:
             continue
         if closed_until.get(sub.index, -1.0) > path[k]:
             continue  # just tied to this node's neighbours: another loop adds little

@@ -33,15 +33,11 @@ class LocalParams:
     voxel: float = 0.05
     match_voxel: float = 0.05
     translation_weight: float = 5.0
-    lateral_weight: float | None = None  # None: the same as translation_weight
     rotation_weight: float = 1.0
     fallback_score: float = 0.35
     fallback_margin: float = 0.05
-    second_guess_below: float = 1.01
     search_linear_window: float = 0.5
     search_angular_window_deg: float = 30.0
-    insert_min_distance: float = 0.0
-    insert_min_angle_deg: float = 0.0
 
 
 @dataclass
@@ -69,7 +65,6 @@ def run_local_slam(
     depth = max(int(np.ceil(np.log2(2 * win + 1))) - 1, 0)
     ang = np.radians(params.search_angular_window_deg)
     searches = 0
-    last_inserted = None
     prev = -1  # index of the last scan with a pose from matching
     for k in range(n):
         scan = scans_xy[k]
@@ -85,11 +80,8 @@ def run_local_slam(
             levels = sub.matching_levels(params.levels, params.smoothing, params.refresh_every)
             pose, score = guesses[0], -1.0
             for guess in guesses:
-                if score >= params.second_guess_below:
-                    break
                 cand, _ = refine(levels, pts, guess, guess, params.translation_weight, params.rotation_weight,
-                                 params.iterations, lateral_weight=params.lateral_weight,
-                                 coarse_iterations=params.coarse_iterations)
+                                 params.iterations, coarse_iterations=params.coarse_iterations)
                 cand_score = sub.grid.score(transform_points(cand, pts))
                 if cand_score > score:
                     pose, score = cand, cand_score
@@ -98,19 +90,13 @@ def run_local_slam(
                 found = search(Pyramid.build(sub.grid, depth), pts, pose, params.search_linear_window, ang, 0.0)
                 if found is not None:
                     p2, _ = refine(levels[-1:], pts, found[0], found[0], params.translation_weight,
-                                   params.rotation_weight, lateral_weight=params.lateral_weight)
+                                   params.rotation_weight)
                     s2 = sub.grid.score(transform_points(p2, pts))
                     if s2 > score + params.fallback_margin:
                         pose, score = p2, s2
         poses[k], scores[k] = pose, score
         prev = k
-        if last_inserted is not None:
-            moved = np.hypot(*(pose[:2] - last_inserted[:2]))
-            turned = abs(wrap_angle(pose[2] - last_inserted[2]))
-            if moved < params.insert_min_distance and turned < np.radians(params.insert_min_angle_deg):
-                continue
         builder.insert(k, pose, transform_points(pose, voxel_filter(scan, params.voxel)))
-        last_inserted = pose
         if progress is not None and k % 100 == 0:
             progress(k, n)
     builder.finish_all()

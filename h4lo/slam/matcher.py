@@ -16,11 +16,6 @@ import numpy as np
 from h4lo.slam.grid import GridView, ProbabilityGrid
 
 
-def _rotate(points: np.ndarray, yaw: float) -> np.ndarray:
-    c, s = np.cos(yaw), np.sin(yaw)
-    return points @ np.array([[c, s], [-s, c]])
-
-
 def _solve3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Solve a 3 x 3 symmetric positive definite system (closed form, no LAPACK call overhead)."""
     (a00, a01, a02), (_, a11, a12), (_, _, a22) = a.tolist()
@@ -70,14 +65,14 @@ def refine(
     rotation_weight: float = 40.0,
     iterations: int = 6,
     tol: float = 0.01,
-    lateral_weight: float | None = None,
     coarse_iterations: int = 3,
 ) -> tuple[np.ndarray, float]:
     """Levenberg-Marquardt pose refinement of sensor-frame ``points`` on grids ordered coarse → fine.
 
     Minimises ``sum (1 - M)^2 / n`` plus the weighted squared offset from ``prior`` (default: the
-    guess), with ``translation_weight`` along the prior's heading, ``lateral_weight`` (default the
-    same) across it and ``rotation_weight`` on yaw; coarse levels get at most 3 iterations, the finest ``iterations``. Returns the refined pose and its mean interpolated probability on the finest grid.
+    guess), with ``translation_weight`` on position and ``rotation_weight`` on yaw; coarse levels get
+    at most ``coarse_iterations`` iterations, the finest ``iterations``. Returns the refined pose and
+    its mean interpolated probability on the finest grid.
     """
     pose = np.asarray(guess, float).copy()
     prior = pose.copy() if prior is None else np.asarray(prior, float)
@@ -85,10 +80,9 @@ def refine(
         return pose, 0.0
     px, py = np.ascontiguousarray(points[:, 0]), np.ascontiguousarray(points[:, 1])
     w_occ = 1.0 / np.sqrt(len(points))
-    lateral = translation_weight if lateral_weight is None else lateral_weight
     c, s = np.cos(prior[2]), np.sin(prior[2])
     weights = np.array([[c * translation_weight, s * translation_weight, 0.0],
-                        [-s * lateral, c * lateral, 0.0],
+                        [-s * translation_weight, c * translation_weight, 0.0],
                         [0.0, 0.0, rotation_weight]])
     for level, grid in enumerate(levels):
         lam = 1e-3

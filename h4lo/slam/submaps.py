@@ -22,7 +22,7 @@ class Submap:
     index: int
     anchor: int
     grid: ProbabilityGrid
-    nodes: list[int] = field(default_factory=list)
+    nodes: list[int] = field(default_factory=list)  # in insertion (time) order
     positions: list[np.ndarray] = field(default_factory=list)
     finished: bool = False
     path_xy: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
