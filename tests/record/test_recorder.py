@@ -110,7 +110,9 @@ def test_every_injected_fault_is_survived_and_accounted(tmp_path, short_feed):
         assert done, (lidar.index, lidar.faults, imu.faults, (tmp_path / "s" / "raw" / "events.csv").read_text())
         assert settled(recorder.logs["lidar"])
         for name in ("lidar", "imu"):
-            assert recorder.status[name].state == "streaming"  # every fault survived
+            # every fault survived: the worker streams again (past its limit the LiDAR emulator goes
+            # quiet, so the recorder cycles stall -> restart -> streaming; one check could land in between)
+            assert wait_for(lambda: recorder.status[name].state == "streaming", timeout=5), recorder.status[name].state
     finally:
         recorder.stop()
         lidar.close()
