@@ -30,6 +30,9 @@ from h4lo.slam.matcher import Pyramid, refine, search
 from h4lo.slam.submaps import Submap, SubmapBuilder
 
 
+PRUNE_ROUNDS = 8  # rounds of dropping the worst loops in one optimisation at most
+
+
 @dataclass
 class BackendParams:
     """Parameters of loop closure and pose-graph optimisation (all have defaults)."""
@@ -50,6 +53,8 @@ class BackendParams:
     loop_recheck_distance: float = 2.5  # after a loop to a submap, search it again only this much path later (m)
     loop_max_correction: float = 0.5  # a loop may move its node at most this far (m) ...
     loop_drift: float = 0.08          # ... plus this fraction of the path since the submap (front-end drift)
+    drift_through_loops: bool = False  # that path may run through one kept loop tying the submap to an
+                                      # earlier node (kiss-icp: True; grid's ACES 0.0356 -> 0.0399 m with it)
     optimise_every: int = 90          # optimise after this many nodes when there are new loops ...
     correction_distance: float = 0.3  # ... or at once when a loop moves its node this far (m) ...
     correction_angle_deg: float = 3.0  # ... or turns it this much (deg)
@@ -182,22 +187,39 @@ def optimise_pruned(
     iterations: int = 20,
 ) -> tuple[np.ndarray, np.ndarray]:
     """``optimise_graph``, then drop the ``prunable`` edges whose whitened residual exceeds ``prune``
-    (0: none) and optimise again without them. Returns the poses and the mask of dropped edges.
+    (0: none). Returns the poses and the mask of dropped edges.
 
     The Huber loss bounds the pull of a wrong loop but does not remove it: loops that slid along a
-    corridor keep bending the trajectory between the right ones. Once the consensus is found,
-    such loops stand out by their residual."""
+    corridor keep bending the trajectory between the right ones. A wrong loop also pulls the right
+    ones away from the solution, so edges are dropped in rounds, the worst first (those above half
+    the largest residual), solving again after each; at the end a dropped edge that agrees with
+    the solution (residual within ``prune``) is taken back."""
     x = optimise_graph(x0, ei, ej, z, sqrt_info, huber, iterations)
-    outlier = np.zeros(len(ei), bool)
+    dropped = np.zeros(len(ei), bool)
     if prune <= 0 or not prunable.any():
-        return x, outlier
-    res = relative(x[ei], x[ej]) - z
-    res[:, 2] = wrap_angle(res[:, 2])
-    outlier = prunable & (np.linalg.norm(res * sqrt_info, axis=1) > prune)
-    if outlier.any():
-        good = ~outlier
-        x = optimise_graph(x, ei[good], ej[good], z[good], sqrt_info[good], huber[good], iterations)
-    return x, outlier
+        return x, dropped
+
+    def residuals(x: np.ndarray) -> np.ndarray:
+        res = relative(x[ei], x[ej]) - z
+        res[:, 2] = wrap_angle(res[:, 2])
+        return np.linalg.norm(res * sqrt_info, axis=1)
+
+    def solve(x: np.ndarray) -> np.ndarray:
+        good = ~dropped
+        return optimise_graph(x, ei[good], ej[good], z[good], sqrt_info[good], huber[good], iterations)
+
+    for _ in range(PRUNE_ROUNDS):
+        res = np.where(prunable & ~dropped, residuals(x), 0.0)
+        worst = res.max()
+        if worst <= prune:
+            break
+        dropped |= res > max(prune, worst / 2)
+        x = solve(x)
+    back = dropped & (residuals(x) <= prune)
+    if back.any():
+        dropped &= ~back
+        x = solve(x)
+    return x, dropped
 
 
 def _submaps_from_poses(poses: np.ndarray, scans_xy: list[np.ndarray], params: BackendParams) -> list[Submap]:
@@ -262,7 +284,9 @@ def close_loops_and_optimise(
                     continue
                 pose, score = match
                 correction = np.hypot(*(pose[:2] - guess[:2]))
-                if correction > params.loop_max_correction + params.loop_drift * (path[k] - path[sub.nodes[-1]]):
+                since = (_drift_path(k, sub, loops, path) if params.drift_through_loops
+                         else path[k] - path[sub.nodes[-1]])
+                if correction > params.loop_max_correction + params.loop_drift * since:
                     rejected += 1  # more than the front end can have drifted: an aliased place
                     continue
                 found_here += 1
@@ -288,6 +312,20 @@ def close_loops_and_optimise(
     return BackendResult(est, graph, occupancy, {"loop_queries": queries, "loop_closures": loops.active.count(True),
                                                         "loops_rejected_by_drift": rejected,
                                                         "loops_pruned": loops.active.count(False)})
+
+
+def _drift_path(k: int, sub: Submap, loops: _Edges, path: np.ndarray) -> float:
+    """Path length over which node k can have drifted from submap ``sub``: along the chain from the
+    submap's end, or through one kept loop that already ties the submap's part of the path to an
+    earlier node (the path from the submap to the loop's anchor, then from its node to k)."""
+    along = path[k] - path[sub.nodes[-1]]
+    if not loops.i:
+        return along
+    active = np.array(loops.active, bool)
+    a, j = path[np.array(loops.i)[active]], path[np.array(loops.j)[active]]
+    lo, hi = path[sub.nodes[0]], path[sub.nodes[-1]]
+    to_anchor = np.maximum(lo - a, 0.0) + np.maximum(a - hi, 0.0)
+    return float(min(along, np.min(to_anchor + np.abs(path[k] - j), initial=along)))
 
 
 def _loop_candidates(k: int, available: list[Submap], poses: np.ndarray, est: np.ndarray, path: np.ndarray,

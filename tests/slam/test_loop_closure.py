@@ -4,7 +4,8 @@ import numpy as np
 
 from h4lo.geometry import fit_se2
 from h4lo.geometry import compose, relative
-from h4lo.slam.backend import BackendParams, close_loops_and_optimise
+from h4lo.slam.backend import BackendParams, _drift_path, _Edges, close_loops_and_optimise
+from h4lo.slam.submaps import SubmapBuilder
 from tests.slam.conftest import scan_at
 
 
@@ -68,3 +69,22 @@ def test_the_key_node_graph_gives_the_poses_of_the_full_graph(corridor_loop):
     gap = np.hypot(*(full.poses[:, :2] - keyed.poses[:, :2]).T).max()
     assert gap < 0.15 * correction
     assert abs(_ate(keyed.poses, truth) - _ate(full.poses, truth)) < 0.005
+
+
+def test_the_drift_a_loop_may_correct_runs_through_a_kept_loop():
+    """A node 61 m of path after a submap, but 10 m after a kept loop that tied a node to that
+    submap's part of the path, can only have drifted over those 10 m (plus the way to the anchor)."""
+    builder = SubmapBuilder(0.1, 10)
+    for k in range(100):
+        builder.insert(k, np.array([k, 0.0, 0.0]), np.array([[k, 1.0]]))
+    builder.finish_all()
+    sub = next(s for s in builder.submaps if s.nodes[0] == 10)
+    path = np.arange(100.0)
+    loops = _Edges()
+    assert _drift_path(90, sub, loops, path) == 90 - sub.nodes[-1]
+    loops.add(50, 85, np.zeros(3), 0.7)       # anchored 50 - 29 = 21 m beyond the submap: 21 + 5
+    assert _drift_path(90, sub, loops, path) == 26
+    loops.add(15, 80, np.zeros(3), 0.7)       # anchored inside the submap's path: 0 + 10
+    assert _drift_path(90, sub, loops, path) == 10
+    loops.active[-1] = False                  # a pruned loop ties nothing
+    assert _drift_path(90, sub, loops, path) == 26

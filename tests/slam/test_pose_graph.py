@@ -64,3 +64,20 @@ def test_a_loop_that_disagrees_with_the_others_is_pruned():
     assert _error(x, consistent) < 0.01
     same, none = optimise_pruned(x0, ei, ej, z, sqrt_info, huber, is_loop, prune=0.0)
     assert not none.any() and np.allclose(same, huber_only)
+
+
+def test_wrong_loops_that_pull_the_right_ones_off_are_pruned_alone():
+    """Four loops slid 2-3.5 m along one side drag the right loops beside them above the threshold
+    too; pruning the worst first (and taking back what then agrees) drops only the wrong four."""
+    truth = _square_walk()
+    consistent, _ = optimise_pruned(*_graph(truth, wrong_loop=False), prune=4.0)
+    x0, ei, ej, z, sqrt_info, huber, is_loop = _graph(truth, wrong_loop=False)
+    lap, n_right = len(truth) // 2, int(is_loop.sum())
+    for i, slide in [(60, 2.0), (64, 2.5), (70, 3.0), (76, 3.5)]:
+        ei, ej = np.r_[ei, i], np.r_[ej, i + lap]
+        z = np.vstack([z, relative(truth[i], compose(truth[i + lap], [slide, 0.0, 0.0]))])
+        sqrt_info, huber, is_loop = np.vstack([sqrt_info, [20.0, 20.0, 57.0]]), np.r_[huber, 2.0], np.r_[is_loop, True]
+    x, pruned = optimise_pruned(x0, ei, ej, z, sqrt_info, huber, is_loop, prune=4.0)
+    first_loop = len(ei) - int(is_loop.sum())
+    assert (np.flatnonzero(pruned) - first_loop).tolist() == [n_right, n_right + 1, n_right + 2, n_right + 3]
+    assert _error(x, consistent) < 0.01

@@ -9,8 +9,10 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import partial
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from h4lo.geometry import relative
 from h4lo_kiss_icp import kiss
@@ -19,6 +21,9 @@ from h4lo_kiss_icp.params import Params
 MIN_POINTS = 8               # fewer valid returns than this: keep the prediction, do not register
 MAX_EXTRAPOLATION = 3.0      # constant-velocity prediction over a gap: at most this many intervals
 FULL_TURN = np.radians(300)  # scans whose angles span this much come from a spinning LiDAR
+SECOND_GUESS_M = 0.1         # a result this far from the constant-velocity guess also tries that guess
+AGREE_DEG, AGREE_M = 0.5, 0.1  # two registrations closer than this found the same minimum
+INLIER_DISTANCE = 0.05       # m: a scan point this close to a map point fits the map
 
 
 @dataclass
@@ -163,6 +168,7 @@ def run_odometry(
     dts = times[valid] if times is not None else np.zeros(len(xyz))
     kept = np.concatenate([[0], np.cumsum(valid)])[offsets]          # offsets into the valid points
 
+    second_guess = params.second_guess_deg > 0 and (yaw is not None or prior is not None)
     poses = np.zeros((n, 3))
     registered = np.zeros(n, dtype=bool)
     pose = np.zeros(3)
@@ -183,13 +189,12 @@ def run_odometry(
             frame_map = downsample(frame, params.voxel_size * 0.5)
             source = downsample(frame_map, params.source_voxel or params.voxel_size * 1.5)
             sigma = threshold.get_threshold()
-            new = registration.align_points_to_map(
-                points=source,
-                voxel_map=local_map,
-                initial_guess=guess,
-                max_correspondance_distance=3 * sigma,
-                kernel=sigma,
-            )
+            align = partial(registration.align_points_to_map, points=source, voxel_map=local_map,
+                            max_correspondance_distance=3 * sigma, kernel=sigma)
+            new = align(initial_guess=guess)
+            if second_guess and i > 1:
+                plain = se2_to_matrix(pose) @ se2_to_matrix(_predict(i - 1, i, t, velocity, None, None))
+                new, guess = _second_guess(new, guess, plain, align, source, local_map, params.second_guess_deg)
             new = se2_to_matrix(matrix_to_se2(new))                  # stay in the plane
             threshold.update_model_deviation(np.linalg.inv(guess) @ new)
             local_map.update(frame_map, new)
@@ -218,6 +223,36 @@ def _predict(i: int, j: int, t: np.ndarray, velocity: tuple[np.ndarray, float], 
     if yaw is not None and np.isfinite(yaw[i]) and np.isfinite(yaw[j]):
         delta[2] = np.angle(np.exp(1j * (yaw[j] - yaw[i])))
     return delta
+
+
+def _differ(a: np.ndarray, b: np.ndarray, degrees: float, metres: float) -> bool:
+    """Whether two 4x4 poses differ by more than ``degrees`` in yaw or ``metres`` in the plane."""
+    e = np.linalg.inv(a) @ b
+    return abs(np.arctan2(e[1, 0], e[0, 0])) > np.radians(degrees) or np.hypot(e[0, 3], e[1, 3]) > metres
+
+
+def _fit(pose: np.ndarray, points: np.ndarray, map_tree: cKDTree) -> int:
+    """How many of the scan's ``points`` land within INLIER_DISTANCE of a map point at ``pose``."""
+    xy = points[:, :2] @ pose[:2, :2].T + pose[:2, 3]
+    distance, _ = map_tree.query(xy, distance_upper_bound=INLIER_DISTANCE)
+    return int(np.count_nonzero(np.isfinite(distance)))
+
+
+def _second_guess(new: np.ndarray, guess: np.ndarray, plain: np.ndarray, align: Callable, source: np.ndarray,
+                  local_map, degrees: float) -> tuple[np.ndarray, np.ndarray]:
+    """KISS-ICP converges to the minimum next to its guess. When that guess came from a prior (wheel
+    odometry, IMU yaw) and the result ends far from the constant-velocity guess ``plain``, register
+    from ``plain`` too and keep the result (with its guess) that puts more scan points on the map.
+
+    A wheel odometry that slips in turns (MIT CSAIL: 15-40 degrees off in a scan) otherwise drags
+    KISS-ICP into the wrong minimum; a good prior costs nothing, as both results then agree."""
+    if not _differ(new, plain, degrees, SECOND_GUESS_M):
+        return new, guess
+    other = align(initial_guess=plain)
+    if not _differ(new, other, AGREE_DEG, AGREE_M):
+        return new, guess
+    map_tree = cKDTree(local_map.point_cloud()[:, :2], balanced_tree=False, compact_nodes=False)
+    return (other, plain) if _fit(other, source, map_tree) > _fit(new, source, map_tree) else (new, guess)
 
 
 def _deskew(preprocessor, frame: np.ndarray, stamps: np.ndarray, delta: np.ndarray, gap: float, enabled: bool):

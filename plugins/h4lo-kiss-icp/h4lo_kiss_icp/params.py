@@ -24,6 +24,9 @@ class Params:
     max_points_per_voxel: int = 10      # map points kept per voxel
     source_voxel: float = 0.0           # m: sampling of the scan points ICP aligns; 0 = 1.5 x voxel_size
                                         # (KISS-ICP's choice, made for 100k-point 3D clouds)
+    second_guess_deg: float = 3.0       # deg: a result this far (or 0.1 m) from the constant-velocity
+                                        # guess is registered from that guess too, the better fit kept
+                                        # (only with a prior: odometry, IMU yaw); 0 = off
     initial_threshold: float = 0.5      # m: ICP correspondence scale before any motion is seen
     min_motion: float = 0.02            # m: smaller model deviations do not update the threshold
     fixed_threshold: float = 0.0        # m: > 0 replaces the adaptive threshold by this value
@@ -69,7 +72,8 @@ class Params:
         for name in positive:
             if not float(getattr(self, name)) > 0:
                 raise ValueError(f"expected {name} > 0, got {getattr(self, name)!r}")
-        for name in ("min_range", "min_motion", "fixed_threshold", "scan_duration", "source_voxel"):
+        for name in ("min_range", "min_motion", "fixed_threshold", "scan_duration", "source_voxel",
+                     "second_guess_deg"):
             if not float(getattr(self, name)) >= 0:
                 raise ValueError(f"expected {name} >= 0, got {getattr(self, name)!r}")
         if self.min_range >= self.max_range:
@@ -98,6 +102,7 @@ class Params:
                 loop_recheck_distance=self.loop_recheck_distance,
                 loop_prune=self.loop_prune,
                 prune_after=self.prune_after,
+                drift_through_loops=True,
                 odometry_sigma_xy=self.odometry_sigma_xy,
                 odometry_sigma_yaw_deg=self.odometry_sigma_yaw_deg,
             )

@@ -66,6 +66,26 @@ def test_odometry_prior_replaces_constant_velocity(walk):
     assert position_errors(truth, odo.poses).mean() < 0.08
 
 
+def test_second_guess_escapes_a_prior_that_slips_in_turns(walk):
+    """A wheel odometry that turns three times too far (MIT CSAIL's slips by 15-40 degrees in a
+    scan) drags KISS-ICP into wrong minima; registering from the constant-velocity guess as well,
+    and keeping the better fit, cuts the error severalfold."""
+    scans, truth, _ = walk
+    steps = relative(truth[:-1], truth[1:])
+    turning = np.abs(steps[:, 2]) > np.radians(2)
+    steps[turning, 2] *= 3.0
+    slipping = [truth[0]]
+    for step in steps:
+        slipping.append(compose(slipping[-1], step))
+    errors = {}
+    for degrees in (0.0, 3.0):
+        odo = run_odometry(scans.t, scans.offsets, scans.angle, scans.range, scans.point_dt,
+                           Params(second_guess_deg=degrees), prior=np.array(slipping))
+        errors[degrees] = position_errors(truth, odo.poses).mean()
+    assert turning.sum() > 100
+    assert errors[3.0] * 3 < errors[0.0], errors
+
+
 def test_progress_is_monotone_and_complete(walk):
     scans, _, yaw = walk
     n = 40
