@@ -60,6 +60,8 @@ class Params:
                                         # optimisation judges all). grid uses 0: KISS-ICP's own motion can
                                         # break (40 deg on MIT CSAIL where the wheel odometry stalls) and the
                                         # loops that repair it need time to outnumber that motion
+    drift_through_loops: bool = True    # a loop's allowed correction grows with the path since its submap,
+                                        # or since a kept loop that already ties that submap (ACES: 0.32 -> 0.05 m)
     odometry_sigma_xy: float = 0.02     # m: std of the KISS-ICP motion between scans in the graph
     odometry_sigma_yaw_deg: float = 0.5  # deg: the same for yaw
 
@@ -102,7 +104,7 @@ class Params:
                 loop_recheck_distance=self.loop_recheck_distance,
                 loop_prune=self.loop_prune,
                 prune_after=self.prune_after,
-                drift_through_loops=True,
+                drift_through_loops=self.drift_through_loops,
                 odometry_sigma_xy=self.odometry_sigma_xy,
                 odometry_sigma_yaw_deg=self.odometry_sigma_yaw_deg,
             )
