@@ -20,9 +20,9 @@ class Params:
     max_range: float = 20.0             # m: farther returns dropped; local-map radius; lever arm of the
                                         # adaptive threshold (rotation error x max_range = metres)
     min_range: float = 0.1              # m: nearer returns dropped (helmet, hands)
-    voxel_size: float = 0.2             # m: map voxel; scans are sampled at 0.5x (map) and 1.5x (ICP)
-    max_points_per_voxel: int = 10      # map points kept per voxel
-    source_voxel: float = 0.0           # m: sampling of the scan points ICP aligns; 0 = 1.5 x voxel_size
+    voxel_size: float = 0.1             # m: map voxel; scans are sampled at 0.5x for the map
+    max_points_per_voxel: int = 5       # map points kept per voxel
+    source_voxel: float = 0.1           # m: sampling of the scan points ICP aligns; 0 = 1.5 x voxel_size
                                         # (KISS-ICP's choice, made for 100k-point 3D clouds)
     second_guess_deg: float = 3.0       # deg: a result this far (or 0.1 m) from the constant-velocity
                                         # guess is registered from that guess too, the better fit kept
@@ -31,7 +31,7 @@ class Params:
     min_motion: float = 0.02            # m: smaller model deviations do not update the threshold
     fixed_threshold: float = 0.0        # m: > 0 replaces the adaptive threshold by this value
     max_iterations: int = 500           # ICP iterations per scan at most
-    convergence: float = 1e-4           # ICP stops when the update is smaller than this
+    convergence: float = 5e-4           # ICP stops when the update is smaller than this
     deskew: bool = True                 # undo the motion during each revolution
     scan_duration: float = 0.0          # s: time one scan takes when point_dt is absent; 0 = the
                                         # interval to the next scan for full-turn scans (a spinning
