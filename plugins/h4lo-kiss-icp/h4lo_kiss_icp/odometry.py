@@ -245,7 +245,8 @@ def _second_guess(new: np.ndarray, guess: np.ndarray, plain: np.ndarray, align: 
     from ``plain`` too and keep the result (with its guess) that puts more scan points on the map.
 
     A wheel odometry that slips in turns (MIT CSAIL: 15-40 degrees off in a scan) otherwise drags
-    KISS-ICP into the wrong minimum; a good prior costs nothing, as both results then agree."""
+    KISS-ICP into the wrong minimum. A good prior costs little: its result mostly lies near the
+    constant-velocity guess, or both registrations agree and no map tree is built."""
     if not _differ(new, plain, degrees, SECOND_GUESS_M):
         return new, guess
     other = align(initial_guess=plain)
