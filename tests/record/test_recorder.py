@@ -13,6 +13,7 @@ import pytest
 from click.testing import CliRunner
 
 from h4lo.cli import main
+from h4lo.record import rplidar
 from h4lo.record.emulate import Fault, ImuEmulator, LidarEmulator, walk_feed
 from h4lo.record.recorder import Recorder, RecorderConfig
 from h4lo.record.replay import repair_session, replay_session
@@ -133,9 +134,13 @@ def test_every_injected_fault_is_survived_and_accounted(tmp_path, short_feed):
     unplug_gap = drops["count"][(drops["stream"] == "lidar") & (drops["kind"] == "reconnect")].sum()
     # ``sent`` counts the intact samples; of those, only what the decoder skipped while resynchronising
     # (counted in resync with the destroyed ones) and what the unplug took from the pty's buffer may
-    # be missing (the old bound, missing >= lost_by_faults, failed once in CI with missing = 1)
+    # be missing (the old bound, missing >= lost_by_faults, failed once in CI with missing = 1).
+    # SCAN nodes carry no checksum, so injected garbage can pass as a run of valid nodes (3 in a row,
+    # each with a 1/4 chance), and a lost byte leaves one node straddling the gap: at most one extra
+    # sample per node's worth of garbage and per loss (missing = -1 in a stress run)
     missing = lidar.sent - len(scans.angle)
-    assert 0 <= missing <= resync - lost_by_faults + unplug_gap
+    bogus = sum(f.count // rplidar.NODE_SIZE if f.kind == "garbage" else 1 for f in lidar_faults if f.kind in ("garbage", "lose"))
+    assert -bogus <= missing <= resync - lost_by_faults + unplug_gap
     assert replay_session(Session.open(tmp_path / "s")) == []
 
 
