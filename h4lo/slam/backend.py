@@ -53,6 +53,7 @@ class BackendParams:
     loop_recheck_distance: float = 2.5  # after a loop to a submap, search it again only this much path later (m)
     loop_max_correction: float = 0.5  # a loop may move its node at most this far (m) ...
     loop_drift: float = 0.08          # ... plus this fraction of the path since the submap (front-end drift)
+    window_from_drift: bool = False   # search only as far as the drift gate allows (kiss-icp: True)
     drift_through_loops: bool = False  # that path may run through one kept loop tying the submap to an
                                       # earlier node (kiss-icp: True; grid's ACES 0.0356 -> 0.0399 m with it)
     optimise_every: int = 90          # optimise after this many nodes when there are new loops ...
@@ -279,14 +280,17 @@ def close_loops_and_optimise(
                         cache.popitem(last=False)
                 cache.move_to_end(sub.index)
                 queries += 1
-                match = _match_loop(cache[sub.index], sub, pts, scans_xy[k], guess, params)
+                since = (_drift_path(k, sub, loops, path) if params.drift_through_loops
+                         else path[k] - path[sub.nodes[-1]])
+                allowed = params.loop_max_correction + params.loop_drift * since
+                window = min(params.loop_linear_window, allowed) if params.window_from_drift \
+                    else params.loop_linear_window
+                match = _match_loop(cache[sub.index], sub, pts, scans_xy[k], guess, window, params)
                 if match is None:
                     continue
                 pose, score = match
                 correction = np.hypot(*(pose[:2] - guess[:2]))
-                since = (_drift_path(k, sub, loops, path) if params.drift_through_loops
-                         else path[k] - path[sub.nodes[-1]])
-                if correction > params.loop_max_correction + params.loop_drift * since:
+                if correction > allowed:
                     rejected += 1  # more than the front end can have drifted: an aliased place
                     continue
                 found_here += 1
@@ -348,10 +352,10 @@ def _loop_candidates(k: int, available: list[Submap], poses: np.ndarray, est: np
 
 
 def _match_loop(pyramid: Pyramid, sub: Submap, points: np.ndarray, scan: np.ndarray, guess: np.ndarray,
-                params: BackendParams) -> tuple[np.ndarray, float] | None:
-    """Branch-and-bound search of the scan in the submap around ``guess``, refined on the full scan;
-    the pose and score, or None below ``loop_min_score``."""
-    found = search(pyramid, points, guess, params.loop_linear_window, np.radians(params.loop_angular_window_deg),
+                window: float, params: BackendParams) -> tuple[np.ndarray, float] | None:
+    """Branch-and-bound search of the scan in the submap within ``window`` m of ``guess``, refined on
+    the full scan; the pose and score, or None below ``loop_min_score``."""
+    found = search(pyramid, points, guess, window, np.radians(params.loop_angular_window_deg),
                    params.loop_min_score, params.loop_beam, np.radians(params.loop_angular_step_deg))
     if found is None:
         return None

@@ -1,6 +1,7 @@
 """Loop closure on a simulated corridor loop: drifted front-end poses are pulled back onto the truth."""
 
 import numpy as np
+import pytest
 
 from h4lo.geometry import fit_se2
 from h4lo.geometry import compose, relative
@@ -29,11 +30,15 @@ def _drifted_corridor(corridor_loop):
     return np.arange(len(truth)) * 0.5, np.array(drifted), scans, truth
 
 
-def test_loop_closure_removes_the_drift_of_a_loop(corridor_loop):
+@pytest.mark.parametrize("kiss_gates", [False, True], ids=["grid-gates", "kiss-icp-gates"])
+def test_loop_closure_removes_the_drift_of_a_loop(corridor_loop, kiss_gates):
+    """Also with kiss-icp's gates: the drift measured through kept loops, the search window only
+    as wide as that drift allows."""
     t, drifted, scans, truth = _drifted_corridor(corridor_loop)
     end_gap = np.hypot(*(drifted[-1, :2] - truth[-1, :2]))
     assert end_gap > 1.0  # the front end ends far from where it started
-    params = BackendParams(submap_scans=20, loop_every=3, loop_max_distance=15.0)
+    params = BackendParams(submap_scans=20, loop_every=3, loop_max_distance=15.0,
+                           drift_through_loops=kiss_gates, window_from_drift=kiss_gates)
     result = close_loops_and_optimise(t, drifted, scans, params)
     assert result.graph["loop_closures"] >= 3
     assert _ate(result.poses, truth) < 0.2 * _ate(drifted, truth)

@@ -62,6 +62,9 @@ class Params:
                                         # loops that repair it need time to outnumber that motion
     drift_through_loops: bool = True    # a loop's allowed correction grows with the path since its submap,
                                         # or since a kept loop that already ties that submap (ACES: 0.32 -> 0.05 m)
+    window_from_drift: bool = True      # search loops only as far as that drift allows (within the window)
+    correction_distance: float = 1.0    # m: a loop that moves its scan this far is optimised at once ...
+    correction_angle_deg: float = 5.0   # deg: ... or one that turns it this much (grid: 0.3 m, 3 deg)
     odometry_sigma_xy: float = 0.02     # m: std of the KISS-ICP motion between scans in the graph
     odometry_sigma_yaw_deg: float = 0.5  # deg: the same for yaw
 
@@ -75,7 +78,7 @@ class Params:
             if not float(getattr(self, name)) > 0:
                 raise ValueError(f"expected {name} > 0, got {getattr(self, name)!r}")
         for name in ("min_range", "min_motion", "fixed_threshold", "scan_duration", "source_voxel",
-                     "second_guess_deg"):
+                     "second_guess_deg", "correction_distance", "correction_angle_deg"):
             if not float(getattr(self, name)) >= 0:
                 raise ValueError(f"expected {name} >= 0, got {getattr(self, name)!r}")
         if self.min_range >= self.max_range:
@@ -105,6 +108,9 @@ class Params:
                 loop_prune=self.loop_prune,
                 prune_after=self.prune_after,
                 drift_through_loops=self.drift_through_loops,
+                window_from_drift=self.window_from_drift,
+                correction_distance=self.correction_distance,
+                correction_angle_deg=self.correction_angle_deg,
                 odometry_sigma_xy=self.odometry_sigma_xy,
                 odometry_sigma_yaw_deg=self.odometry_sigma_yaw_deg,
             )
