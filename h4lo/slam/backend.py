@@ -53,9 +53,9 @@ class BackendParams:
     loop_recheck_distance: float = 2.5  # after a loop to a submap, search it again only this much path later (m)
     loop_max_correction: float = 0.5  # a loop may move its node at most this far (m) ...
     loop_drift: float = 0.08          # ... plus this fraction of the path since the submap (front-end drift)
-    window_from_drift: bool = False   # search only as far as the drift gate allows (kiss-icp: True)
     drift_through_loops: bool = False  # that path may run through one kept loop tying the submap to an
                                       # earlier node (kiss-icp: True; grid's ACES 0.0356 -> 0.0399 m with it)
+    window_from_drift: bool = False   # search only as far as the drift gate allows (kiss-icp: True)
     optimise_every: int = 90          # optimise after this many nodes when there are new loops ...
     correction_distance: float = 0.3  # ... or at once when a loop moves its node this far (m) ...
     correction_angle_deg: float = 3.0  # ... or turns it this much (deg)
