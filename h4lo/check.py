@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from h4lo.errors import H4loError
+from h4lo.frame import stale_frame
 from h4lo.session import Session
 
 
@@ -70,4 +71,5 @@ def check_session(path: Path) -> list[str]:
     problems = []
     for name, entry in session.streams().items():
         problems += stream_problems(session, name, entry)
-    return problems + derived_problems(session)
+    stale = stale_frame(session)
+    return problems + derived_problems(session) + ([stale] if stale else [])

@@ -8,6 +8,7 @@ session's map (rotation search, translation by FFT cross-correlation).
 """
 from __future__ import annotations
 
+import hashlib
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -141,7 +142,27 @@ def _raster(pts: np.ndarray, res: float, n: int) -> np.ndarray:
 
 
 def set_frame(session, pose: np.ndarray, reference: str, method: str, detail: dict | None = None) -> None:
-    """Write ``[frame]`` into the session's manifest."""
+    """Write ``[frame]`` into the session's manifest, with the digest of the poses it was found on."""
+    poses = poses_digest(session)
     session.update_manifest(frame={"x": float(pose[0]), "y": float(pose[1]),
                                    "yaw_deg": float(np.rad2deg(pose[2])), "reference": reference,
-                                   "method": method, **(detail or {})})
+                                   "method": method, **(detail or {}), **({"poses": poses} if poses else {})})
+
+
+def poses_digest(session) -> str | None:
+    """A short hash of the session's derived trajectory, or None when it has no derived poses."""
+    path = session.derived_dir("poses") / "trajectory.tum"
+    return hashlib.sha256(path.read_bytes()).hexdigest()[:16] if path.is_file() else None
+
+
+def stale_frame(session) -> str | None:
+    """Why ``[frame]`` no longer fits the session's poses (they changed after ``h4lo frame``), or None.
+
+    The transform maps the poses it was found on; other poses (another plugin or parameters) start
+    from another origin or drift otherwise, so the session must be registered again."""
+    registered = (session.manifest.get("frame") or {}).get("poses")
+    current = poses_digest(session)
+    if not registered or not current or registered == current:
+        return None
+    return (f"{session.path}: [frame] was found on other poses than derived/poses/ now holds; "
+            f"run 'h4lo frame' again")

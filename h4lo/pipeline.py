@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any, Callable, Mapping
 
 from h4lo.errors import H4loError
+from h4lo.frame import stale_frame
 from h4lo.plugins import (
     Progress,
     load_plugin,
@@ -140,7 +141,8 @@ def run_stage(session: Session, stage: str, plugin_name: str, plugin: Any, param
         "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
     }
     session.write_derived(stage, result, provenance)
-    return StageOutcome(stage, plugin_name, "ran", seconds, result.summary), key
+    warning = stale_frame(session) if stage == "poses" else None
+    return StageOutcome(stage, plugin_name, "ran", seconds, result.summary, detail=warning or ""), key
 
 
 def run_pipeline(

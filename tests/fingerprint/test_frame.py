@@ -96,3 +96,20 @@ def test_frame_to_reference_session_by_map_matching(ble_dataset, tmp_path):
     # Composed with the reference's own frame (+10 m in x).
     np.testing.assert_allclose([f["x"], f["y"]], [pose[0] + 10.0, pose[1]], atol=0.1)
     assert abs(f["yaw_deg"] - 120.0) < 0.5
+
+
+def test_a_frame_found_on_other_poses_is_reported_stale(h4lo_session_with_poses):
+    """``h4lo frame`` records which poses it registered; new poses make ``[frame]`` stale, and
+    ``h4lo poses`` and ``h4lo check`` say so until the session is registered again."""
+    path = str(h4lo_session_with_poses.path)
+    cli = CliRunner()
+    assert cli.invoke(main, ["frame", path, "--transform", "1,2,30", "--reference", "house"]).exit_code == 0
+    assert cli.invoke(main, ["check", path]).exit_code == 0
+    same = cli.invoke(main, ["poses", path, "--plugin", "reference"])
+    assert same.exit_code == 0 and "h4lo frame" not in same.output  # the same poses again: still fits
+    moved = cli.invoke(main, ["poses", path, "--plugin", "reference", "--set", "poses.noise_m=0.2"])
+    assert moved.exit_code == 0 and "run 'h4lo frame' again" in moved.output, moved.output
+    check = cli.invoke(main, ["check", path])
+    assert check.exit_code == 1 and "[frame] was found on other poses" in check.output
+    assert cli.invoke(main, ["frame", path, "--transform", "1,2,30", "--reference", "house"]).exit_code == 0
+    assert cli.invoke(main, ["check", path]).exit_code == 0
