@@ -17,7 +17,7 @@ from __future__ import annotations
 
 from collections import OrderedDict
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 import scipy.sparse as sp
@@ -93,6 +93,13 @@ class BackendParams:
             raise ValueError(f"expected 0 < loop_min_score < 1, got {self.loop_min_score!r}")
         if self.loop_skip_recent < 0:
             raise ValueError(f"expected loop_skip_recent >= 0, got {self.loop_skip_recent!r}")
+
+    @classmethod
+    def shared_with(cls, params: object, **overrides) -> "BackendParams":
+        """The back end's parameters from a plugin's ``params``: every field of the same name, then
+        ``overrides`` (for fields a plugin names otherwise); the rest keep their defaults."""
+        shared = {f.name: getattr(params, f.name) for f in fields(cls) if hasattr(params, f.name)}
+        return cls(**{**shared, **overrides})
 
 
 @dataclass
@@ -216,7 +223,7 @@ def optimise_pruned(
             break
         dropped |= res > max(prune, worst / 2)
         x = solve(x)
-    back = dropped & (residuals(x) <= prune)
+    back = dropped & (residuals(x) <= prune) if dropped.any() else dropped
     if back.any():
         dropped &= ~back
         x = solve(x)
@@ -329,7 +336,7 @@ def _drift_path(k: int, sub: Submap, loops: _Edges, path: np.ndarray) -> float:
     a, j = path[np.array(loops.i)[active]], path[np.array(loops.j)[active]]
     lo, hi = path[sub.nodes[0]], path[sub.nodes[-1]]
     to_anchor = np.maximum(lo - a, 0.0) + np.maximum(a - hi, 0.0)
-    return float(min(along, np.min(to_anchor + np.abs(path[k] - j), initial=along)))
+    return float(np.min(to_anchor + np.abs(path[k] - j), initial=along))
 
 
 def _loop_candidates(k: int, available: list[Submap], poses: np.ndarray, est: np.ndarray, path: np.ndarray,

@@ -135,14 +135,7 @@ class GridSlam:
             search_linear_window=params.search_linear_window,
             search_angular_window_deg=params.search_angular_window_deg)
         local = run_local_slam(t, points, local_params, odometry, imu_yaw, lambda d, _: progress(d // 2, n))
-        backend_params = BackendParams(
-            close_loops=params.loop_closure, resolution=params.resolution, submap_scans=params.submap_scans,
-            loop_every=params.loop_every, loop_linear_window=params.loop_linear_window,
-            loop_angular_window_deg=params.loop_angular_window_deg, loop_min_score=params.loop_min_score,
-            loop_max_distance=params.loop_max_distance, loop_max_per_query=params.loop_max_per_query,
-            optimise_every=params.optimise_every, loop_max_correction=params.loop_max_correction,
-            loop_drift=params.loop_drift, loop_recheck_distance=params.loop_recheck_distance,
-            loop_prune=params.loop_prune, huber=params.huber, map_resolution=params.map_resolution)
+        backend_params = BackendParams.shared_with(params, close_loops=params.loop_closure)
         result = close_loops_and_optimise(t, local.poses, points, backend_params,
                                           lambda d, _: progress(n // 2 + d // 2, n), submaps=local.submaps)
         progress(n, n)

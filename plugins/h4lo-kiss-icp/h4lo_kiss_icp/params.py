@@ -95,24 +95,6 @@ class Params:
     def backend(self) -> BackendParams:
         """The shared back end's parameters taken from these fields."""
         try:
-            return BackendParams(
-                resolution=self.resolution,
-                map_resolution=self.resolution,
-                submap_scans=self.submap_scans,
-                loop_every=self.loop_every,
-                loop_min_score=self.loop_min_score,
-                loop_linear_window=self.loop_linear_window,
-                loop_angular_window_deg=self.loop_angular_window_deg,
-                loop_max_distance=self.loop_max_distance,
-                loop_recheck_distance=self.loop_recheck_distance,
-                loop_prune=self.loop_prune,
-                prune_after=self.prune_after,
-                drift_through_loops=self.drift_through_loops,
-                window_from_drift=self.window_from_drift,
-                correction_distance=self.correction_distance,
-                correction_angle_deg=self.correction_angle_deg,
-                odometry_sigma_xy=self.odometry_sigma_xy,
-                odometry_sigma_yaw_deg=self.odometry_sigma_yaw_deg,
-            )
+            return BackendParams.shared_with(self, map_resolution=self.resolution)
         except TypeError as exc:
             raise ValueError(f"expected numbers for the loop-closure parameters ({exc})") from None
