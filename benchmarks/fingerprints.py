@@ -310,7 +310,9 @@ def grid_poses(b: Bench) -> dict:
     from h4lo.errors import H4loError
     from h4lo.frame import fit_points, set_frame
     from h4lo.geometry import inverse, transform_points
-    from h4lo.plugins import load_plugin, no_progress, params_dict
+    from h4lo.params import params_dict
+    from h4lo.plugins import load_plugin
+    from h4lo.stage import no_progress
     try:
         plugin = load_plugin("poses", "grid")
     except H4loError as e:

@@ -20,7 +20,8 @@ import sys
 import time
 from pathlib import Path
 
-from h4lo.plugins import list_plugins, load_plugin, make_params
+from h4lo.params import make_params
+from h4lo.plugins import list_plugins, load_plugin
 from h4lo.report.build import build_report
 from h4lo.report.context import ReportContext
 

@@ -61,7 +61,9 @@ def run_job(job: dict) -> dict:
     """Import, run the plugin and measure (inside the child process)."""
     from h4lo.evaluate.slam import ate, read_relations, relation_errors
     from h4lo.geometry import read_tum
-    from h4lo.plugins import load_plugin, make_params, no_progress
+    from h4lo.params import make_params
+    from h4lo.plugins import load_plugin
+    from h4lo.stage import no_progress
 
     simulated = job["importer"] == "simulate"
     with tempfile.TemporaryDirectory(prefix="h4lo-bench-") as tmp:

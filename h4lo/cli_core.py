@@ -14,14 +14,9 @@ from h4lo.check import check_session
 from h4lo.cli_output import emit
 from h4lo.errors import H4loError
 from h4lo.pipeline import load_config, parse_sets, run_pipeline, run_stage, streams_digest
-from h4lo.plugins import (
-    Progress,
-    check_plugins,
-    list_plugins,
-    load_plugin,
-    make_params,
-    no_progress,
-)
+from h4lo.params import describe, make_params
+from h4lo.plugins import check_plugins, list_plugins, load_plugin
+from h4lo.stage import Progress, no_progress
 from h4lo.session import Session
 
 session_argument = click.argument("session", type=click.Path(path_type=Path))
@@ -73,15 +68,32 @@ def plugins() -> None:
 
 
 @plugins.command("list")
+@click.option("--params", "with_params", is_flag=True, help="Also load each plugin and list its parameters.")
 @click.option("--json", "json_mode", is_flag=True)
-def plugins_list(json_mode: bool) -> None:
-    """List every plugin by group, without importing any."""
+def plugins_list(with_params: bool, json_mode: bool) -> None:
+    """List every plugin by group (without importing any, unless --params)."""
     found = list_plugins()
+    rows = [dataclasses.asdict(p) for p in found]
     lines = []
     for group in dict.fromkeys(p.group for p in found):
         lines.append(f"{group}:")
-        lines += [f"  {p.name:<14} {p.target}  ({p.distribution} {p.version})" for p in found if p.group == group]
-    emit([dataclasses.asdict(p) for p in found], json_mode, lines)
+        for info, row in zip(found, rows):
+            if info.group != group:
+                continue
+            lines.append(f"  {info.name:<14} {info.target}  ({info.distribution} {info.version})")
+            if with_params:
+                row["params"] = plugin_parameters(info.group, info.name)
+                lines += [f"      {p['name']} = {p['default']!r}  ({p['type']}) {p['help']}" for p in row["params"]]
+    emit(rows, json_mode, lines)
+
+
+def plugin_parameters(group: str, name: str) -> list[dict[str, Any]]:
+    """A plugin's parameters as documented (name, type, default, help); a broken plugin has none."""
+    try:
+        plugin = load_plugin(group, name)
+    except H4loError:
+        return []
+    return [dataclasses.asdict(p) for p in describe(plugin.Params)]
 
 
 @plugins.command("check")
@@ -184,9 +196,11 @@ class ImporterGroup(click.Group):
 def _option_for(field: dataclasses.Field, hint: Any) -> click.Option:
     flag = "--" + field.name.replace("_", "-")
     default = field.default if field.default is not dataclasses.MISSING else None
+    help_text = field.metadata.get("help")
     if hint is bool:
-        return click.Option([f"{flag}/--no-{field.name.replace('_', '-')}"], default=default, show_default=True)
-    return click.Option([flag, field.name], default=None, show_default=str(default), help=field.metadata.get("help"))
+        return click.Option([f"{flag}/--no-{field.name.replace('_', '-')}"], default=default, show_default=True,
+                            help=help_text)
+    return click.Option([flag, field.name], default=None, show_default=str(default), help=help_text)
 
 
 def importer_command(name: str) -> click.Command:

@@ -17,19 +17,13 @@ from typing import Any, Callable, Mapping
 
 from h4lo.errors import H4loError
 from h4lo.frame import stale_frame
-from h4lo.plugins import (
-    Progress,
-    load_plugin,
-    make_params,
-    params_dict,
-    parse_dotted_sets,
-    plugin_info,
-)
+from h4lo.params import make_params, params_dict, parse_dotted_sets
+from h4lo.plugins import list_plugins, load_plugin, plugin_info
+from h4lo.stage import Progress
 from h4lo.session import Session
 
 STAGES = ("poses", "states", "fingerprints")
 DEFAULT_PLUGINS = {"states": "buffer", "fingerprints": "hmm"}
-POSES_BY_STREAM = (("lidar", "grid"), ("foot_imu", "actionslam"))
 
 ProgressFactory = Callable[[str], Progress]
 
@@ -91,23 +85,38 @@ def stage_key(stage: str, plugin: str, version: str, params: Mapping[str, Any], 
 
 
 def choose_plugin(session: Session, stage: str, explicit: str | None, config: Mapping[str, Any]) -> str | None:
-    """The plugin a stage runs: explicit choice, then h4lo.toml, then what the session's streams suit.
+    """The plugin a stage runs: explicit choice, then h4lo.toml, then the stage's default.
 
-    None for the poses stage means: keep the poses imported with the session's dataset.
+    None means: keep the stage's outputs an importer wrote (``imported_by`` in their provenance);
+    naming a plugin replaces them. The poses stage's default is the installed poses plugin with the
+    highest ``priority`` whose ``needs`` the session's streams meet.
     """
     if explicit:
         return explicit
     configured = config.get(stage, {}).get("plugin")
     if configured:
         return str(configured)
+    if session.has_derived(stage) and "imported_by" in session.read_provenance(stage):
+        return None
     if stage != "poses":
         return DEFAULT_PLUGINS[stage]
-    if session.has_derived("poses") and "dataset" in session.read_provenance("poses"):
-        return None  # poses that came with an imported dataset; `h4lo poses` replaces them
-    for stream, plugin in POSES_BY_STREAM:
-        if session.has_stream(stream):
-            return plugin
-    raise H4loError(f"{session.path}: no lidar or foot_imu stream to estimate poses from")
+    return automatic_poses_plugin(session)
+
+
+def automatic_poses_plugin(session: Session) -> str:
+    """The poses plugin the session's streams suit best (see :class:`h4lo.stage.PosesPlugin`)."""
+    ranked = []
+    for info in list_plugins("poses"):
+        try:
+            plugin = load_plugin("poses", info.name)
+        except H4loError:
+            continue  # a broken plugin is reported by `h4lo plugins check`, and never chosen
+        if plugin.priority > 0 and all(session.has_stream(s) for s in plugin.needs):
+            ranked.append((plugin.priority, info.name))
+    if not ranked:
+        raise H4loError(f"{session.path}: no installed poses plugin applies to its streams "
+                        f"({', '.join(session.streams()) or 'none'}); name one with --poses")
+    return max(ranked)[1]
 
 
 def resolve_params(plugin: Any, stage: str, config: Mapping[str, Any], sets: Mapping[str, Any], config_path: Path | None) -> Any:
@@ -128,7 +137,7 @@ def run_stage(session: Session, stage: str, plugin_name: str, plugin: Any, param
         if previous.get("key") == key:
             return StageOutcome(stage, plugin_name, "cached", summary=previous.get("summary", {})), key
     started = time.perf_counter()
-    result = plugin.run(session, params, progress)
+    result = plugin.run_many([session], params, progress)[0] if stage == "states" else plugin.run(session, params, progress)
     seconds = time.perf_counter() - started
     provenance = {
         "plugin": plugin_name,
@@ -161,10 +170,10 @@ def run_pipeline(
         explicit = choices.get(stage)
         name = choose_plugin(session, stage, explicit, config)
         if name is None:
-            previous = session.read_provenance("poses")
+            previous = session.read_provenance(stage)
             upstream = previous.get("key", upstream)
             outcomes.append(StageOutcome(stage, previous.get("plugin"), "kept", summary=previous.get("summary", {}),
-                                         detail="imported with the session"))
+                                         detail=f"imported by {previous['imported_by']}"))
             continue
         try:
             plugin = load_plugin(stage, name)

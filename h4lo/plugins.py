@@ -8,38 +8,14 @@ dataclass and the method of its group (see docs/plugins.md).
 from __future__ import annotations
 
 import dataclasses
-import types
-import typing
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from importlib import metadata
-from typing import Any, Callable, Mapping
+from typing import Any
 
 from h4lo.errors import H4loError
+from h4lo.stage import API_VERSION, GROUP_PROTOCOLS, required_methods
 
-API_VERSION = 1
-
-GROUP_METHODS: dict[str, tuple[str, ...]] = {
-    "importers": ("import_session",),
-    "poses": ("run",),
-    "states": ("run",),
-    "fingerprints": ("run", "train", "localise"),
-    "report_sections": ("render",),
-}
-GROUPS = tuple(GROUP_METHODS)
-
-Progress = Callable[[int, int], None]
-
-
-def no_progress(done: int, total: int) -> None:
-    """A progress callback that shows nothing."""
-
-
-@dataclass
-class StageResult:
-    """What a stage returns: files for its derived/<stage>/ folder and a small JSON summary."""
-
-    files: dict[str, bytes | str]
-    summary: dict[str, Any] = field(default_factory=dict)
+GROUPS = tuple(GROUP_PROTOCOLS)
 
 
 @dataclass(frozen=True)
@@ -63,7 +39,7 @@ class PluginProblem:
 
 def _group_name(group: str) -> str:
     short = group.removeprefix("h4lo.")
-    if short not in GROUP_METHODS:
+    if short not in GROUP_PROTOCOLS:
         raise H4loError(f"unknown plugin group {group!r}; expected one of {', '.join(GROUPS)}")
     return short
 
@@ -111,9 +87,12 @@ def _instantiate(info: PluginInfo, ep: metadata.EntryPoint) -> Any:
     api = getattr(plugin, "api_version", None)
     if api != API_VERSION:
         raise H4loError(f"{where}: api_version {api!r}, this h4lo supports {API_VERSION}")
-    missing = [m for m in GROUP_METHODS[info.group] if not callable(getattr(plugin, m, None))]
+    missing = [m for m in required_methods(info.group) if not callable(getattr(plugin, m, None))]
     if missing:
         raise H4loError(f"{where}: missing method(s) {', '.join(missing)}")
+    if info.group == "poses" and not (isinstance(getattr(plugin, "needs", None), tuple)
+                                      and isinstance(getattr(plugin, "priority", None), int)):
+        raise H4loError(f"{where}: a poses plugin declares 'needs' (a tuple of stream names) and 'priority' (an int)")
     params = getattr(plugin, "Params", None)
     if not (isinstance(params, type) and dataclasses.is_dataclass(params)):
         raise H4loError(f"{where}: 'Params' must be a dataclass")
@@ -153,86 +132,3 @@ def _find_and_load(info: PluginInfo) -> Any:
         if ep.name == info.name and ep.value == info.target:
             return _instantiate(info, ep)
     raise H4loError(f"{info.group} plugin {info.name!r} disappeared while checking")
-
-
-# -- parameters -----------------------------------------------------------------------------
-_TRUE = {"1", "true", "yes", "on"}
-_FALSE = {"0", "false", "no", "off"}
-
-
-def _coerce(value: Any, kind: Any, where: str) -> Any:
-    """Convert a --set string (or a TOML value) to the field's declared type."""
-    origin = typing.get_origin(kind)
-    args = typing.get_args(kind)
-    if origin in (typing.Union, types.UnionType):
-        if value is None or (isinstance(value, str) and value.lower() in ("none", "")):
-            if type(None) in args:
-                return None
-        inner = [a for a in args if a is not type(None)]
-        return _coerce(value, inner[0], where) if inner else value
-    if origin is typing.Literal:
-        if value not in args:
-            raise H4loError(f"{where}: expected one of {', '.join(map(str, args))}, got {value!r}")
-        return value
-    if kind is bool:
-        if isinstance(value, bool):
-            return value
-        text = str(value).lower()
-        if text in _TRUE | _FALSE:
-            return text in _TRUE
-        raise H4loError(f"{where}: expected true or false, got {value!r}")
-    if kind in (int, float):
-        article = "an" if kind is int else "a"
-        if isinstance(value, bool) or (kind is int and isinstance(value, float)):
-            raise H4loError(f"{where}: expected {article} {kind.__name__}, got {value!r}")
-        try:
-            return kind(value)
-        except (TypeError, ValueError):
-            raise H4loError(f"{where}: expected {article} {kind.__name__}, got {value!r}") from None
-    if kind is str:
-        return str(value)
-    if origin in (tuple, list):
-        items = value if isinstance(value, (list, tuple)) else [v for v in str(value).split(",") if v]
-        element = args[0] if args else str
-        return origin(_coerce(v, element, where) for v in items)
-    return value
-
-
-def parse_dotted_sets(items: tuple[str, ...] | list[str], head: str, example: str) -> dict[str, dict[str, str]]:
-    """Parse ``--set HEAD.param=value`` options into ``{head: {param: value}}``.
-
-    ``head`` names the first part in messages (``stage``, ``section``); ``example`` shows one."""
-    parsed: dict[str, dict[str, str]] = {}
-    for item in items:
-        key, sep, value = item.partition("=")
-        first, dot, param = key.strip().partition(".")
-        if not sep or not dot or not param:
-            raise H4loError(f"--set {item!r}: expected {head}.param=value (e.g. {example})")
-        parsed.setdefault(first, {})[param] = value.strip()
-    return parsed
-
-
-def make_params(plugin: Any, values: Mapping[str, Any], where: str) -> Any:
-    """Build the plugin's Params from defaults overridden by ``values``.
-
-    ``where`` names the source for messages (e.g. ``--set poses`` or ``h4lo.toml [poses]``). An
-    unknown name, a value of the wrong type or one the plugin rejects raises H4loError.
-    """
-    cls = plugin.Params
-    hints = typing.get_type_hints(cls)
-    fields = {f.name for f in dataclasses.fields(cls) if f.init}
-    kwargs = {}
-    for key, value in values.items():
-        if key not in fields:
-            known = ", ".join(sorted(fields)) or "none"
-            raise H4loError(f"{where}.{key}: unknown parameter of {plugin.name!r}; known: {known}")
-        kwargs[key] = _coerce(value, hints.get(key, str), f"{where}.{key}")
-    try:
-        return cls(**kwargs)
-    except (ValueError, TypeError) as exc:
-        raise H4loError(f"{where}: {exc}") from None
-
-
-def params_dict(params: Any) -> dict[str, Any]:
-    """Parameters as a plain dictionary (for provenance and display)."""
-    return dataclasses.asdict(params)

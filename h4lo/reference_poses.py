@@ -13,25 +13,20 @@ import numpy as np
 from h4lo.align import interpolate_poses
 from h4lo.errors import H4loError
 from h4lo.geometry import Trajectory, format_tum, wrap_angle
-from h4lo.plugins import API_VERSION, Progress, StageResult
+from h4lo.params import Params, param
+from h4lo.stage import API_VERSION, Progress, StageResult
 from h4lo.session import Session
 
 
 @dataclass
-class ReferenceParams:
+class ReferenceParams(Params):
     """Parameters of the reference poses plugin."""
 
-    stream: str = "ground_truth"  # trajectory stream to use
-    rate_hz: float = 10.0  # resample to this rate; 0 keeps every pose
-    noise_m: float = 0.0  # standard deviation of added position noise (m)
-    noise_deg: float = 0.0  # standard deviation of added heading noise (deg)
-    seed: int = 0  # seed of the added noise
-
-    def __post_init__(self) -> None:
-        if self.rate_hz < 0:
-            raise ValueError(f"rate_hz: expected >= 0, got {self.rate_hz}")
-        if self.noise_m < 0 or self.noise_deg < 0:
-            raise ValueError("noise_m and noise_deg: expected >= 0")
+    stream: str = param("ground_truth", "trajectory stream to use")
+    rate_hz: float = param(10.0, "resample to this rate (Hz); 0 keeps every pose", ge=0)
+    noise_m: float = param(0.0, "standard deviation of added position noise (m)", ge=0)
+    noise_deg: float = param(0.0, "standard deviation of added heading noise (deg)", ge=0)
+    seed: int = param(0, "seed of the added noise")
 
 
 def resample(traj: Trajectory, rate_hz: float) -> Trajectory:
@@ -47,6 +42,8 @@ class ReferencePoses:
     """Use a reference trajectory stream of the session as its poses."""
 
     name = "reference"
+    needs = ("ground_truth",)
+    priority = 0
     api_version = API_VERSION
     Params = ReferenceParams
 

@@ -30,7 +30,7 @@ from h4lo.geometry import Trajectory, read_tum, write_tum
 from h4lo.tables import Table, format_csv_table, read_csv_table
 
 if TYPE_CHECKING:
-    from h4lo.plugins import StageResult
+    from h4lo.stage import StageResult
 
 FORMAT_VERSION = 1
 MANIFEST = "session.toml"

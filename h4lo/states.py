@@ -11,6 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from h4lo.errors import H4loError
+from h4lo.params import Params, param
 from h4lo.frame import building_pose, frame_id
 
 
@@ -242,7 +243,7 @@ def label_sessions(sessions: list, method: str, size: float, buffer: float, assi
     """One state set for all ``sessions`` (their paths walked in order) and, per session, a
     StageResult with ``states.json`` and ``labels.csv``. With ``fill``, the first session's
     layout polygon is covered with states where the paths never went."""
-    from h4lo.plugins import StageResult
+    from h4lo.stage import StageResult
     from h4lo.tables import format_csv_table
 
     frames = {frame_id(s) for s in sessions}
@@ -285,43 +286,28 @@ def label_sessions(sessions: list, method: str, size: float, buffer: float, assi
 
 # ----------------------------------------------------------------------------- plugins
 @dataclass
-class BufferParams:
+class BufferParams(Params):
     """Parameters of the ``buffer`` states plugin."""
 
-    size: float = 0.6          # side of each state's square hard boundary, m
-    buffer: float = 0.2        # buffer distance around the boundary, m
-    max_gap: float = 1.0       # RSS samples further than this (s) from two poses stay unlabelled
-    lever_x: float = float("nan")   # tag position in the pose frame (x forward), m; NaN = manifest
-    lever_y: float = float("nan")   # (y left), m; NaN = manifest, else 0
-    assign: str = "boundary"   # "boundary": a sample in no state's square is unlabelled; "nearest"
-    fill: bool = False         # also cover the layout polygon where the path never went
-
-    def __post_init__(self):
-        if not self.size > 0:
-            raise ValueError("expected size > 0 (m)")
-        if not self.buffer >= 0:
-            raise ValueError("expected buffer >= 0 (m)")
-        if not self.max_gap > 0:
-            raise ValueError("expected max_gap > 0 (s)")
-        if self.assign not in ("boundary", "nearest"):
-            raise ValueError("expected assign = boundary or nearest")
+    size: float = param(0.6, "side of each state's square hard boundary (m)", gt=0)
+    buffer: float = param(0.2, "buffer distance around the boundary (m)", ge=0)
+    max_gap: float = param(1.0, "RSS samples further than this (s) from two poses stay unlabelled", gt=0)
+    lever_x: float = param(float("nan"), "tag position in the pose frame, x forward (m); NaN = manifest", finite=False)
+    lever_y: float = param(float("nan"), "tag position in the pose frame, y left (m); NaN = manifest, else 0", finite=False)
+    assign: str = param("boundary", "boundary: a sample in no state's square is unlabelled; nearest: nearest state",
+                        choices=("boundary", "nearest"))
+    fill: bool = param(False, "also cover the layout polygon where the path never went")
 
 
 @dataclass
-class GridParams:
+class GridParams(Params):
     """Parameters of the ``grid`` states plugin."""
 
-    size: float = 0.6          # cell side, m
-    max_gap: float = 1.0       # as for buffer
-    lever_x: float = float("nan")
-    lever_y: float = float("nan")
-    fill: bool = False         # also cover the layout polygon's unvisited cells
-
-    def __post_init__(self):
-        if not self.size > 0:
-            raise ValueError("expected size > 0 (m)")
-        if not self.max_gap > 0:
-            raise ValueError("expected max_gap > 0 (s)")
+    size: float = param(0.6, "cell side (m)", gt=0)
+    max_gap: float = param(1.0, "RSS samples further than this (s) from two poses stay unlabelled", gt=0)
+    lever_x: float = param(float("nan"), "tag position in the pose frame, x forward (m); NaN = manifest", finite=False)
+    lever_y: float = param(float("nan"), "tag position in the pose frame, y left (m); NaN = manifest, else 0", finite=False)
+    fill: bool = param(False, "also cover the layout polygon's unvisited cells")
 
 
 class BufferStates:

@@ -27,7 +27,7 @@ import pytest
 from h4lo.check import check_session
 from h4lo.errors import H4loError
 from h4lo.geometry import read_tum
-from h4lo.plugins import API_VERSION, GROUP_METHODS, StageResult
+from h4lo.stage import API_VERSION, StageResult, required_methods
 from h4lo.session import Session
 from h4lo.tables import read_csv_table
 
@@ -48,7 +48,7 @@ def check_plugin_shape(plugin: Any, group: str) -> None:
     """The attributes every plugin of ``group`` must have."""
     assert isinstance(plugin.name, str) and plugin.name, "a plugin needs a non-empty name"
     assert plugin.api_version == API_VERSION, f"api_version {plugin.api_version}, expected {API_VERSION}"
-    for method in GROUP_METHODS[group]:
+    for method in required_methods(group):
         assert callable(getattr(plugin, method, None)), f"missing method {method}"
     plugin.Params()  # defaults must be valid
 
@@ -59,7 +59,9 @@ def run_stage_contract(plugin: Any, group: str, session: Session, params: Any = 
     check_plugin_shape(plugin, group)
     before = tree_digest(session.path)
     calls: list[tuple[int, int]] = []
-    result = plugin.run(session, params if params is not None else plugin.Params(), lambda d, t: calls.append((d, t)))
+    chosen = params if params is not None else plugin.Params()
+    record = lambda d, t: calls.append((d, t))  # noqa: E731
+    result = plugin.run_many([session], chosen, record)[0] if group == "states" else plugin.run(session, chosen, record)
     assert tree_digest(session.path) == before, "a stage plugin must not write into the session"
     assert isinstance(result, StageResult), "run() must return a StageResult"
     for rel, content in result.files.items():
@@ -186,7 +188,8 @@ def h4lo_session(_h4lo_session_template: Path, tmp_path: Path) -> Session:
 def h4lo_session_with_poses(h4lo_session: Session) -> Session:
     """The simulated session with its ground truth as the poses stage's output."""
     from h4lo.pipeline import run_stage, streams_digest
-    from h4lo.plugins import load_plugin, no_progress
+    from h4lo.plugins import load_plugin
+    from h4lo.stage import no_progress
 
     plugin = load_plugin("poses", "reference")
     run_stage(h4lo_session, "poses", "reference", plugin, plugin.Params(), streams_digest(h4lo_session), no_progress)

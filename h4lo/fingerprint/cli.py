@@ -40,8 +40,10 @@ def _write_dir(out: Path, files: dict, provenance: dict) -> None:
 @click.option("--json", "json_mode", is_flag=True, help="Print the summary as JSON.")
 def train(sessions, states_name, fp_name, out, sets, json_mode):
     """Label SESSIONS with one shared state set and train a fingerprint model on them."""
-    from h4lo.plugins import load_plugin, make_params, params_dict
+    from h4lo.params import make_params, params_dict
+    from h4lo.plugins import load_plugin
     from h4lo.session import Session
+    from h4lo.stage import no_progress
 
     parsed = _sets(sets)
     opened = [Session.open(p) for p in sessions]
@@ -50,15 +52,14 @@ def train(sessions, states_name, fp_name, out, sets, json_mode):
     s_params = make_params(sp, parsed.get("states", {}), "--set states")
     f_params = make_params(fp, parsed.get("fingerprints", {}), "--set fingerprints")
     started = time.perf_counter()
-    run_many = getattr(sp, "run_many", None)
-    results = run_many(opened, s_params) if run_many else [sp.run(opened[0], s_params, lambda d, t: None)]
+    results = sp.run_many(opened, s_params, no_progress)
     if len(results) != len(opened):
-        raise H4loError(f"states plugin {states_name!r} labels one session at a time; train on one session")
+        raise H4loError(f"states plugin {states_name!r} returned {len(results)} results for {len(opened)} sessions")
     for s, r in zip(opened, results):
         s.write_derived("states", r, {"plugin": states_name, "parameters": params_dict(s_params),
                                       "sessions": [str(x.path) for x in opened],
                                       "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())})
-    model = fp.train(opened, f_params, lambda d, t: None)
+    model = fp.train(opened, f_params, no_progress)
     model.files["states.json"] = (opened[0].derived_dir("states") / "states.json").read_text()
     _write_dir(out, model.files, {"plugin": fp_name, "parameters": params_dict(f_params),
                                   "states_plugin": states_name, "states_parameters": params_dict(s_params),
@@ -79,8 +80,10 @@ def localise(model_dir, session, sets, json_mode):
     """Localise every RSS sample of SESSION with the model in MODEL_DIR
     (writes derived/localisation/estimates.csv)."""
     from h4lo.fingerprint.model import load_model
-    from h4lo.plugins import load_plugin, make_params, params_dict
+    from h4lo.params import make_params, params_dict
+    from h4lo.plugins import load_plugin
     from h4lo.session import Session
+    from h4lo.stage import no_progress
 
     parsed = _sets(sets)
     _, meta = load_model(model_dir)

@@ -208,14 +208,14 @@ class FingerprintPlugin:
                                aps, params.std_floor, params.shrinkage, ap_pos)
 
     def _meta(self, params, states: dict, sessions: list, n_obs: int) -> dict:
-        from h4lo.plugins import params_dict
+        from h4lo.params import params_dict
         return {"plugin": self.name, "params": params_dict(params), "frame": states["frame"],
                 "state_size": states["size"], "sessions": [str(s.manifest.get("name")) for s in sessions],
                 "sessions_paths": [str(s.path) for s in sessions], "n_observations": int(n_obs)}
 
     def train(self, sessions: list, params, progress=lambda d, t: None):
         """A model from several sessions labelled with one shared state set."""
-        from h4lo.plugins import StageResult
+        from h4lo.stage import StageResult
 
         states = read_states(sessions[0])
         rss_all, st_all, aps_all = [], [], set()
@@ -274,7 +274,7 @@ class FingerprintPlugin:
     def localise(self, model_dir: Path, session, params):
         """Estimates for every RSS sample of ``session`` (``estimates.csv``, and
         ``evaluation.json`` when the session has ground truth)."""
-        from h4lo.plugins import StageResult
+        from h4lo.stage import StageResult
 
         rm, meta = load_model(model_dir)
         fid = frame_id(session)
@@ -301,7 +301,7 @@ class FingerprintPlugin:
         """Model from this session's labels, and its held-out error by time-blocked
         cross-validation (``params.folds`` contiguous blocks; truth = ``ground_truth`` stream
         when present, else the labels' positions)."""
-        from h4lo.plugins import StageResult
+        from h4lo.stage import StageResult
 
         states = read_states(session)
         labels, obs, state, aps = self.labelled_observations(session, params)

@@ -20,49 +20,28 @@ from dataclasses import dataclass
 import numpy as np
 
 from h4lo.fingerprint.data import FingerprintPlugin
+from h4lo.params import Params, param
 from h4lo.fingerprint.model import RadioMap, emission_loglik, explained, neighbour_matrix, train_radio_map
 
 
 @dataclass
-class HmmParams:
+class HmmParams(Params):
     """Parameters of the ``hmm`` fingerprints plugin."""
 
-    bin_s: float = 1.0 / 3.0     # observation bin, s: RSS rows of one tag within a bin form one vector
-    split_rx: bool = True        # each receiver of an access point (rss column rx) is its own channel
-    std_floor: float = 5.0       # smallest RSS standard deviation per state and AP, dB
-    shrinkage: float = 3.0       # weight (in samples) of the neighbour prior on each state's mean/var
-    stay: float = 0.5            # probability of staying in a state over one bin
-    jump: float = 0.002          # probability of a jump anywhere (occupancy prior) over one bin
-    smooth_m: float = 0.0        # prior of unmeasured states by kernel regression over space, length scale m (0 = off)
-    trend_var: float = 1.0       # scale of the path-loss residual variance in the prior of unmeasured states
-    estimate: str = "mean"       # estimates.csv position: "mean" (posterior mean), "map", "viterbi"
-    z_max: float = 4.0           # an observation further than this RMS z from every state is unexplained
-    engine: str = "sparse"       # "sparse" (own, any spacing) or "hmmlearn" (dense, constant step)
-    folds: int = 5               # time blocks of the self-evaluation in the pipeline stage
-
-    def __post_init__(self):
-        if not self.bin_s > 0:
-            raise ValueError("expected bin_s > 0 (s)")
-        if not self.std_floor > 0:
-            raise ValueError("expected std_floor > 0 (dB)")
-        if not self.shrinkage >= 0:
-            raise ValueError("expected shrinkage >= 0 (samples)")
-        if not 0.0 <= self.stay < 1.0:
-            raise ValueError("expected 0 <= stay < 1")
-        if not 0.0 < self.jump < 1.0:
-            raise ValueError("expected 0 < jump < 1")
-        if not self.smooth_m >= 0:
-            raise ValueError("expected smooth_m >= 0 (m)")
-        if not self.trend_var >= 0:
-            raise ValueError("expected trend_var >= 0")
-        if self.estimate not in ("mean", "map", "viterbi"):
-            raise ValueError("expected estimate = mean, map or viterbi")
-        if not self.z_max > 0:
-            raise ValueError("expected z_max > 0")
-        if self.engine not in ("sparse", "hmmlearn"):
-            raise ValueError("expected engine = sparse or hmmlearn")
-        if self.folds < 2:
-            raise ValueError("expected folds >= 2")
+    bin_s: float = param(1.0 / 3.0, "observation bin (s): RSS rows of one tag within a bin form one vector", gt=0)
+    split_rx: bool = param(True, "each receiver of an access point (rss column rx) is its own channel")
+    std_floor: float = param(5.0, "smallest RSS standard deviation per state and AP (dB)", gt=0)
+    shrinkage: float = param(3.0, "weight (in samples) of the neighbour prior on each state's mean/var", ge=0)
+    stay: float = param(0.5, "probability of staying in a state over one bin", ge=0, lt=1)
+    jump: float = param(0.002, "probability of a jump anywhere (occupancy prior) over one bin", gt=0, lt=1)
+    smooth_m: float = param(0.0, "prior of unmeasured states by kernel regression over space, length scale (m; 0 = off)", ge=0)
+    trend_var: float = param(1.0, "scale of the path-loss residual variance in the prior of unmeasured states", ge=0)
+    estimate: str = param("mean", "estimates.csv position: mean (posterior mean), map or viterbi",
+                          choices=("mean", "map", "viterbi"))
+    z_max: float = param(4.0, "an observation further than this RMS z from every state is unexplained", gt=0)
+    engine: str = param("sparse", "sparse (own, any spacing) or hmmlearn (dense, constant step)",
+                        choices=("sparse", "hmmlearn"))
+    folds: int = param(5, "time blocks of the self-evaluation in the pipeline stage", ge=2)
 
 
 @dataclass

@@ -12,35 +12,22 @@ from dataclasses import dataclass
 import numpy as np
 
 from h4lo.fingerprint.data import FingerprintPlugin
+from h4lo.params import Params, param
 from h4lo.fingerprint.model import RadioMap, explained, mahalanobis2
 
 
 @dataclass
-class KnnParams:
+class KnnParams(Params):
     """Parameters of the ``knn`` fingerprints plugin."""
 
-    k: int = 3                   # neighbours averaged
-    bin_s: float = 1.0 / 3.0     # observation bin, s (as for hmm)
-    split_rx: bool = True        # each receiver of an access point (rss column rx) is its own channel
-    std_floor: float = 5.0       # radio map std floor, dB (used for the explained-data check only)
-    shrinkage: float = 3.0       # radio map shrinkage weight, samples
-    weighted: bool = True        # weight neighbours by 1 / (distance + 1 dB); else equal weights
-    z_max: float = 4.0           # unexplained when every state is further than this RMS z
-    folds: int = 5               # time blocks of the self-evaluation in the pipeline stage
-
-    def __post_init__(self):
-        if self.k < 1:
-            raise ValueError("expected k >= 1")
-        if not self.bin_s > 0:
-            raise ValueError("expected bin_s > 0 (s)")
-        if not self.std_floor > 0:
-            raise ValueError("expected std_floor > 0 (dB)")
-        if not self.shrinkage >= 0:
-            raise ValueError("expected shrinkage >= 0")
-        if not self.z_max > 0:
-            raise ValueError("expected z_max > 0")
-        if self.folds < 2:
-            raise ValueError("expected folds >= 2")
+    k: int = param(3, "neighbours averaged", ge=1)
+    bin_s: float = param(1.0 / 3.0, "observation bin (s), as for hmm", gt=0)
+    split_rx: bool = param(True, "each receiver of an access point (rss column rx) is its own channel")
+    std_floor: float = param(5.0, "radio map std floor (dB; used for the explained-data check only)", gt=0)
+    shrinkage: float = param(3.0, "radio map shrinkage weight (samples)", ge=0)
+    weighted: bool = param(True, "weight neighbours by 1 / (distance + 1 dB); else equal weights")
+    z_max: float = param(4.0, "unexplained when every state is further than this RMS z", gt=0)
+    folds: int = param(5, "time blocks of the self-evaluation in the pipeline stage", ge=2)
 
 
 def knn_distances(obs: np.ndarray, rm: RadioMap) -> np.ndarray:

@@ -30,6 +30,7 @@ import numpy as np
 
 from h4lo.errors import H4loError
 from h4lo.geometry import Trajectory
+from h4lo.params import Params, param
 from h4lo.session import Scans, Session
 
 ANCHOR_IDS = {"3": "1", "4": "2", "5": "3", "8": "4", "10": "5", "11": "6"}
@@ -41,12 +42,12 @@ TURN_PER_SETTING = 0.96 / 0.15       # rad/s per motor setting unit
 
 
 @dataclass
-class BleRobotParams:
+class BleRobotParams(Params):
     """Parameters of the ``ble-robot`` importer."""
 
-    run: str = "calib1"     # calib1..calib4, test_walk or test_robot
+    run: str = param("calib1", "the run to import: calib1..calib4, test_walk or test_robot")
 
-    def __post_init__(self):
+    def check(self) -> None:
         if not re.fullmatch(r"calib[1-9]|test_walk|test_robot", self.run):
             raise ValueError(f"expected run = calib1..calib4, test_walk or test_robot, got {self.run!r}")
 
@@ -211,7 +212,7 @@ class BleRobotImporter:
     def import_session(self, source: Path, out: Path, params: BleRobotParams) -> Session:
         """Create the session ``out`` from run ``params.run`` of the dataset at ``source``."""
         from h4lo.align import apply_lever_arm
-        from h4lo.plugins import StageResult
+        from h4lo.stage import StageResult
         from h4lo.tables import read_csv_table
 
         source = Path(source)
@@ -258,7 +259,7 @@ class BleRobotImporter:
             from h4lo.geometry import format_tum
             session.write_derived("poses", StageResult(files={"trajectory.tum": format_tum(traj)},
                                                        summary={"poses": len(traj), "source": "authors' LiDAR SLAM"}),
-                                  provenance={"plugin": "ble-robot-import", "dataset": "ble-rss-robot",
+                                  provenance={"plugin": "ble-robot-import", "imported_by": "ble-robot", "dataset": "ble-rss-robot",
                                               "run": params.run, "file": files["df"].name,
                                               "transform": "p = R(179 deg) p_slam + (0.4608, 6.3429)"})
         return Session.open(session.path)

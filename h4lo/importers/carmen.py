@@ -17,23 +17,19 @@ import numpy as np
 
 from h4lo.errors import H4loError
 from h4lo.geometry import Trajectory
+from h4lo.params import Params, param
 from h4lo.session import Scans, Session, nominal_rate
 
 LASER_TAGS = ("FLASER", "RLASER", "RAWLASER1", "RAWLASER2", "RAWLASER3", "RAWLASER4", "ROBOTLASER0", "ROBOTLASER1")
 
 
 @dataclass
-class CarmenParams:
+class CarmenParams(Params):
     """Parameters of the ``carmen`` importer."""
 
-    laser: str = "FLASER"      # which laser message to import (FLASER, RLASER, RAWLASER1, ROBOTLASER1, ...)
-    max_range: float = 80.0    # FLASER/RLASER readings at or above this (m) are no return
-
-    def __post_init__(self) -> None:
-        if self.laser not in LASER_TAGS:
-            raise ValueError(f"expected laser = one of {', '.join(LASER_TAGS)}, got {self.laser!r}")
-        if not self.max_range > 0:
-            raise ValueError(f"expected max_range > 0, got {self.max_range!r}")
+    laser: str = param("FLASER", "which laser message to import (FLASER, RLASER, RAWLASER1, ROBOTLASER1, ...)",
+                       choices=LASER_TAGS)
+    max_range: float = param(80.0, "FLASER/RLASER readings at or above this are no return (m)", gt=0)
 
 
 @dataclass

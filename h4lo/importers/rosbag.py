@@ -16,6 +16,7 @@ import numpy as np
 
 from h4lo.errors import H4loError
 from h4lo.geometry import Trajectory, quaternion_to_yaw
+from h4lo.params import Params, param
 from h4lo.session import Scans, Session, nominal_rate
 
 SCAN_TYPE = "sensor_msgs/msg/LaserScan"
@@ -24,15 +25,15 @@ IMU_TYPE = "sensor_msgs/msg/Imu"
 
 
 @dataclass
-class RosbagParams:
+class RosbagParams(Params):
     """Parameters of the ``rosbag`` importer ("" = choose the topic automatically)."""
 
-    scan_topic: str = ""
-    odom_topic: str = ""
-    imu_topic: str = ""
-    no_odometry: bool = False   # do not import odometry even when the bag has it
+    scan_topic: str = param("", "sensor_msgs/LaserScan topic (default: the busiest)")
+    odom_topic: str = param("", "nav_msgs/Odometry topic (default: the busiest)")
+    imu_topic: str = param("", "sensor_msgs/Imu topic (default: the busiest)")
+    no_odometry: bool = param(False, "do not import odometry even when the bag has it")
 
-    def __post_init__(self) -> None:
+    def check(self) -> None:
         for name in ("scan_topic", "odom_topic", "imu_topic"):
             value = getattr(self, name)
             if value and not value.startswith("/"):

@@ -15,7 +15,8 @@ import numpy as np
 
 from h4lo import __version__
 from h4lo.errors import H4loError
-from h4lo.plugins import list_plugins, load_plugin, make_params
+from h4lo.params import make_params
+from h4lo.plugins import list_plugins, load_plugin
 from h4lo.report import summary as summary_mod
 from h4lo.report.context import ReportContext
 from h4lo.report.section import MissingArtefact, Section, error_section, missing_section

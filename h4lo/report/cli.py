@@ -8,7 +8,7 @@ from pathlib import Path
 import click
 
 from h4lo.errors import H4loError
-from h4lo.plugins import parse_dotted_sets
+from h4lo.params import parse_dotted_sets
 
 
 @click.command()

@@ -12,16 +12,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from h4lo.geometry import Trajectory, inverse, transform_points
+from h4lo.params import Params as BaseParams
+from h4lo.params import param
 from h4lo.report.context import ReportContext, States
 from h4lo.report.figures import (
     adjacency, coverage, errors, floorplan, landmarks, pose_graph, radio, streams, style,
 )
 from h4lo.report.section import MissingArtefact, Section
-
-
-def _positive(name: str, value: float) -> None:
-    if not value > 0:
-        raise ValueError(f"expected {name} > 0, got {value}")
 
 
 def _floor_states(states: States | None, floor: int) -> dict[str, np.ndarray] | None:
@@ -45,11 +42,8 @@ class MapSection:
     order = 10
 
     @dataclass
-    class Params:
-        max_points: int = 3000  # trajectory points drawn (the path is decimated beyond this)
-
-        def __post_init__(self) -> None:
-            _positive("max_points", self.max_points)
+    class Params(BaseParams):
+        max_points: int = param(3000, "trajectory points drawn (the path is decimated beyond this)", gt=0)
 
     def render(self, ctx: ReportContext) -> Section | None:
         if ctx.kind == "model":  # a model has states but no walk of its own
@@ -94,7 +88,7 @@ class PoseGraphSection:
     order = 15
 
     @dataclass
-    class Params:
+    class Params(BaseParams):
         pass
 
     def render(self, ctx: ReportContext) -> Section | None:
@@ -122,7 +116,7 @@ class StatesSection:
     order = 20
 
     @dataclass
-    class Params:
+    class Params(BaseParams):
         pass
 
     def render(self, ctx: ReportContext) -> Section | None:
@@ -195,17 +189,13 @@ class RadioMapSection:
     order = 30
 
     @dataclass
-    class Params:
-        cell: float = 0.5  # m; samples are averaged over cells of this size before regression
-        length_scale: float = 2.0  # m; RBF kernel length scale
-        noise_db: float = 4.0  # dB; RSS noise of one sample
-        mask_distance: float = 2.0  # m; the map is blank farther than this from any measurement
-        max_aps: int = 12  # the access points with the most samples are shown
-        max_cells: int = 600  # cells per access point in the regression (cost grows as n^3)
-
-        def __post_init__(self) -> None:
-            for name in ("cell", "length_scale", "noise_db", "mask_distance", "max_aps", "max_cells"):
-                _positive(name, getattr(self, name))
+    class Params(BaseParams):
+        cell: float = param(0.5, "samples are averaged over cells of this size before regression (m)", gt=0)
+        length_scale: float = param(2.0, "RBF kernel length scale (m)", gt=0)
+        noise_db: float = param(4.0, "RSS noise of one sample (dB)", gt=0)
+        mask_distance: float = param(2.0, "the map is blank farther than this from any measurement (m)", gt=0)
+        max_aps: int = param(12, "the access points with the most samples are shown", gt=0)
+        max_cells: int = param(600, "cells per access point in the regression (cost grows as n^3)", gt=0)
 
     def render(self, ctx: ReportContext) -> Section | None:
         p = ctx.params
@@ -286,11 +276,8 @@ class CoverageSection:
     order = 40
 
     @dataclass
-    class Params:
-        min_samples: int = 10  # states with fewer RSS samples are flagged as thin
-
-        def __post_init__(self) -> None:
-            _positive("min_samples", self.min_samples)
+    class Params(BaseParams):
+        min_samples: int = param(10, "states with fewer RSS samples are flagged as thin", gt=0)
 
     def render(self, ctx: ReportContext) -> Section | None:
         states = ctx.states()
@@ -361,11 +348,8 @@ class LocalisationSection:
     order = 50
 
     @dataclass
-    class Params:
-        window: int = 15  # estimates in the running median of the error-along-time plot
-
-        def __post_init__(self) -> None:
-            _positive("window", self.window)
+    class Params(BaseParams):
+        window: int = param(15, "estimates in the running median of the error-along-time plot", gt=0)
 
     def render(self, ctx: ReportContext) -> Section | None:
         if ctx.kind == "model" and not ctx.has("derived/fingerprints/estimates.csv"):
@@ -416,11 +400,8 @@ class StreamsSection:
     order = 60
 
     @dataclass
-    class Params:
-        bin_s: float = 5.0  # s; width of the rate bins
-
-        def __post_init__(self) -> None:
-            _positive("bin_s", self.bin_s)
+    class Params(BaseParams):
+        bin_s: float = param(5.0, "width of the rate bins (s)", gt=0)
 
     def render(self, ctx: ReportContext) -> Section | None:
         if ctx.kind == "model":
@@ -458,7 +439,7 @@ class LandmarksSection:
     order = 70
 
     @dataclass
-    class Params:
+    class Params(BaseParams):
         pass
 
     def render(self, ctx: ReportContext) -> Section | None:

@@ -11,8 +11,9 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from h4lo.errors import H4loError
+from h4lo.params import param
 from h4lo.geometry import Trajectory, format_tum, quaternion_to_yaw
-from h4lo.plugins import StageResult
+from h4lo.stage import StageResult
 from h4lo.session import Scans, Session
 from h4lo.slam.backend import BackendParams, close_loops_and_optimise
 from h4lo.slam.local import LocalParams, run_local_slam
@@ -23,34 +24,34 @@ from h4lo.slam.mapping import map_files
 class GridSlamParams:
     """Parameters of the ``grid`` plugin (``--set poses.<name>=value``)."""
 
-    scan_stream: str = "lidar"          # scans stream to use
-    resolution: float = 0.05            # submap cell size (m)
-    submap_scans: int = 60              # scans per submap (each submap holds twice as many)
-    min_range: float = 0.1              # readings closer than this are ignored (m)
-    max_range: float = 30.0             # readings farther than this are ignored (m)
-    voxel: float = 0.05                 # voxel filter of the points inserted into submaps (m)
-    match_voxel: float = 0.05           # voxel filter of the points used for matching (m)
-    translation_weight: float = 5.0     # pull of the matcher towards the predicted position
-    rotation_weight: float = 1.0        # pull of the matcher towards the predicted yaw
-    fallback_score: float = 0.5         # below this match score, run the correlative search
-    search_linear_window: float = 0.5   # half-size of that search (m)
-    search_angular_window_deg: float = 30.0  # half-size of that search (deg)
-    use_odometry: bool = True           # predict from the odometry stream when present
-    use_imu_yaw: bool = True            # predict yaw from the imu stream's orientation when present
-    loop_closure: bool = True           # search loop closures and optimise the pose graph
-    loop_every: int = 10                # loop-closure search for every n-th scan
-    loop_linear_window: float = 4.0     # half-size of the loop-closure search window (m)
-    loop_angular_window_deg: float = 30.0  # half-size of its angular window (deg)
-    loop_min_score: float = 0.6         # minimum score of a loop closure
-    loop_max_distance: float = 3.0      # only submaps built along a path this close to the scan's estimate (m)
-    loop_max_per_query: int = 3         # at most this many loops per searched scan, nearest submaps first (0: all)
-    loop_max_correction: float = 0.5    # a loop may move its scan at most this far (m) ...
-    loop_drift: float = 0.08            # ... plus this fraction of the path since the submap
-    loop_recheck_distance: float = 2.5  # after a loop to a submap, search it again only this much path later (m)
-    loop_prune: float = 4.0             # drop loops whose residual after optimisation exceeds this (sigmas; 0: none)
-    optimise_every: int = 90            # scans between optimisations when there are new loops
-    huber: float = 2.0                  # Huber threshold of loop edges (in standard deviations)
-    map_resolution: float = 0.05        # cell size of map.pgm (m)
+    scan_stream: str = param("lidar", "scans stream to use")
+    resolution: float = param(0.05, "submap cell size (m)")
+    submap_scans: int = param(60, "scans per submap (each submap holds twice as many)")
+    min_range: float = param(0.1, "readings closer than this are ignored (m)")
+    max_range: float = param(30.0, "readings farther than this are ignored (m)")
+    voxel: float = param(0.05, "voxel filter of the points inserted into submaps (m)")
+    match_voxel: float = param(0.05, "voxel filter of the points used for matching (m)")
+    translation_weight: float = param(5.0, "pull of the matcher towards the predicted position")
+    rotation_weight: float = param(1.0, "pull of the matcher towards the predicted yaw")
+    fallback_score: float = param(0.5, "below this match score, run the correlative search")
+    search_linear_window: float = param(0.5, "half-size of that search (m)")
+    search_angular_window_deg: float = param(30.0, "half-size of that search (deg)")
+    use_odometry: bool = param(True, "predict from the odometry stream when present")
+    use_imu_yaw: bool = param(True, "predict yaw from the imu stream's orientation when present")
+    loop_closure: bool = param(True, "search loop closures and optimise the pose graph")
+    loop_every: int = param(10, "loop-closure search for every n-th scan")
+    loop_linear_window: float = param(4.0, "half-size of the loop-closure search window (m)")
+    loop_angular_window_deg: float = param(30.0, "half-size of its angular window (deg)")
+    loop_min_score: float = param(0.6, "minimum score of a loop closure")
+    loop_max_distance: float = param(3.0, "only submaps built along a path this close to the scan's estimate (m)")
+    loop_max_per_query: int = param(3, "at most this many loops per searched scan, nearest submaps first (0: all)")
+    loop_max_correction: float = param(0.5, "a loop may move its scan at most this far (m) ...")
+    loop_drift: float = param(0.08, "... plus this fraction of the path since the submap")
+    loop_recheck_distance: float = param(2.5, "after a loop to a submap, search it again only this much path later (m)")
+    loop_prune: float = param(4.0, "drop loops whose residual after optimisation exceeds this (sigmas; 0: none)")
+    optimise_every: int = param(90, "scans between optimisations when there are new loops")
+    huber: float = param(2.0, "Huber threshold of loop edges (in standard deviations)")
+    map_resolution: float = param(0.05, "cell size of map.pgm (m)")
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -97,6 +98,8 @@ class GridSlam:
     """Built-in 2D LiDAR SLAM (Cartographer-style submaps, branch-and-bound loop closure)."""
 
     name = "grid"
+    needs = ("lidar",)
+    priority = 20
     api_version = 1
     Params = GridSlamParams
 

@@ -9,7 +9,7 @@ import pytest
 
 from h4lo.errors import H4loError
 from h4lo.pipeline import load_config, parse_sets, run_pipeline
-from h4lo.plugins import no_progress
+from h4lo.stage import no_progress
 
 H4LO = [sys.executable, "-m", "h4lo.cli"]
 
@@ -109,12 +109,12 @@ def test_check_reports_missing_truncated_and_unsorted(walked):
 def test_imported_dataset_poses_are_kept_unless_a_plugin_is_chosen(walked):
     from h4lo.geometry import format_tum
     from h4lo.pipeline import choose_plugin
-    from h4lo.plugins import StageResult
+    from h4lo.stage import StageResult
     from h4lo.session import Scans
 
     truth = walked.read_trajectory("ground_truth")
     walked.write_derived("poses", StageResult({"trajectory.tum": format_tum(truth)}),
-                         {"plugin": "dataset-import", "dataset": "hand-made"})
+                         {"plugin": "dataset-import", "imported_by": "hand-made"})
     walked.write_scans("lidar", Scans(t=[0.0], offsets=[0, 2], angle=[0.0, 1.0], range=[1.0, 2.0], quality=[9, 9]))
     assert choose_plugin(walked, "poses", None, {}) is None
     assert choose_plugin(walked, "poses", "reference", {}) == "reference"

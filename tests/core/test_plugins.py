@@ -9,7 +9,8 @@ import textwrap
 import pytest
 
 from h4lo.errors import H4loError
-from h4lo.plugins import check_plugins, list_plugins, load_plugin, make_params
+from h4lo.params import make_params
+from h4lo.plugins import check_plugins, list_plugins, load_plugin
 
 
 @pytest.fixture
@@ -84,7 +85,7 @@ def test_unknown_plugin_names_the_installed_ones():
 @pytest.mark.parametrize("values, message", [
     ({"rate_hz": "fast"}, r"--set poses.rate_hz: expected a float, got 'fast'"),
     ({"colour": "red"}, r"--set poses.colour: unknown parameter of 'reference'; known: .*rate_hz"),
-    ({"rate_hz": "-1"}, r"--set poses: rate_hz: expected >= 0"),
+    ({"rate_hz": "-1"}, r"--set poses: expected rate_hz >= 0"),
     ({"seed": "1.5"}, r"--set poses.seed: expected an int"),
 ])
 def test_bad_parameters_give_one_line(values, message):

@@ -7,7 +7,7 @@ import pytest
 
 from h4lo.errors import H4loError
 from h4lo.geometry import Trajectory
-from h4lo.plugins import StageResult
+from h4lo.stage import StageResult
 from h4lo.session import Scans, Session
 
 

@@ -76,7 +76,7 @@ def test_partly_unexplained_data_is_marked_not_guessed(model, tmp_path):
 def test_bad_parameters_and_missing_model(model, tmp_path):
     s = rss_session(tmp_path, "1.0,1,1,-50\n")
     out = CliRunner().invoke(main, ["localise", str(model), str(s.path), "--set", "fingerprints.stay=2"])
-    assert out.exit_code == 2 and "expected 0 <= stay < 1" in out.output
+    assert out.exit_code == 2 and "expected stay < 1" in out.output
     out = CliRunner().invoke(main, ["localise", str(tmp_path), str(s.path)])
     assert out.exit_code == 2 and "not a fingerprint model" in out.output
     with pytest.raises(H4loError, match="no poses yet"):

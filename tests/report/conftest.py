@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from h4lo.geometry import Trajectory, write_tum
-from h4lo.plugins import StageResult
+from h4lo.stage import StageResult
 from h4lo.session import Session
 from h4lo.simulate import simulate_session
 from h4lo.tables import format_csv_table

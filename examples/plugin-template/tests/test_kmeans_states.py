@@ -5,7 +5,8 @@ import json
 import pytest
 
 from h4lo.errors import H4loError
-from h4lo.plugins import load_plugin, make_params
+from h4lo.params import make_params
+from h4lo.plugins import load_plugin
 from h4lo.testing import check_states_plugin
 
 
@@ -19,5 +20,5 @@ def test_meets_the_states_contract(h4lo_session_with_poses, tmp_path):
 
 def test_rejects_too_few_states():
     plugin = load_plugin("states", "kmeans")
-    with pytest.raises(H4loError, match="k: expected at least 2"):
+    with pytest.raises(H4loError, match="expected k >= 2"):
         make_params(plugin, {"k": "1"}, "--set states")

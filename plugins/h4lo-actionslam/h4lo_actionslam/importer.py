@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from h4lo.errors import H4loError
+from h4lo.params import param
 from h4lo.geometry import Trajectory
 from h4lo.session import Session
 
@@ -37,8 +38,8 @@ XIO_UNITS = {"g": "g", "m/s2": "m/s2", "m/s^2": "m/s2", "m/s²": "m/s2", "deg/s"
 class FootImuParams:
     """Parameters of the ``foot-imu`` importer."""
 
-    acc_unit: str = "auto"    # auto (the file's header, SI for .mat), m/s2 or g; always checked
-    gyro_unit: str = "auto"   # auto, rad/s or deg/s; always checked
+    acc_unit: str = param("auto", "auto (the file's header, SI for .mat), m/s2 or g; always checked")
+    gyro_unit: str = param("auto", "auto, rad/s or deg/s; always checked")
 
     def __post_init__(self):
         if self.acc_unit not in ("auto", *ACC_SCALE):

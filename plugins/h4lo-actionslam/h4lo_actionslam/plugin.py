@@ -8,8 +8,9 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from h4lo.errors import H4loError
+from h4lo.params import param
 from h4lo.geometry import Trajectory, format_tum, wrap_angle
-from h4lo.plugins import StageResult
+from h4lo.stage import StageResult
 from h4lo.session import Session
 from h4lo.tables import format_csv_table
 
@@ -26,24 +27,24 @@ class ZuptParams:
     """Parameters of the ``zupt`` plugin (and the dead-reckoning part of ``actionslam``)."""
 
     stream: str = "foot_imu"
-    detector: str = "shoe"            # shoe (GLRT) or ared
-    window: int = 5                   # detector window, samples
-    shoe_threshold: float = 5e4       # SHOE GLRT threshold γ (statistic in units of the noise variances)
-    ared_threshold: float = 0.1       # ARED threshold on the mean |ω|² ((rad/s)²)
-    adaptive: bool = True             # threshold follows the gait (see docs)
-    adapt_span_s: float = 1.5         # ... over this window, s
-    adapt_fraction: float = 0.2       # ... this far (log scale) from the local stance to swing level
-    sigma_a: float = 0.01             # detector accelerometer noise, m/s²
-    sigma_g_deg: float = 0.1          # detector gyroscope noise, deg/s
-    sigma_acc: float = 0.5            # filter accelerometer noise, m/s²
-    sigma_gyro_deg: float = 0.5       # filter gyroscope noise, deg/s
-    sigma_zupt: float = 0.01          # zero-velocity pseudo-measurement noise, m/s
-    max_gap_s: float = 0.1            # a longer gap between IMU samples is an error
-    x0: float = 0.0                   # pose of the first stance in the output frame (m, m, deg)
+    detector: str = param("shoe", "shoe (GLRT) or ared")
+    window: int = param(5, "detector window, samples")
+    shoe_threshold: float = param(5e4, "SHOE GLRT threshold γ (statistic in units of the noise variances)")
+    ared_threshold: float = param(0.1, "ARED threshold on the mean |ω|² ((rad/s)²)")
+    adaptive: bool = param(True, "threshold follows the gait (see docs)")
+    adapt_span_s: float = param(1.5, "... over this window, s")
+    adapt_fraction: float = param(0.2, "... this far (log scale) from the local stance to swing level")
+    sigma_a: float = param(0.01, "detector accelerometer noise, m/s²")
+    sigma_g_deg: float = param(0.1, "detector gyroscope noise, deg/s")
+    sigma_acc: float = param(0.5, "filter accelerometer noise, m/s²")
+    sigma_gyro_deg: float = param(0.5, "filter gyroscope noise, deg/s")
+    sigma_zupt: float = param(0.01, "zero-velocity pseudo-measurement noise, m/s")
+    max_gap_s: float = param(0.1, "a longer gap between IMU samples is an error")
+    x0: float = param(0.0, "pose of the first stance in the output frame (m, m, deg)")
     y0: float = 0.0
     yaw0_deg: float = 0.0
-    start_floor: int = 0              # floor index of the start
-    floor_height: float = 3.0         # m, height of one floor (floors follow from stair landmarks)
+    start_floor: int = param(0, "floor index of the start")
+    floor_height: float = param(3.0, "m, height of one floor (floors follow from stair landmarks)")
 
     def __post_init__(self):
         if self.detector not in ("shoe", "ared"):
@@ -71,7 +72,7 @@ class ActionSlamParams(ZuptParams):
     stair_end_tol_m: float = ActionParams.stair_end_tol_m
     stair_min_rise_m: float = ActionParams.stair_min_rise_m
     stair_max_step_m: float = ActionParams.stair_max_step_m
-    thigh_stream: str = "thigh_imu"   # optional thigh accelerometer (t ax ay az) for sitting
+    thigh_stream: str = param("thigh_imu", "optional thigh accelerometer (t ax ay az) for sitting")
     particles: int = FilterParams.particles
     min_particles: int = FilterParams.min_particles
     heading_sigma0_deg: float = FilterParams.heading_sigma0_deg
@@ -199,6 +200,8 @@ class Zupt:
     """Dead reckoning of a foot-mounted IMU with zero-velocity updates (one pose per step)."""
 
     name = "zupt"
+    needs = ("foot_imu",)
+    priority = 10
     api_version = 1
     Params = ZuptParams
 
@@ -221,6 +224,8 @@ class ActionSlam:
     """ActionSLAM: ZUPT steps, recognised actions as landmarks of a Rao-Blackwellised particle filter."""
 
     name = "actionslam"
+    needs = ("foot_imu",)
+    priority = 20
     api_version = 1
     Params = ActionSlamParams
 

@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 
 from h4lo.errors import H4loError
-from h4lo.plugins import load_plugin, make_params
+from h4lo.params import make_params
+from h4lo.plugins import load_plugin
 from h4lo.session import Session
 from h4lo.tables import format_csv_table
 from h4lo.testing import check_poses_plugin

@@ -20,7 +20,9 @@ from pathlib import Path
 import numpy as np
 
 from h4lo.geometry import Trajectory, read_tum, relative
-from h4lo.plugins import StageResult, load_plugin, make_params
+from h4lo.params import make_params
+from h4lo.plugins import load_plugin
+from h4lo.stage import StageResult
 from h4lo.session import Scans, Session
 
 DATASETS = ("mit-csail", "aces")

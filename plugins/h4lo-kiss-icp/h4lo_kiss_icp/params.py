@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, fields
 
+from h4lo.params import param
 from h4lo.slam.backend import BackendParams
 
 
@@ -16,57 +17,57 @@ class Params:
     threshold, rotation turned into metres with max_range); these are for rooms and corridors.
     """
 
-    scans: str = "lidar"                # scans stream to run on
-    max_range: float = 20.0             # m: farther returns dropped; local-map radius; lever arm of the
+    scans: str = param("lidar", "scans stream to run on")
+    max_range: float = param(20.0, "m: farther returns dropped; local-map radius; lever arm of the")
                                         # adaptive threshold (rotation error x max_range = metres)
-    min_range: float = 0.1              # m: nearer returns dropped (helmet, hands)
-    voxel_size: float = 0.1             # m: map voxel; scans are sampled at 0.5x for the map
-    max_points_per_voxel: int = 5       # map points kept per voxel
-    source_voxel: float = 0.1           # m: sampling of the scan points ICP aligns; 0 = 1.5 x voxel_size
+    min_range: float = param(0.1, "m: nearer returns dropped (helmet, hands)")
+    voxel_size: float = param(0.1, "m: map voxel; scans are sampled at 0.5x for the map")
+    max_points_per_voxel: int = param(5, "map points kept per voxel")
+    source_voxel: float = param(0.1, "m: sampling of the scan points ICP aligns; 0 = 1.5 x voxel_size")
                                         # (KISS-ICP's choice, made for 100k-point 3D clouds)
-    second_guess_deg: float = 3.0       # deg: a result this far (or 0.1 m) from the constant-velocity
+    second_guess_deg: float = param(3.0, "deg: a result this far (or 0.1 m) from the constant-velocity")
                                         # guess is registered from that guess too, the better fit kept
                                         # (only with a prior: odometry, IMU yaw); 0 = off
-    initial_threshold: float = 0.5      # m: ICP correspondence scale before any motion is seen
-    min_motion: float = 0.02            # m: smaller model deviations do not update the threshold
-    fixed_threshold: float = 0.0        # m: > 0 replaces the adaptive threshold by this value
-    max_iterations: int = 500           # ICP iterations per scan at most
-    convergence: float = 5e-4           # ICP stops when the update is smaller than this
-    deskew: bool = True                 # undo the motion during each revolution
-    scan_duration: float = 0.0          # s: time one scan takes when point_dt is absent; 0 = the
+    initial_threshold: float = param(0.5, "m: ICP correspondence scale before any motion is seen")
+    min_motion: float = param(0.02, "m: smaller model deviations do not update the threshold")
+    fixed_threshold: float = param(0.0, "m: > 0 replaces the adaptive threshold by this value")
+    max_iterations: int = param(500, "ICP iterations per scan at most")
+    convergence: float = param(5e-4, "ICP stops when the update is smaller than this")
+    deskew: bool = param(True, "undo the motion during each revolution")
+    scan_duration: float = param(0.0, "s: time one scan takes when point_dt is absent; 0 = the")
                                         # interval to the next scan for full-turn scans (a spinning
                                         # LiDAR), no deskew for partial scans (a 180-degree SICK)
-    imu_yaw: bool = True                # use the imu stream's orientation yaw as the initial guess
-    imu: str = "imu"                    # table with qw qx qy qz (BNO055 fused orientation)
-    use_odometry: bool = True           # use the odometry trajectory's motion as the initial guess
-    odometry: str = "odometry"          # trajectory stream of a wheel odometry (imported datasets)
-    threads: int = 1                    # kiss-icp worker threads (0 = all cores)
-    loop_closure: bool = True           # False = KISS-ICP alone (odometry, no pose graph)
-    resolution: float = 0.05            # m per cell of map.pgm and of the loop-closure submaps
-    submap_scans: int = 60              # scans per loop-closure submap
-    loop_every: int = 5                 # search loop closures for every n-th scan
-    loop_min_score: float = 0.65        # minimum match score (mean hit probability) of a loop; above
+    imu_yaw: bool = param(True, "use the imu stream's orientation yaw as the initial guess")
+    imu: str = param("imu", "table with qw qx qy qz (BNO055 fused orientation)")
+    use_odometry: bool = param(True, "use the odometry trajectory's motion as the initial guess")
+    odometry: str = param("odometry", "trajectory stream of a wheel odometry (imported datasets)")
+    threads: int = param(1, "kiss-icp worker threads (0 = all cores)")
+    loop_closure: bool = param(True, "False = KISS-ICP alone (odometry, no pose graph)")
+    resolution: float = param(0.05, "m per cell of map.pgm and of the loop-closure submaps")
+    submap_scans: int = param(60, "scans per loop-closure submap")
+    loop_every: int = param(5, "search loop closures for every n-th scan")
+    loop_min_score: float = param(0.65, "minimum match score (mean hit probability) of a loop; above")
                                         # grid's 0.6 against false loops of the wider window
-    loop_linear_window: float = 8.0     # m: half-size of the loop search window (KISS-ICP drifts
+    loop_linear_window: float = param(8.0, "m: half-size of the loop search window (KISS-ICP drifts")
                                         # more than grid between revisits: twice grid's 4 m)
-    loop_angular_window_deg: float = 60.0  # deg: half-size of the angular loop search window (twice
+    loop_angular_window_deg: float = param(60.0, "deg: half-size of the angular loop search window (twice")
                                         # grid's: KISS-ICP's yaw drifts more between revisits)
-    loop_max_distance: float = 8.0      # m: only submaps built along a path this close to the scan's
+    loop_max_distance: float = param(8.0, "m: only submaps built along a path this close to the scan's")
                                         # estimate are searched (the loop window: grid's is 3 m)
-    loop_recheck_distance: float = 2.5  # m: after a loop to a submap, search it again only this much path later
-    loop_prune: float = 4.0             # drop loops whose residual after an optimisation exceeds this (sigmas;
+    loop_recheck_distance: float = param(2.5, "m: after a loop to a submap, search it again only this much path later")
+    loop_prune: float = param(4.0, "drop loops whose residual after an optimisation exceeds this (sigmas;")
                                         # 0: keep all) ...
-    prune_after: float = 20.0           # m: ... once the path has grown this much past them (the final
+    prune_after: float = param(20.0, "m: ... once the path has grown this much past them (the final")
                                         # optimisation judges all). grid uses 0: KISS-ICP's own motion can
                                         # break (40 deg on MIT CSAIL where the wheel odometry stalls) and the
                                         # loops that repair it need time to outnumber that motion
-    drift_through_loops: bool = True    # a loop's allowed correction grows with the path since its submap,
+    drift_through_loops: bool = param(True, "a loop's allowed correction grows with the path since its submap,")
                                         # or since a kept loop that already ties that submap (ACES: 0.32 -> 0.05 m)
-    window_from_drift: bool = True      # search loops only as far as that drift allows (within the window)
-    correction_distance: float = 1.0    # m: a loop that moves its scan this far is optimised at once ...
-    correction_angle_deg: float = 5.0   # deg: ... or one that turns it this much (grid: 0.3 m, 3 deg)
-    odometry_sigma_xy: float = 0.02     # m: std of the KISS-ICP motion between scans in the graph
-    odometry_sigma_yaw_deg: float = 0.5  # deg: the same for yaw
+    window_from_drift: bool = param(True, "search loops only as far as that drift allows (within the window)")
+    correction_distance: float = param(1.0, "m: a loop that moves its scan this far is optimised at once ...")
+    correction_angle_deg: float = param(5.0, "deg: ... or one that turns it this much (grid: 0.3 m, 3 deg)")
+    odometry_sigma_xy: float = param(0.02, "m: std of the KISS-ICP motion between scans in the graph")
+    odometry_sigma_yaw_deg: float = param(0.5, "deg: the same for yaw")
 
     def __post_init__(self) -> None:
         for f in fields(self):

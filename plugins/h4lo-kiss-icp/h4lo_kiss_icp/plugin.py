@@ -8,7 +8,7 @@ import numpy as np
 
 from h4lo.errors import H4loError
 from h4lo.geometry import Trajectory, format_tum, relative
-from h4lo.plugins import API_VERSION, Progress, StageResult
+from h4lo.stage import API_VERSION, Progress, StageResult
 from h4lo.session import Scans, Session
 from h4lo.slam.backend import close_loops_and_optimise
 from h4lo.slam.mapping import build_map, map_files
@@ -22,6 +22,8 @@ class KissIcpPoses:
     """Poses of a 2D LiDAR walk by KISS-ICP, made globally consistent by h4lo's back end."""
 
     name = "kiss-icp"
+    needs = ("lidar",)
+    priority = 10
     api_version = API_VERSION
     version = __version__
     Params = Params

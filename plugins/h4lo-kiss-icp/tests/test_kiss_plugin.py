@@ -13,7 +13,8 @@ import pytest
 
 from h4lo.errors import H4loError
 from h4lo.geometry import compose, read_tum
-from h4lo.plugins import load_plugin, make_params
+from h4lo.params import make_params
+from h4lo.plugins import load_plugin
 from h4lo.session import Scans, Session
 from h4lo.testing import check_poses_plugin
 

@@ -11,6 +11,8 @@ from pathlib import Path
 import numpy as np
 
 from h4lo.errors import H4loError
+from h4lo.params import Params as BaseParams
+from h4lo.params import param
 from h4lo.report import ReportContext, Section
 from h4lo_pyvista.scene import FloorMap, Scene
 
@@ -42,17 +44,11 @@ class View3DSection:
     order = 12
 
     @dataclass
-    class Params:
-        always: bool = False  # also render single-floor sessions
-        width: int = 1400  # px
-        height: int = 900  # px
-        timeout_s: float = 120.0  # the renderer process is stopped after this long
-
-        def __post_init__(self) -> None:
-            if not (200 <= self.width <= 4000 and 200 <= self.height <= 4000):
-                raise ValueError(f"expected width and height in 200..4000 px, got {self.width}x{self.height}")
-            if not self.timeout_s > 0:
-                raise ValueError(f"expected timeout_s > 0, got {self.timeout_s}")
+    class Params(BaseParams):
+        always: bool = param(False, "also render single-floor sessions")
+        width: int = param(1400, "image width (px)", ge=200, le=4000)
+        height: int = param(900, "image height (px)", ge=200, le=4000)
+        timeout_s: float = param(120.0, "the renderer process is stopped after this long (s)", gt=0)
 
     def render(self, ctx: ReportContext) -> Section | None:
         if ctx.kind == "model":

@@ -40,7 +40,7 @@ def view_of(page: str) -> np.ndarray:
 def test_plugin_is_registered_and_valid():
     plugin = load_plugin("report_sections", "view3d")
     assert plugin.api_version == 1 and plugin.Params().always is False
-    with pytest.raises(ValueError, match="expected width and height"):
+    with pytest.raises(ValueError, match="expected width >= 200"):
         plugin.Params(width=10)
 
 
