@@ -38,7 +38,8 @@ from h4lo.fingerprint.knn import KnnFingerprints
 from h4lo.fingerprint.model import bin_observations, train_radio_map
 from h4lo.importers.ble_robot import BleRobotImporter, BleRobotParams
 from h4lo.session import Session
-from h4lo.states import label_sessions, make_states
+from h4lo.states.discretise import make_states
+from h4lo.states.labelling import label_sessions
 
 RUNS = ["calib1", "calib2", "calib3", "calib4"]
 STATE_GRID = [(0.6, 0.2, False), (0.6, 0.2, True), (0.4, 0.1, True)]   # buffer states: size, buffer, fill

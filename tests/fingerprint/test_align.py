@@ -56,7 +56,7 @@ def test_offset_confidence_is_low_for_unrelated_streams():
 def test_states_stage_estimates_an_unknown_wearable_clock(h4lo_session_with_poses):
     import json
 
-    from h4lo.states import BufferStates
+    from h4lo.states.buffer import BufferStates
     from h4lo.tables import format_csv_table
 
     s = h4lo_session_with_poses

@@ -80,7 +80,7 @@ def test_bad_parameters_and_missing_model(model, tmp_path):
     out = CliRunner().invoke(main, ["localise", str(tmp_path), str(s.path)])
     assert out.exit_code == 2 and "not a fingerprint model" in out.output
     with pytest.raises(H4loError, match="no poses yet"):
-        from h4lo.states import BufferStates
+        from h4lo.states.buffer import BufferStates
         BufferStates().run(s, BufferStates.Params())
 
 

@@ -11,7 +11,7 @@ from h4lo.fingerprint.data import ap_positions
 from h4lo.fingerprint.hmm import HmmFingerprints
 from h4lo.fingerprint.knn import KnnFingerprints
 from h4lo.session import Session
-from h4lo.states import BufferStates
+from h4lo.states.buffer import BufferStates
 from h4lo.testing import check_fingerprints_plugin
 
 

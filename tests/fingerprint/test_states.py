@@ -3,7 +3,9 @@ import json
 
 import numpy as np
 
-from h4lo.states import BufferStates, GridStates, make_states
+from h4lo.states.buffer import BufferStates
+from h4lo.states.discretise import make_states
+from h4lo.states.grid import GridStates
 from h4lo.testing import check_states_plugin
 
 
@@ -58,7 +60,7 @@ def test_fill_covers_the_layout_where_the_path_never_went():
     from scipy.sparse.csgraph import connected_components
 
     from h4lo.fingerprint.model import neighbour_matrix
-    from h4lo.states import states_json
+    from h4lo.states.files import states_json
 
     room = np.array([[-0.5, -0.5], [3.5, -0.5], [3.5, 2.5], [-0.5, 2.5]])
     st, path_states = make_states(l_path(), np.zeros(51, int), "buffer", size=0.6, buffer=0.15,

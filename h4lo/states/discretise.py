@@ -1,0 +1,153 @@
+"""States from a path, on arrays: the H4LO buffer algorithm (``buffer``), regular cells (``grid``),
+filling a layout polygon, the adjacency of states and the assignment of points to states.
+
+A state is a square of side ``size`` (its hard boundary) centred at ``(x, y)`` on one floor.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass
+class StateSet:
+    """States of one or more floors: centres ``(S, 2)``, ``floor (S,)``, side ``size`` (m)."""
+
+    centres: np.ndarray
+    floor: np.ndarray
+    size: float
+    adjacency: np.ndarray          # (E, 2) int, i < j, unique
+    n_path: int = -1               # states [0, n_path) come from the path, the rest fill the layout
+
+    def __len__(self) -> int:
+        return len(self.centres)
+
+
+def buffer_centres(xy: np.ndarray, size: float, buffer: float) -> np.ndarray:
+    """The H4LO buffer algorithm on one floor's path ``xy (N, 2)``.
+
+    Walking the path in order, a new state is centred on the pose whenever the pose lies outside
+    the buffer (the square of side ``size + 2 * buffer``) of every existing state.
+    """
+    xy = np.asarray(xy, dtype=np.float64)
+    reach = size / 2.0 + buffer
+    centres = np.empty((0, 2))
+    last = -1
+    i = 0
+    n = len(xy)
+    while i < n:
+        if last >= 0:
+            # Skip, in one vectorised step, the run of poses still inside the last state's buffer.
+            d = np.max(np.abs(xy[i:] - centres[last]), axis=1)
+            out = np.flatnonzero(d > reach)
+            if out.size == 0:
+                break
+            i += int(out[0])
+        d_all = np.max(np.abs(centres - xy[i]), axis=1) if len(centres) else np.empty(0)
+        inside = np.flatnonzero(d_all <= reach)
+        if inside.size:
+            last = int(inside[np.argmin(d_all[inside])])
+        else:
+            centres = np.vstack([centres, xy[i]])
+            last = len(centres) - 1
+        i += 1
+    return centres
+
+
+def grid_centres(xy: np.ndarray, size: float) -> np.ndarray:
+    """Centres of the regular cells of side ``size`` (aligned to the origin) that ``xy`` visits."""
+    cells = np.unique(np.floor(np.asarray(xy, float) / size).astype(np.int64), axis=0)
+    return (cells + 0.5) * size
+
+
+def assign(xy: np.ndarray, floor: np.ndarray, states: StateSet, reach: float) -> np.ndarray:
+    """State of each point: the nearest centre on its floor with Chebyshev distance ``<= reach``,
+    else -1. Vectorised with a KD-tree."""
+    from scipy.spatial import cKDTree
+
+    xy = np.asarray(xy, dtype=np.float64)
+    floor = np.asarray(floor)
+    out = np.full(len(xy), -1, dtype=np.int64)
+    ok = np.isfinite(xy).all(axis=1)
+    for f in np.unique(states.floor):
+        idx_s = np.flatnonzero(states.floor == f)
+        sel = np.flatnonzero(ok & (floor == f))
+        if sel.size == 0:
+            continue
+        tree = cKDTree(states.centres[idx_s])
+        d, j = tree.query(xy[sel], p=np.inf, distance_upper_bound=reach + 1e-9)
+        hit = np.isfinite(d)
+        out[sel[hit]] = idx_s[j[hit]]
+    return out
+
+
+def adjacency(states: StateSet, path_states: np.ndarray, touch: float) -> np.ndarray:
+    """Edges ``(E, 2)`` between consecutive distinct states of the path (a -1 breaks it) and
+    between states on one floor whose centres are at most ``touch`` apart (Chebyshev)."""
+    from scipy.spatial import cKDTree
+
+    s = np.asarray(path_states)
+    change = np.flatnonzero((s[1:] != s[:-1]) & (s[1:] >= 0) & (s[:-1] >= 0))
+    edges = [np.column_stack([s[change], s[change + 1]])]
+    for f in np.unique(states.floor):
+        idx = np.flatnonzero(states.floor == f)
+        pairs = cKDTree(states.centres[idx]).query_pairs(touch + 1e-9, p=np.inf, output_type="ndarray")
+        if len(pairs):
+            edges.append(idx[pairs])
+    e = np.concatenate(edges).astype(np.int64) if edges else np.empty((0, 2), np.int64)
+    e = np.sort(e, axis=1)
+    e = e[e[:, 0] != e[:, 1]]
+    return np.unique(e, axis=0) if len(e) else np.empty((0, 2), np.int64)
+
+
+def fill_centres(polygon: np.ndarray, path_centres: np.ndarray, spacing: float, reach: float,
+                 aligned: bool) -> np.ndarray:
+    """Centres of a regular grid (``spacing``; aligned to the origin when ``aligned``) inside
+    ``polygon`` and further than ``reach`` (Chebyshev) from every path state."""
+    from matplotlib.path import Path as Polygon
+    from scipy.spatial import cKDTree
+
+    lo, hi = polygon.min(axis=0), polygon.max(axis=0)
+    start = (np.floor(lo / spacing) + 0.5) * spacing if aligned else lo + spacing / 2.0
+    gx, gy = (np.arange(a, b, spacing) for a, b in zip(start, hi))
+    c = np.column_stack([np.repeat(gx, len(gy)), np.tile(gy, len(gx))])
+    c = c[Polygon(polygon).contains_points(c)]
+    if len(path_centres) and len(c):
+        d, _ = cKDTree(path_centres).query(c, p=np.inf)
+        c = c[d > reach + 1e-9]
+    return c
+
+
+def make_states(xy: np.ndarray, floor: np.ndarray, method: str, size: float,
+                buffer: float = 0.0, fill_polygon: np.ndarray | None = None) -> tuple[StateSet, np.ndarray]:
+    """States from a path (per floor) and the state of every path point (-1 = none).
+
+    ``method`` is ``"buffer"`` (touching = buffers touch: centres within ``size + 2*buffer``) or
+    ``"grid"`` (touching = 8-neighbour cells). With ``fill_polygon`` (the layout of the lowest
+    floor), the polygon's area the path never reached is covered with further states (spacing
+    ``size + 2*buffer``, or the grid's cells); they follow the path states."""
+    xy = np.asarray(xy, dtype=np.float64)
+    floor = np.asarray(floor, dtype=np.int64)
+    ok = np.isfinite(xy).all(axis=1)
+    centres, floors = [], []
+    for f in np.unique(floor[ok]):
+        pts = xy[ok & (floor == f)]
+        c = buffer_centres(pts, size, buffer) if method == "buffer" else grid_centres(pts, size)
+        centres.append(c)
+        floors.append(np.full(len(c), f))
+    st = StateSet(np.concatenate(centres) if centres else np.empty((0, 2)),
+                  np.concatenate(floors) if floors else np.empty(0, np.int64), size,
+                  np.empty((0, 2), np.int64))
+    reach = size / 2.0 + buffer if method == "buffer" else size / 2.0
+    path_states = assign(xy, floor, st, reach)
+    st.n_path = len(st)
+    if fill_polygon is not None and len(st):
+        f0 = int(st.floor.min())
+        extra = fill_centres(np.asarray(fill_polygon, float), st.centres[st.floor == f0], 2.0 * reach, reach,
+                             aligned=method == "grid")
+        st.centres = np.vstack([st.centres, extra])
+        st.floor = np.r_[st.floor, np.full(len(extra), f0)]
+    touch = size + 2.0 * buffer if method == "buffer" else size
+    st.adjacency = adjacency(st, path_states, touch)
+    return st, path_states

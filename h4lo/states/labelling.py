@@ -1,0 +1,122 @@
+"""One state set over the walks of several sessions of a building, and each session's RSS samples
+labelled with it: the shared body of the ``buffer`` and ``grid`` states plugins."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from h4lo.errors import H4loError
+from h4lo.frame import building_pose, frame_id
+from h4lo.states.discretise import assign, make_states
+from h4lo.states.files import states_json
+
+
+def lever_arm(session, lever_x: float, lever_y: float) -> tuple[float, float]:
+    """The tag's position in the pose frame: the parameters when given (not NaN), else the
+    ``lever_arm = [x, y]`` of the session's first device of type ``ble-tag``, else (0, 0)."""
+    if np.isfinite(lever_x) or np.isfinite(lever_y):
+        return (float(np.nan_to_num(lever_x)), float(np.nan_to_num(lever_y)))
+    for d in session.manifest.get("devices", []):
+        if d.get("type") == "ble-tag" and "lever_arm" in d:
+            lx, ly = d["lever_arm"][:2]
+            return (float(lx), float(ly))
+    return (0.0, 0.0)
+
+
+@dataclass
+class SessionPaths:
+    """One session's tag path (building frame) and its RSS rows with interpolated positions."""
+
+    path_xy: np.ndarray
+    path_floor: np.ndarray
+    rss: dict
+    rss_xy: np.ndarray
+    rss_floor: np.ndarray
+    rss_valid: np.ndarray
+    clock: dict
+
+
+def session_paths(session, lever: tuple[float, float], max_gap: float) -> SessionPaths:
+    """Tag path and RSS positions of a session, on the session clock and in the building frame."""
+    from h4lo.align import apply_lever_arm, check_rss, interpolate_poses, stream_clock
+    from h4lo.geometry import compose
+
+    traj = session.poses()
+    poses = compose(np.broadcast_to(building_pose(session), traj.poses.shape), traj.poses)
+    rss = session.read_table("rss")
+    for col in ("ap", "tag", "rssi"):
+        if col not in rss:
+            raise H4loError(f"{session.stream_path('rss')}:1: missing column {col!r}")
+    clock, clock_report = stream_clock(session, "rss")
+    t = clock.to_session(rss["t"])
+    check_rss(t, rss["ap"], rss["tag"], rss["rssi"], str(session.stream_path("rss")), tuple(rss[c] for c in ("rx", "packet") if c in rss))
+    rss = {**rss, "t": t}
+    at, valid = interpolate_poses(traj.t, poses, t, max_gap)
+    z = np.interp(t, traj.t, traj.z) if len(traj) else np.zeros(len(t))
+    xy = np.full((len(t), 2), np.nan)
+    if valid.any():
+        xy[valid] = apply_lever_arm(at[valid], lever)
+    return SessionPaths(apply_lever_arm(poses, lever), session.floor_of(traj.z), rss, xy,
+                        session.floor_of(z) if len(z) else np.zeros(0, np.int64), valid, clock_report)
+
+
+def layout_polygon(session) -> np.ndarray:
+    """The session's wall polygon (``streams/layout.csv``) in the building frame."""
+    from h4lo.geometry import transform_points
+    from h4lo.tables import read_csv_table
+
+    path = session.path / "streams" / "layout.csv"
+    if not path.is_file():
+        raise H4loError(f"{path}: no layout polygon; 'fill' needs streams/layout.csv (x, y)")
+    t = read_csv_table(path, required=("x", "y"))
+    if len(t["x"]) < 3:
+        raise H4loError(f"{path}: expected a polygon of at least 3 points")
+    return transform_points(building_pose(session), np.column_stack([t["x"], t["y"]]))
+
+
+def label_sessions(sessions: list, method: str, size: float, buffer: float, assign_mode: str,
+                   lever_xy: tuple[float, float], max_gap: float, progress=lambda d, t: None,
+                   fill: bool = False) -> list:
+    """One state set for all ``sessions`` (their paths walked in order) and, per session, a
+    StageResult with ``states.json`` and ``labels.csv``. With ``fill``, the first session's
+    layout polygon is covered with states where the paths never went."""
+    from h4lo.stage import StageResult
+    from h4lo.tables import format_csv_table
+
+    frames = {frame_id(s) for s in sessions}
+    if len(frames) > 1:
+        raise H4loError(f"{sessions[0].path}: the sessions are in different frames ({', '.join(sorted(frames))}); "
+                        f"put them into one building frame with 'h4lo frame' first")
+    paths = []
+    for i, s in enumerate(sessions):
+        paths.append(session_paths(s, lever_arm(s, *lever_xy), max_gap))
+        progress(i + 1, len(sessions) + 1)
+    sep = np.full((1, 2), np.nan)
+    xy = np.concatenate([np.concatenate([p.path_xy, sep]) for p in paths])
+    fl = np.concatenate([np.r_[p.path_floor, -1] for p in paths])
+    st, path_states = make_states(xy, fl, method, size, buffer,
+                                  layout_polygon(sessions[0]) if fill else None)
+    if len(st) == 0:
+        raise H4loError(f"{sessions[0].path}: the poses give no states (empty trajectory?)")
+    reach = np.inf if assign_mode == "nearest" else size / 2.0
+    results = []
+    n_poses = np.bincount(path_states[path_states >= 0], minlength=len(st))
+    for s, p in zip(sessions, paths):
+        lab = assign(p.rss_xy, p.rss_floor, st, reach)
+        lab[~p.rss_valid] = -1
+        n_samples = np.bincount(lab[lab >= 0], minlength=len(st))
+        unl = int(np.sum(lab < 0))
+        cols = {"t": p.rss["t"], "ap": p.rss["ap"], "tag": p.rss["tag"], "rssi": p.rss["rssi"],
+                "x": p.rss_xy[:, 0], "y": p.rss_xy[:, 1],
+                "floor": np.where(p.rss_valid, p.rss_floor, -1), "state": lab}
+        extra = {"method": method, "frame": frame_id(s), "lever_arm": list(lever_arm(s, *lever_xy)),
+                 "unlabelled_no_pose": int(np.sum(~p.rss_valid)), "rss_clock": p.clock,
+                 "sessions": [str(x.manifest.get("name")) for x in sessions]}
+        summary = {"states": len(st), "edges": int(len(st.adjacency)), "samples": int(len(lab)),
+                   "labelled": int(len(lab) - unl), "unlabelled": unl,
+                   "unlabelled_no_pose": int(np.sum(~p.rss_valid))}
+        results.append(StageResult(files={"states.json": states_json(st, n_samples, n_poses, unl, extra),
+                                          "labels.csv": format_csv_table(cols)}, summary=summary))
+    progress(len(sessions) + 1, len(sessions) + 1)
+    return results
