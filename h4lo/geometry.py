@@ -154,3 +154,28 @@ def fit_se2(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
     c, s = np.cos(yaw), np.sin(yaw)
     t = md - np.array([c * ms[0] - s * ms[1], s * ms[0] + c * ms[1]])
     return np.array([t[0], t[1], yaw])
+
+
+def interpolate_poses(t_traj: np.ndarray, poses: np.ndarray, t_query: np.ndarray,
+                      max_gap: float) -> tuple[np.ndarray, np.ndarray]:
+    """SE(2) poses at ``t_query``, linear in x/y and along the shortest yaw arc.
+
+    A query outside the trajectory, or between two poses more than ``max_gap`` seconds apart
+    (and not exactly at one of them), is invalid (its row is NaN and its mask entry False). Returns ``(poses (N, 3), valid (N,))``.
+    """
+    t_traj = np.asarray(t_traj, dtype=np.float64)
+    poses = np.asarray(poses, dtype=np.float64)
+    tq = np.asarray(t_query, dtype=np.float64)
+    out = np.full((tq.size, 3), np.nan)
+    if t_traj.size < 2:
+        return out, np.zeros(tq.size, bool)
+    i = np.clip(np.searchsorted(t_traj, tq, side="right") - 1, 0, t_traj.size - 2)
+    t0, t1 = t_traj[i], t_traj[i + 1]
+    valid = (tq >= t_traj[0]) & (tq <= t_traj[-1]) & (((t1 - t0) <= max_gap) | (tq == t0) | (tq == t1))
+    w = np.where(t1 > t0, (tq - t0) / np.where(t1 > t0, t1 - t0, 1.0), 0.0)
+    p0, p1 = poses[i], poses[i + 1]
+    dyaw = np.angle(np.exp(1j * (p1[:, 2] - p0[:, 2])))
+    out[:, :2] = p0[:, :2] + w[:, None] * (p1[:, :2] - p0[:, :2])
+    out[:, 2] = np.angle(np.exp(1j * (p0[:, 2] + w * dyaw)))
+    out[~valid] = np.nan
+    return out, valid

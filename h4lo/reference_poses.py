@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from h4lo.align import interpolate_poses
+from h4lo.geometry import interpolate_poses
 from h4lo.errors import H4loError
 from h4lo.geometry import Trajectory, format_tum, wrap_angle
 from h4lo.params import Params, param
@@ -30,7 +30,7 @@ class ReferenceParams(Params):
 
 
 def resample(traj: Trajectory, rate_hz: float) -> Trajectory:
-    """Interpolate the trajectory at a fixed rate (SE(2) interpolation of h4lo.align)."""
+    """Interpolate the trajectory at a fixed rate (SE(2) interpolation of h4lo.geometry)."""
     if rate_hz == 0 or len(traj) < 2:
         return traj
     t = np.arange(traj.t[0], traj.t[-1], 1.0 / rate_hz)

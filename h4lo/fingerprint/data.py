@@ -9,9 +9,11 @@ from pathlib import Path
 
 import numpy as np
 
-from h4lo.align import check_rss, interpolate_poses, stream_clock
+from h4lo.clocks import stream_clock
+from h4lo.rss import check_rss
 from h4lo.errors import H4loError
 from h4lo.frame import building_pose, frame_id
+from h4lo.geometry import interpolate_poses
 from h4lo.evaluate.localisation import error_stats, position_errors
 from h4lo.fingerprint.model import (TAG_HEIGHT, Observations, RadioMap, bin_observations, load_model,
                                     model_files, train_radio_map)

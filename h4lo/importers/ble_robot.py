@@ -211,7 +211,7 @@ class BleRobotImporter:
 
     def import_session(self, source: Path, out: Path, params: BleRobotParams) -> Session:
         """Create the session ``out`` from run ``params.run`` of the dataset at ``source``."""
-        from h4lo.align import apply_lever_arm
+        from h4lo.lever_arm import apply_lever_arm
         from h4lo.stage import StageResult
         from h4lo.tables import read_csv_table
 

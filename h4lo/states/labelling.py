@@ -8,20 +8,9 @@ import numpy as np
 
 from h4lo.errors import H4loError
 from h4lo.frame import building_pose, frame_id
+from h4lo.lever_arm import apply_lever_arm, tag_lever_arm
 from h4lo.states.discretise import assign, make_states
 from h4lo.states.files import states_json
-
-
-def lever_arm(session, lever_x: float, lever_y: float) -> tuple[float, float]:
-    """The tag's position in the pose frame: the parameters when given (not NaN), else the
-    ``lever_arm = [x, y]`` of the session's first device of type ``ble-tag``, else (0, 0)."""
-    if np.isfinite(lever_x) or np.isfinite(lever_y):
-        return (float(np.nan_to_num(lever_x)), float(np.nan_to_num(lever_y)))
-    for d in session.manifest.get("devices", []):
-        if d.get("type") == "ble-tag" and "lever_arm" in d:
-            lx, ly = d["lever_arm"][:2]
-            return (float(lx), float(ly))
-    return (0.0, 0.0)
 
 
 @dataclass
@@ -39,8 +28,9 @@ class SessionPaths:
 
 def session_paths(session, lever: tuple[float, float], max_gap: float) -> SessionPaths:
     """Tag path and RSS positions of a session, on the session clock and in the building frame."""
-    from h4lo.align import apply_lever_arm, check_rss, interpolate_poses, stream_clock
-    from h4lo.geometry import compose
+    from h4lo.clocks import stream_clock
+    from h4lo.geometry import compose, interpolate_poses
+    from h4lo.rss import check_rss
 
     traj = session.poses()
     poses = compose(np.broadcast_to(building_pose(session), traj.poses.shape), traj.poses)
@@ -90,7 +80,7 @@ def label_sessions(sessions: list, method: str, size: float, buffer: float, assi
                         f"put them into one building frame with 'h4lo frame' first")
     paths = []
     for i, s in enumerate(sessions):
-        paths.append(session_paths(s, lever_arm(s, *lever_xy), max_gap))
+        paths.append(session_paths(s, tag_lever_arm(s, *lever_xy), max_gap))
         progress(i + 1, len(sessions) + 1)
     sep = np.full((1, 2), np.nan)
     xy = np.concatenate([np.concatenate([p.path_xy, sep]) for p in paths])
@@ -110,7 +100,7 @@ def label_sessions(sessions: list, method: str, size: float, buffer: float, assi
         cols = {"t": p.rss["t"], "ap": p.rss["ap"], "tag": p.rss["tag"], "rssi": p.rss["rssi"],
                 "x": p.rss_xy[:, 0], "y": p.rss_xy[:, 1],
                 "floor": np.where(p.rss_valid, p.rss_floor, -1), "state": lab}
-        extra = {"method": method, "frame": frame_id(s), "lever_arm": list(lever_arm(s, *lever_xy)),
+        extra = {"method": method, "frame": frame_id(s), "lever_arm": list(tag_lever_arm(s, *lever_xy)),
                  "unlabelled_no_pose": int(np.sum(~p.rss_valid)), "rss_clock": p.clock,
                  "sessions": [str(x.manifest.get("name")) for x in sessions]}
         summary = {"states": len(st), "edges": int(len(st.adjacency)), "samples": int(len(lab)),

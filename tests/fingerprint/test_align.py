@@ -2,7 +2,9 @@
 import numpy as np
 import pytest
 
-from h4lo.align import ClockModel, apply_lever_arm, estimate_clock_offset, interpolate_poses
+from h4lo.clocks import ClockModel, estimate_clock_offset
+from h4lo.geometry import interpolate_poses
+from h4lo.lever_arm import apply_lever_arm
 from h4lo.errors import H4loError
 
 

@@ -1,5 +1,5 @@
-"""Time alignment: clock models, trajectory interpolation at other streams' times, lever arms,
-and clock-offset estimation from accelerometer motion energy.
+"""Device clocks on the session clock: clock models, and a wearable's clock offset recovered from
+accelerometer motion energy.
 
 Arrays in, arrays out, except :func:`stream_clock`, which reads a session's accelerometer streams.
 """
@@ -52,39 +52,6 @@ class ClockModel:
         t0 = td.mean()
         slope, intercept = np.polyfit(td - t0, tr, 1)
         return cls(offset_s=float(intercept - slope * t0), drift_ppm=float((slope - 1.0) * 1e6))
-
-
-def interpolate_poses(t_traj: np.ndarray, poses: np.ndarray, t_query: np.ndarray,
-                      max_gap: float) -> tuple[np.ndarray, np.ndarray]:
-    """SE(2) poses at ``t_query``, linear in x/y and along the shortest yaw arc.
-
-    A query outside the trajectory, or between two poses more than ``max_gap`` seconds apart
-    (and not exactly at one of them), is invalid (its row is NaN and its mask entry False). Returns ``(poses (N, 3), valid (N,))``.
-    """
-    t_traj = np.asarray(t_traj, dtype=np.float64)
-    poses = np.asarray(poses, dtype=np.float64)
-    tq = np.asarray(t_query, dtype=np.float64)
-    out = np.full((tq.size, 3), np.nan)
-    if t_traj.size < 2:
-        return out, np.zeros(tq.size, bool)
-    i = np.clip(np.searchsorted(t_traj, tq, side="right") - 1, 0, t_traj.size - 2)
-    t0, t1 = t_traj[i], t_traj[i + 1]
-    valid = (tq >= t_traj[0]) & (tq <= t_traj[-1]) & (((t1 - t0) <= max_gap) | (tq == t0) | (tq == t1))
-    w = np.where(t1 > t0, (tq - t0) / np.where(t1 > t0, t1 - t0, 1.0), 0.0)
-    p0, p1 = poses[i], poses[i + 1]
-    dyaw = np.angle(np.exp(1j * (p1[:, 2] - p0[:, 2])))
-    out[:, :2] = p0[:, :2] + w[:, None] * (p1[:, :2] - p0[:, :2])
-    out[:, 2] = np.angle(np.exp(1j * (p0[:, 2] + w * dyaw)))
-    out[~valid] = np.nan
-    return out, valid
-
-
-def apply_lever_arm(poses: np.ndarray, lever: tuple[float, float]) -> np.ndarray:
-    """Positions ``(N, 2)`` of a point fixed at ``lever`` (x forward, y left) in the pose frame."""
-    poses = np.asarray(poses, dtype=np.float64)
-    c, s = np.cos(poses[:, 2]), np.sin(poses[:, 2])
-    lx, ly = lever
-    return np.column_stack([poses[:, 0] + c * lx - s * ly, poses[:, 1] + s * lx + c * ly])
 
 
 def motion_energy(t: np.ndarray, acc: np.ndarray, rate_hz: float, t_grid: np.ndarray,
@@ -190,38 +157,3 @@ def stream_clock(session, stream: str, min_confidence: float = 0.2,
     else:
         report["method"] = f"manifest (cross-correlation confidence {est.confidence:.2f} < {min_confidence})"
     return model, report
-
-
-RSS_MIN, RSS_MAX = -120.0, 0.0
-
-
-def check_rss(t: np.ndarray, ap: np.ndarray, tag: np.ndarray, rssi: np.ndarray, source: str,
-              extra_keys: tuple = ()) -> None:
-    """H4loError (naming ``source`` and the CSV line) for out-of-range RSS, non-finite or
-    unsorted times, or a duplicated row: same t, ap, tag and ``extra_keys`` columns (e.g. the
-    receiver ``rx`` and packet ``seq``) as another row."""
-    rssi = np.asarray(rssi, float)
-    t = np.asarray(t, float)
-    bad = np.flatnonzero(~np.isfinite(rssi) | (rssi > RSS_MAX) | (rssi < RSS_MIN))
-    if bad.size:
-        i = int(bad[0])
-        raise H4loError(f"{source}:{i + 2}: rssi {float(rssi[i])!r} dBm out of range; expected "
-                        f"{RSS_MIN:g}..{RSS_MAX:g} dBm")
-    bad = np.flatnonzero(~np.isfinite(t))
-    if bad.size:
-        raise H4loError(f"{source}:{int(bad[0]) + 2}: time is not a finite number")
-    back = np.flatnonzero(np.diff(t) < 0)
-    if back.size:
-        raise H4loError(f"{source}:{int(back[0]) + 3}: time goes back (rows must be sorted by t)")
-    key = np.char.add(np.char.add(np.asarray(ap).astype(str), "\x00"), np.asarray(tag).astype(str))
-    for extra in extra_keys:
-        key = np.char.add(np.char.add(key, "\x00"), np.asarray(extra).astype(str))
-    same_t = np.flatnonzero(np.diff(t) == 0)
-    if same_t.size:
-        # Within runs of equal times, a repeated key is a duplicate row.
-        order = np.lexsort((key, t))
-        dup = np.flatnonzero((t[order][1:] == t[order][:-1]) & (key[order][1:] == key[order][:-1]))
-        if dup.size:
-            i = int(max(order[dup[0]], order[dup[0] + 1]))
-            raise H4loError(f"{source}:{i + 2}: duplicate row (same t, ap, tag"
-                            f"{' and packet' if extra_keys else ''} as another row)")
