@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from h4lo.fingerprint.data import FingerprintPlugin
+from h4lo.fingerprint.base import FingerprintPlugin
 from h4lo.params import Params, param
 from h4lo.fingerprint.model import RadioMap, emission_loglik, explained, neighbour_matrix, train_radio_map
 

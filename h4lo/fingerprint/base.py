@@ -1,0 +1,206 @@
+"""The base of the fingerprint plugins: the shared ``run`` / ``train`` / ``localise`` methods, the
+estimates table and the time-blocked self-evaluation. A concrete plugin supplies ``Params`` and
+``infer``.
+"""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from h4lo.errors import H4loError
+from h4lo.evaluate.localisation import error_stats, position_errors
+from h4lo.fingerprint.data import (RX_SEP, ap_positions, bin_states, ground_truth_at, labels_with_rx,
+                                   read_labels, read_states, receiver_channels, session_rss, steps)
+from h4lo.fingerprint.model import Observations, RadioMap, bin_observations, load_model, model_files, train_radio_map
+from h4lo.frame import frame_id
+from h4lo.tables import format_csv_table
+
+
+def estimates_table(t_rows: np.ndarray, row_bin: np.ndarray, est: dict, ok: np.ndarray,
+                    truth: np.ndarray | None) -> dict:
+    """One row per RSS sample: ``t x y floor state p`` (+ ``true_x true_y error``). Rows of
+    unexplained observations get state -1, p 0 and empty x, y."""
+    rb = np.asarray(row_bin)
+    good = (rb >= 0) & ok[np.maximum(rb, 0)]
+    pick = lambda a, fill: np.where(good, np.asarray(a)[np.maximum(rb, 0)], fill)  # noqa: E731
+    cols = {"t": np.asarray(t_rows, float), "x": pick(est["x"], np.nan), "y": pick(est["y"], np.nan),
+            "floor": pick(est["floor"], -1).astype(np.int64), "state": pick(est["state"], -1).astype(np.int64),
+            "p": np.round(pick(est["p"], 0.0), 6)}
+    if truth is not None:
+        cols["true_x"], cols["true_y"] = truth[:, 0], truth[:, 1]
+        cols["error"] = position_errors(np.column_stack([cols["x"], cols["y"]]), truth)
+    return cols
+
+
+def evaluation(cols: dict, extra: dict) -> dict:
+    """``evaluation.json`` content from an estimates table with truth columns."""
+    return {**error_stats(cols["error"]), **extra}
+
+
+class FingerprintPlugin:
+    """Shared ``run`` / ``train`` / ``localise``; subclasses define ``Params`` and ``infer``."""
+
+    name = "?"
+    api_version = 1
+
+    def infer(self, rss, dt, new_seq, rm: RadioMap, params) -> dict:  # pragma: no cover
+        raise NotImplementedError
+
+    @staticmethod
+    def _split_rx(params) -> bool:
+        return bool(getattr(params, "split_rx", False))
+
+    # -- training ------------------------------------------------------------------------
+    def labelled_observations(self, session, params) -> tuple[dict, Observations, np.ndarray, list[str]]:
+        """The session's labels, their observations, each observation's state, the heard APs."""
+        labels = receiver_channels(labels_with_rx(session, read_labels(session)), self._split_rx(params))
+        aps = sorted(set(labels["ap"][labels["state"] >= 0].tolist()))
+        obs = bin_observations(labels["t"], labels["ap"], labels["tag"], labels["rssi"], aps, params.bin_s)
+        state = bin_states(obs.row_bin, labels["state"].astype(np.int64), len(obs))
+        return labels, obs, state, aps
+
+    def fit(self, rss: np.ndarray, state: np.ndarray, states: dict, aps: list[str], params,
+            ap_pos: np.ndarray | None = None) -> RadioMap:
+        """The radio map from labelled observations (``ap_pos``: access point positions, for the
+        path-loss prior of states nobody measured near)."""
+        return train_radio_map(rss, state, states["centres"], states["floor"], states["adjacency"],
+                               aps, params.std_floor, params.shrinkage, ap_pos)
+
+    def _meta(self, params, states: dict, sessions: list, n_obs: int) -> dict:
+        from h4lo.params import params_dict
+        return {"plugin": self.name, "params": params_dict(params), "frame": states["frame"],
+                "state_size": states["size"], "sessions": [str(s.manifest.get("name")) for s in sessions],
+                "sessions_paths": [str(s.path) for s in sessions], "n_observations": int(n_obs)}
+
+    def train(self, sessions: list, params, progress=lambda d, t: None):
+        """A model from several sessions labelled with one shared state set."""
+        from h4lo.stage import StageResult
+
+        states = read_states(sessions[0])
+        rss_all, st_all, aps_all = [], [], set()
+        per = []
+        for s in sessions:
+            other = read_states(s)
+            if other["centres"].shape != states["centres"].shape or not np.allclose(other["centres"], states["centres"]):
+                raise H4loError(f"{s.path}: its states differ from those of {sessions[0].path}; "
+                                f"label all sessions together ('h4lo train' does)")
+            if other["frame"] != states["frame"]:
+                raise H4loError(f"{s.path}: in frame {other['frame']!r}, but {sessions[0].path} is in "
+                                f"{states['frame']!r}; register both with 'h4lo frame'")
+            labels = receiver_channels(labels_with_rx(s, read_labels(s)), self._split_rx(params))
+            per.append(labels)
+            aps_all |= set(labels["ap"][labels["state"] >= 0].tolist())
+        aps = sorted(aps_all)
+        for i, labels in enumerate(per):
+            obs = bin_observations(labels["t"], labels["ap"], labels["tag"], labels["rssi"], aps, params.bin_s)
+            rss_all.append(obs.rss)
+            st_all.append(bin_states(obs.row_bin, labels["state"].astype(np.int64), len(obs)))
+            progress(i + 1, len(per) + 1)
+        rss, state = np.concatenate(rss_all), np.concatenate(st_all)
+        if not np.any(state >= 0):
+            raise H4loError(f"{sessions[0].path}: no labelled RSS samples to train on")
+        rm = self.fit(rss, state, states, aps, params, ap_positions(sessions[0], aps))
+        progress(len(per) + 1, len(per) + 1)
+        return StageResult(files=model_files(rm, self._meta(params, states, sessions, len(rss))),
+                           summary={"states": rm.n_states, "aps": len(aps), "observations": int(np.sum(state >= 0))})
+
+    # -- localisation --------------------------------------------------------------------
+    def localise_rows(self, rss_rows: dict, rm: RadioMap, params, source: str) -> tuple[Observations, dict, np.ndarray, list[str]]:
+        """Estimates for RSS rows: the observations, the estimates per observation, which
+        observations the model explains, and the unknown access points seen."""
+        if "rx" not in rss_rows and any(RX_SEP in a for a in rm.aps):
+            raise H4loError(f"{source}: no 'rx' column, but the model tells the receivers of each access "
+                            f"point apart ({rm.aps[0]}, ...); train it with fingerprints.split_rx=false")
+        aps_seen = sorted(set(np.asarray(rss_rows["ap"]).astype(str).tolist()))
+        model_aps = sorted({a.split(RX_SEP)[0] for a in rm.aps})
+        unknown = [a for a in aps_seen if a not in model_aps]
+        if aps_seen and len(unknown) == len(aps_seen):
+            raise H4loError(f"{source}: none of its access points ({', '.join(unknown[:8])}) are in the "
+                            f"model (which knows {', '.join(model_aps[:8])}); wrong model or building?")
+        rss_rows = receiver_channels(rss_rows, self._split_rx(params))
+        obs = bin_observations(rss_rows["t"], rss_rows["ap"], rss_rows["tag"], rss_rows["rssi"], rm.aps, params.bin_s)
+        if len(obs) == 0:
+            raise H4loError(f"{source}: no RSS rows to localise")
+        dt, new = steps(obs)
+        est = self.infer(obs.rss, dt, new, rm, params)
+        ok = est["explained"]
+        if not ok.any():
+            raise H4loError(f"{source}: the model explains none of the {len(obs)} observations (every "
+                            f"state is more than z_max={params.z_max:g} standard deviations away); "
+                            f"wrong model, building or receiver calibration?")
+        return obs, est, ok, unknown
+
+    def localise(self, model_dir: Path, session, params):
+        """Estimates for every RSS sample of ``session`` (``estimates.csv``, and
+        ``evaluation.json`` when the session has ground truth)."""
+        from h4lo.stage import StageResult
+
+        rm, meta = load_model(model_dir)
+        fid = frame_id(session)
+        if fid != meta.get("frame"):
+            raise H4loError(f"{session.path}: in frame {fid!r}, the model {model_dir} in {meta.get('frame')!r}; "
+                            f"put the session into the model's frame with 'h4lo frame'")
+        rows = session_rss(session)
+        obs, est, ok, unknown = self.localise_rows(rows, rm, params, str(session.stream_path("rss")))
+        truth = ground_truth_at(session, rows["t"])
+        cols = estimates_table(rows["t"], obs.row_bin, est, ok, truth)
+        files = {"estimates.csv": format_csv_table(cols)}
+        summary = {"rows": int(len(rows["t"])), "observations": int(len(obs)),
+                   "unexplained_fraction": round(float(1.0 - ok.mean()), 4), "unknown_aps": unknown,
+                   "model": str(model_dir), "plugin": self.name}
+        if truth is not None:
+            ev = evaluation(cols, {"truth": "ground_truth", "estimate": getattr(params, "estimate", "knn"),
+                                   "unexplained_fraction": summary["unexplained_fraction"]})
+            files["evaluation.json"] = json.dumps(ev, indent=1)
+            summary.update({k: ev[k] for k in ("mean", "median", "p90")})
+        return StageResult(files=files, summary=summary)
+
+    # -- pipeline stage: train on this session + time-blocked self-evaluation -------------
+    def run(self, session, params, progress=lambda d, t: None):
+        """Model from this session's labels, and its held-out error by time-blocked
+        cross-validation (``params.folds`` contiguous blocks; truth = ``ground_truth`` stream
+        when present, else the labels' positions)."""
+        from h4lo.stage import StageResult
+
+        states = read_states(session)
+        labels, obs, state, aps = self.labelled_observations(session, params)
+        ap_pos = ap_positions(session, aps)
+        if not np.any(state >= 0):
+            raise H4loError(f"{session.path}: no labelled RSS samples to train on")
+        k = min(params.folds, max(2, len(obs) // 20))
+        fold = np.minimum((np.arange(len(obs)) * k) // max(len(obs), 1), k - 1)
+        x = np.full(len(obs), np.nan)
+        y, p = x.copy(), np.zeros(len(obs))
+        st, fl = np.full(len(obs), -1, np.int64), np.full(len(obs), -1, np.int64)
+        ok = np.zeros(len(obs), bool)
+        dt, new = steps(obs)
+        for f in range(k):
+            test = fold == f
+            train = ~test & (state >= 0)
+            if not train.any():
+                continue
+            rm = self.fit(obs.rss[train], state[train], states, aps, params, ap_pos)
+            new_f = new[test].copy()
+            new_f[0] = True
+            e = self.infer(obs.rss[test], dt[test], new_f, rm, params)
+            x[test], y[test], p[test] = e["x"], e["y"], e["p"]
+            st[test], fl[test], ok[test] = e["state"], e["floor"], e["explained"]
+            progress(f + 1, k + 1)
+        truth = ground_truth_at(session, labels["t"])
+        truth_name = "ground_truth"
+        if truth is None:
+            truth, truth_name = np.column_stack([labels["x"], labels["y"]]), "labels"
+        cols = estimates_table(labels["t"], obs.row_bin, {"x": x, "y": y, "p": p, "state": st, "floor": fl},
+                               ok, truth)
+        ev = evaluation(cols, {"truth": truth_name, "method": "time-blocked cross-validation",
+                               "folds": int(k), "unexplained_fraction": round(float(1 - ok.mean()), 4)})
+        rm = self.fit(obs.rss, state, states, aps, params, ap_pos)
+        progress(k + 1, k + 1)
+        files = model_files(rm, self._meta(params, states, [session], len(obs)))
+        files["estimates.csv"] = format_csv_table(cols)
+        files["evaluation.json"] = json.dumps(ev, indent=1)
+        return StageResult(files=files, summary={"states": rm.n_states, "aps": len(aps),
+                                                 "mean": ev["mean"], "median": ev["median"],
+                                                 "p90": ev["p90"], "truth": truth_name, "folds": int(k)})
