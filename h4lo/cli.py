@@ -23,7 +23,7 @@ COMMANDS: dict[str, tuple[str, str, str]] = {
     "import-rss": ("h4lo.record.cli", "import_rss", "Add gateway RSS logs to a session."),
     "train": ("h4lo.fingerprint.cli", "train", "Train a fingerprint model on sessions."),
     "localise": ("h4lo.fingerprint.cli", "localise", "Localise a session's RSS with a model."),
-    "frame": ("h4lo.fingerprint.cli", "frame", "Put a session into the building frame."),
+    "frame": ("h4lo.frame_cli", "frame", "Put a session into the building frame."),
     "eval": ("h4lo.cli", "eval_group", "Measure errors: relations, ATE, localisation."),
     "report": ("h4lo.report.cli", "report", "Render the HTML report of a session or model."),
 }
