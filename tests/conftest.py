@@ -1,9 +1,12 @@
 """Shared fixtures of the project's own tests (``datasets_dir`` and the synthetic sessions come from
-the ``h4lo.testing`` pytest plugin)."""
+the ``h4lo.testing`` pytest plugin; runs of the BLE-RSS robot dataset are imported once per test
+session)."""
 
 from pathlib import Path
 
 import pytest
+
+from h4lo.importers.ble_robot import BleRobotImporter, BleRobotParams
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -12,3 +15,23 @@ REPO = Path(__file__).resolve().parents[1]
 def repo_root() -> Path:
     """The repository's root folder."""
     return REPO
+
+
+@pytest.fixture(scope="session")
+def ble_dataset(datasets_dir):
+    return datasets_dir / "ble-rss-robot"
+
+
+@pytest.fixture(scope="session")
+def imported(ble_dataset, tmp_path_factory):
+    """``imported(run)``: the path of a pristine import of ``run`` (do not modify; copy first)."""
+    root = tmp_path_factory.mktemp("ble-robot")
+    done = {}
+
+    def get(run: str):
+        if run not in done:
+            BleRobotImporter().import_session(ble_dataset, root / run, BleRobotParams(run=run))
+            done[run] = root / run
+        return done[run]
+
+    return get

@@ -1,10 +1,10 @@
-"""SE(2) algebra and TUM files."""
+"""SE(2) algebra, interpolation and TUM files."""
 
 import numpy as np
 import pytest
 
 from h4lo.errors import H4loError
-from h4lo.geometry import (Trajectory, compose, inverse, quaternion_to_yaw, read_tum, relative,
+from h4lo.geometry import (Trajectory, compose, interpolate_poses, inverse, quaternion_to_yaw, read_tum, relative,
                            transform_points, wrap_angle, write_tum, yaw_to_quaternion)
 
 
@@ -60,3 +60,13 @@ def test_tum_rejects_time_going_back(tmp_path):
     path.write_text("1 0 0 0 0 0 0 1\n0.5 0 0 0 0 0 0 1\n")
     with pytest.raises(H4loError, match="not strictly increasing at pose 2"):
         read_tum(path)
+
+
+def test_interpolation_along_shortest_yaw_arc_and_max_gap():
+    t = np.array([0.0, 1.0, 2.0, 10.0])
+    poses = np.array([[0, 0, np.deg2rad(170)], [1, 0, np.deg2rad(-170)], [1, 1, 0], [5, 1, 0]])
+    at, ok = interpolate_poses(t, poses, np.array([0.5, 1.5, 5.0, -1.0, 10.0]), max_gap=1.0)
+    assert ok.tolist() == [True, True, False, False, True]
+    np.testing.assert_allclose(at[0], [0.5, 0, np.pi], atol=1e-12)  # through 180°, not through 0°
+    np.testing.assert_allclose(at[1, :2], [1, 0.5])
+    assert np.isnan(at[2]).all()

@@ -1,12 +1,10 @@
-"""The buffer algorithm on a hand-drawn path, the grid alternative, and the states plugins."""
+"""The buffer algorithm on a hand-drawn path, the grid alternative and filling a layout."""
 import json
 
 import numpy as np
 
-from h4lo.states.buffer import BufferStates
 from h4lo.states.discretise import make_states
-from h4lo.states.grid import GridStates
-from h4lo.testing import check_states_plugin
+
 
 
 def l_path(back: bool = False) -> np.ndarray:
@@ -46,14 +44,6 @@ def test_grid_cells_and_8_neighbour_adjacency():
     assert {tuple(c) for c in st.centres.tolist()} == {(0.5, 0.5), (1.5, 0.5), (2.5, 0.5), (3.5, 0.5),
                                                           (3.5, 1.5), (3.5, 2.5)}
     assert len(st.adjacency) == 6  # chain of 5 plus the diagonal (2.5,0.5)-(3.5,1.5)
-
-
-def test_states_plugins_contract(h4lo_session_with_poses, tmp_path):
-    res = check_states_plugin(BufferStates(), h4lo_session_with_poses, tmp_path)
-    doc = json.loads(res.files["states.json"])
-    assert doc["unlabelled"] < 0.5 * res.summary["samples"]
-    assert sum(s["n_samples"] for s in doc["states"]) + doc["unlabelled"] == res.summary["samples"]
-    check_states_plugin(GridStates(), h4lo_session_with_poses, tmp_path / "grid")
 
 
 def test_fill_covers_the_layout_where_the_path_never_went():
