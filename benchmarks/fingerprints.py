@@ -38,8 +38,9 @@ from h4lo.fingerprint.knn import KnnFingerprints
 from h4lo.fingerprint.model import bin_observations, train_radio_map
 from h4lo.importers.ble_robot import BleRobotImporter, BleRobotParams
 from h4lo.session import Session
+from h4lo.states.buffer import BufferParams, BufferStates
 from h4lo.states.discretise import make_states
-from h4lo.states.labelling import label_sessions
+from h4lo.states.grid import grid_cutting
 
 RUNS = ["calib1", "calib2", "calib3", "calib4"]
 STATE_GRID = [(0.6, 0.2, False), (0.6, 0.2, True), (0.4, 0.1, True)]   # buffer states: size, buffer, fill
@@ -79,8 +80,8 @@ class Bench:
         sessions = [self.sessions[r] for r in train]
         key = (tuple(train), size, buffer, fill)
         if key != self.labelled:   # the same labelling serves every parameter set that follows
-            for s, res in zip(sessions, label_sessions(sessions, "buffer", size, buffer, "nearest",
-                                                       (np.nan, np.nan), 1.0, fill=fill)):
+            params = BufferParams(size=size, buffer=buffer, assign="nearest", fill=fill)
+            for s, res in zip(sessions, BufferStates().run_many(sessions, params)):
                 s.write_derived("states", res, {"plugin": "buffer", "benchmark": True})
             self.labelled = key
             if key not in self.label_cache:
@@ -273,7 +274,7 @@ def speed(n_rows: int = 100_000, n_states: int = 500, n_aps: int = 12, bin_s: fl
     ap_names = [f"ap{i}" for i in range(n_aps)]
     ap = np.array(ap_names)[a_idx]
     tag = np.full(len(t), "1")
-    st, _ = make_states(cells, np.zeros(len(cells), int), "grid", size=0.5)
+    st, _ = make_states(cells, np.zeros(len(cells), int), grid_cutting(0.5))
     true_state = np.argmin(np.linalg.norm(pos[:, None] - st.centres[None], axis=2), axis=1)
     plugin = HmmFingerprints()
     params = plugin.Params(bin_s=bin_s, shrinkage=10.0, smooth_m=1.0)

@@ -6,6 +6,7 @@ A state is a square of side ``size`` (its hard boundary) centred at ``(x, y)`` o
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 
@@ -119,35 +120,43 @@ def fill_centres(polygon: np.ndarray, path_centres: np.ndarray, spacing: float, 
     return c
 
 
-def make_states(xy: np.ndarray, floor: np.ndarray, method: str, size: float,
-                buffer: float = 0.0, fill_polygon: np.ndarray | None = None) -> tuple[StateSet, np.ndarray]:
+@dataclass(frozen=True)
+class Cutting:
+    """How a states plugin cuts a path into square states of side ``size``."""
+
+    method: str                                   # the plugin's name, recorded in states.json
+    size: float                                   # side of a state's square hard boundary (m)
+    centres: Callable[[np.ndarray], np.ndarray]   # one floor's path (N, 2) -> state centres (S, 2)
+    reach: float          # a path point within this Chebyshev distance of a centre belongs to it
+    touch: float          # states on one floor whose centres are this close are adjacent
+    aligned_fill: bool    # fill states on cells aligned to the origin (else to the layout's corner)
+    label_reach: float    # an RSS sample farther than this from every centre stays unlabelled
+
+
+def make_states(xy: np.ndarray, floor: np.ndarray, cutting: Cutting,
+                fill_polygon: np.ndarray | None = None) -> tuple[StateSet, np.ndarray]:
     """States from a path (per floor) and the state of every path point (-1 = none).
 
-    ``method`` is ``"buffer"`` (touching = buffers touch: centres within ``size + 2*buffer``) or
-    ``"grid"`` (touching = 8-neighbour cells). With ``fill_polygon`` (the layout of the lowest
-    floor), the polygon's area the path never reached is covered with further states (spacing
-    ``size + 2*buffer``, or the grid's cells); they follow the path states."""
+    With ``fill_polygon`` (the layout of the lowest floor), the polygon's area the path never
+    reached is covered with further states (spacing ``2 * reach``); they follow the path states."""
     xy = np.asarray(xy, dtype=np.float64)
     floor = np.asarray(floor, dtype=np.int64)
     ok = np.isfinite(xy).all(axis=1)
     centres, floors = [], []
     for f in np.unique(floor[ok]):
-        pts = xy[ok & (floor == f)]
-        c = buffer_centres(pts, size, buffer) if method == "buffer" else grid_centres(pts, size)
+        c = cutting.centres(xy[ok & (floor == f)])
         centres.append(c)
         floors.append(np.full(len(c), f))
     st = StateSet(np.concatenate(centres) if centres else np.empty((0, 2)),
-                  np.concatenate(floors) if floors else np.empty(0, np.int64), size,
+                  np.concatenate(floors) if floors else np.empty(0, np.int64), cutting.size,
                   np.empty((0, 2), np.int64))
-    reach = size / 2.0 + buffer if method == "buffer" else size / 2.0
-    path_states = assign(xy, floor, st, reach)
+    path_states = assign(xy, floor, st, cutting.reach)
     st.n_path = len(st)
     if fill_polygon is not None and len(st):
         f0 = int(st.floor.min())
-        extra = fill_centres(np.asarray(fill_polygon, float), st.centres[st.floor == f0], 2.0 * reach, reach,
-                             aligned=method == "grid")
+        extra = fill_centres(np.asarray(fill_polygon, float), st.centres[st.floor == f0], 2.0 * cutting.reach,
+                             cutting.reach, aligned=cutting.aligned_fill)
         st.centres = np.vstack([st.centres, extra])
         st.floor = np.r_[st.floor, np.full(len(extra), f0)]
-    touch = size + 2.0 * buffer if method == "buffer" else size
-    st.adjacency = adjacency(st, path_states, touch)
+    st.adjacency = adjacency(st, path_states, cutting.touch)
     return st, path_states

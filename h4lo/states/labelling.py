@@ -1,16 +1,24 @@
 """One state set over the walks of several sessions of a building, and each session's RSS samples
-labelled with it: the shared body of the ``buffer`` and ``grid`` states plugins."""
+labelled with it: the shared body of the states plugins that cut the path into squares
+(``buffer``, ``grid``; see :class:`PathStates`)."""
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 
 from h4lo.errors import H4loError
 from h4lo.frame import building_pose, frame_id
 from h4lo.lever_arm import apply_lever_arm, tag_lever_arm
-from h4lo.states.discretise import assign, make_states
+from h4lo.params import Params, param
+from h4lo.stage import API_VERSION, Progress, StageResult, no_progress
+from h4lo.states.discretise import Cutting, assign, make_states
 from h4lo.states.files import states_json
+from h4lo.tables import format_csv_table
+
+if TYPE_CHECKING:
+    from h4lo.session import Session
 
 
 @dataclass
@@ -65,42 +73,37 @@ def layout_polygon(session) -> np.ndarray:
     return transform_points(building_pose(session), np.column_stack([t["x"], t["y"]]))
 
 
-def label_sessions(sessions: list, method: str, size: float, buffer: float, assign_mode: str,
-                   lever_xy: tuple[float, float], max_gap: float, progress=lambda d, t: None,
-                   fill: bool = False) -> list:
-    """One state set for all ``sessions`` (their paths walked in order) and, per session, a
-    StageResult with ``states.json`` and ``labels.csv``. With ``fill``, the first session's
-    layout polygon is covered with states where the paths never went."""
-    from h4lo.stage import StageResult
-    from h4lo.tables import format_csv_table
-
+def label_sessions(sessions: list[Session], cutting: Cutting, params: LabelParams,
+                   progress: Progress = no_progress) -> list[StageResult]:
+    """One state set for all ``sessions`` (their paths walked in order, cut by ``cutting``) and,
+    per session, a StageResult with ``states.json`` and ``labels.csv``. With ``params.fill``, the
+    first session's layout polygon is covered with states where the paths never went."""
     frames = {frame_id(s) for s in sessions}
     if len(frames) > 1:
         raise H4loError(f"{sessions[0].path}: the sessions are in different frames ({', '.join(sorted(frames))}); "
                         f"put them into one building frame with 'h4lo frame' first")
     paths = []
     for i, s in enumerate(sessions):
-        paths.append(session_paths(s, tag_lever_arm(s, *lever_xy), max_gap))
+        paths.append(session_paths(s, tag_lever_arm(s, params.lever_x, params.lever_y), params.max_gap))
         progress(i + 1, len(sessions) + 1)
     sep = np.full((1, 2), np.nan)
     xy = np.concatenate([np.concatenate([p.path_xy, sep]) for p in paths])
     fl = np.concatenate([np.r_[p.path_floor, -1] for p in paths])
-    st, path_states = make_states(xy, fl, method, size, buffer,
-                                  layout_polygon(sessions[0]) if fill else None)
+    st, path_states = make_states(xy, fl, cutting, layout_polygon(sessions[0]) if params.fill else None)
     if len(st) == 0:
         raise H4loError(f"{sessions[0].path}: the poses give no states (empty trajectory?)")
-    reach = np.inf if assign_mode == "nearest" else size / 2.0
     results = []
     n_poses = np.bincount(path_states[path_states >= 0], minlength=len(st))
     for s, p in zip(sessions, paths):
-        lab = assign(p.rss_xy, p.rss_floor, st, reach)
+        lab = assign(p.rss_xy, p.rss_floor, st, cutting.label_reach)
         lab[~p.rss_valid] = -1
         n_samples = np.bincount(lab[lab >= 0], minlength=len(st))
         unl = int(np.sum(lab < 0))
         cols = {"t": p.rss["t"], "ap": p.rss["ap"], "tag": p.rss["tag"], "rssi": p.rss["rssi"],
                 "x": p.rss_xy[:, 0], "y": p.rss_xy[:, 1],
                 "floor": np.where(p.rss_valid, p.rss_floor, -1), "state": lab}
-        extra = {"method": method, "frame": frame_id(s), "lever_arm": list(tag_lever_arm(s, *lever_xy)),
+        extra = {"method": cutting.method, "frame": frame_id(s),
+                 "lever_arm": list(tag_lever_arm(s, params.lever_x, params.lever_y)),
                  "unlabelled_no_pose": int(np.sum(~p.rss_valid)), "rss_clock": p.clock,
                  "sessions": [str(x.manifest.get("name")) for x in sessions]}
         summary = {"states": len(st), "edges": int(len(st.adjacency)), "samples": int(len(lab)),
@@ -110,3 +113,32 @@ def label_sessions(sessions: list, method: str, size: float, buffer: float, assi
                                           "labels.csv": format_csv_table(cols)}, summary=summary))
     progress(len(sessions) + 1, len(sessions) + 1)
     return results
+
+
+@dataclass
+class LabelParams(Params):
+    """The parameters every path-states plugin has: where the tag was, when a sample has a pose."""
+
+    max_gap: float = param(1.0, "RSS samples further than this (s) from two poses stay unlabelled", gt=0)
+    lever_x: float = param(float("nan"), "tag position in the pose frame, x forward (m); NaN = manifest", finite=False)
+    lever_y: float = param(float("nan"), "tag position in the pose frame, y left (m); NaN = manifest, else 0", finite=False)
+    fill: bool = param(False, "also cover the layout polygon where the path never went")
+
+
+class PathStates:
+    """Base of the states plugins that cut the walked path into square states.
+
+    A subclass sets ``name`` and ``Params`` (a :class:`LabelParams`) and says how it cuts in
+    :meth:`cutting`; labelling the sessions' RSS samples is shared."""
+
+    name: ClassVar[str]
+    Params: ClassVar[type[LabelParams]]
+    api_version: ClassVar[int] = API_VERSION
+
+    def cutting(self, params: Any) -> Cutting:
+        """How these parameters cut a path into states."""
+        raise NotImplementedError
+
+    def run_many(self, sessions: list[Session], params: Any, progress: Progress = no_progress) -> list[StageResult]:
+        """One state set shared by ``sessions`` (one building frame); a result per session."""
+        return label_sessions(sessions, self.cutting(params), params, progress)

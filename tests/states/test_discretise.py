@@ -3,7 +3,9 @@ import json
 
 import numpy as np
 
+from h4lo.states.buffer import buffer_cutting
 from h4lo.states.discretise import make_states
+from h4lo.states.grid import grid_cutting
 
 
 
@@ -17,7 +19,7 @@ def l_path(back: bool = False) -> np.ndarray:
 
 def test_buffer_states_on_hand_drawn_path():
     # size 0.6, buffer 0.15: a pose more than 0.45 m (Chebyshev) from every centre starts a state.
-    st, path_states = make_states(l_path(), np.zeros(51, int), "buffer", size=0.6, buffer=0.15)
+    st, path_states = make_states(l_path(), np.zeros(51, int), buffer_cutting(0.6, 0.15))
     expected = [(0, 0), (0.5, 0), (1, 0), (1.5, 0), (2, 0), (2.5, 0), (3, 0),
                 (3, 0.5), (3, 1), (3, 1.5), (3, 2)]
     np.testing.assert_allclose(st.centres, expected, atol=1e-9)
@@ -28,17 +30,17 @@ def test_buffer_states_on_hand_drawn_path():
 
 
 def test_walking_back_adds_no_states_and_floors_are_separate():
-    st, _ = make_states(l_path(back=True), np.zeros(102, int), "buffer", size=0.6, buffer=0.15)
+    st, _ = make_states(l_path(back=True), np.zeros(102, int), buffer_cutting(0.6, 0.15))
     assert len(st) == 11
     two = np.vstack([l_path(), l_path()])
-    st2, _ = make_states(two, np.r_[np.zeros(51, int), np.ones(51, int)], "buffer", size=0.6, buffer=0.15)
+    st2, _ = make_states(two, np.r_[np.zeros(51, int), np.ones(51, int)], buffer_cutting(0.6, 0.15))
     assert len(st2) == 22 and set(st2.floor.tolist()) == {0, 1}
     cross = [e for e in st2.adjacency.tolist() if st2.floor[e[0]] != st2.floor[e[1]]]
     assert cross == [[10, 11]]  # only where the walk changed floor
 
 
 def test_grid_cells_and_8_neighbour_adjacency():
-    st, _ = make_states(l_path(), np.zeros(51, int), "grid", size=1.0)
+    st, _ = make_states(l_path(), np.zeros(51, int), grid_cutting(1.0))
     # Cells visited: x cells 0..3 on row 0, then column 3 rows 0..2 (y = 2.0 lies in row 2).
     assert len(st) == 6
     assert {tuple(c) for c in st.centres.tolist()} == {(0.5, 0.5), (1.5, 0.5), (2.5, 0.5), (3.5, 0.5),
@@ -53,7 +55,7 @@ def test_fill_covers_the_layout_where_the_path_never_went():
     from h4lo.states.files import states_json
 
     room = np.array([[-0.5, -0.5], [3.5, -0.5], [3.5, 2.5], [-0.5, 2.5]])
-    st, path_states = make_states(l_path(), np.zeros(51, int), "buffer", size=0.6, buffer=0.15,
+    st, path_states = make_states(l_path(), np.zeros(51, int), buffer_cutting(0.6, 0.15),
                                   fill_polygon=room)
     assert st.n_path == 11 and len(st) > 11
     fill = st.centres[11:]
