@@ -27,6 +27,7 @@ import tomli_w
 
 from h4lo.errors import H4loError
 from h4lo.geometry import Trajectory, read_tum, write_tum
+from h4lo.jsonfiles import json_default
 from h4lo.tables import Table, format_csv_table, read_csv_table
 
 if TYPE_CHECKING:
@@ -349,7 +350,7 @@ class Session:
                 target.parent.mkdir(parents=True, exist_ok=True)
                 target.write_bytes(content.encode() if isinstance(content, str) else content)
             record = {**provenance, "stage": stage, "files": sorted(result.files), "summary": result.summary}
-            (tmp / "provenance.json").write_text(json.dumps(record, indent=2, default=_json_default) + "\n")
+            (tmp / "provenance.json").write_text(json.dumps(record, indent=2, default=json_default) + "\n")
             old = None
             if final.exists():
                 old = final.with_name(f".{stage}.old")
@@ -386,16 +387,6 @@ class Session:
     def access_points(self) -> dict[str, dict[str, Any]]:
         """Known access point positions by id (may be empty)."""
         return self.manifest.get("access_points", {})
-
-
-def _json_default(value: Any) -> Any:
-    if isinstance(value, np.generic):
-        return value.item()
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    if isinstance(value, Path):
-        return str(value)
-    raise TypeError(f"not JSON serialisable: {type(value).__name__}")
 
 
 def _toml_clean(value: Any) -> Any:

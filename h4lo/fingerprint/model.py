@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from h4lo.errors import H4loError
+from h4lo.jsonfiles import json_default
 
 @dataclass
 class Observations:
@@ -248,7 +249,7 @@ def model_files(rm: RadioMap, meta: dict) -> dict[str, bytes | str]:
                         mean=rm.mean, std=rm.std, n=rm.n, occupancy=rm.occupancy)
     doc = {"format": "h4lo-fingerprint-model", "version": 1, "aps": rm.aps,
            "n_states": rm.n_states, **meta}
-    return {"model.json": json.dumps(doc, indent=1, default=_json_default), "model.npz": buf.getvalue(),
+    return {"model.json": json.dumps(doc, indent=1, default=json_default), "model.npz": buf.getvalue(),
             "radio_map.csv": radio_map_csv(rm)}
 
 
@@ -274,11 +275,3 @@ def load_model(model_dir: Path) -> tuple[RadioMap, dict]:
     if rm.mean.shape != (rm.n_states, len(rm.aps)):
         raise H4loError(f"{npath}: mean has shape {rm.mean.shape}, expected ({rm.n_states}, {len(rm.aps)})")
     return rm, meta
-
-
-def _json_default(v):
-    if isinstance(v, np.generic):
-        return v.item()
-    if isinstance(v, np.ndarray):
-        return v.tolist()
-    raise TypeError(type(v).__name__)

@@ -11,10 +11,10 @@ from pathlib import Path
 from typing import Any, Collection, Mapping
 
 import jinja2
-import numpy as np
 
 from h4lo import __version__
 from h4lo.errors import H4loError
+from h4lo.jsonfiles import json_default
 from h4lo.params import make_params
 from h4lo.plugins import list_plugins, load_plugin
 from h4lo.report import summary as summary_mod
@@ -151,13 +151,7 @@ def _anchored(section: Section, k: int) -> Rendered:
 
 def _script_json(data: Any) -> str:
     """JSON safe inside a <script> element."""
-    return json.dumps(data, separators=(",", ":"), default=_json_default).replace("</", "<\\/")
-
-
-def _json_default(value: Any) -> Any:
-    if isinstance(value, np.generic):
-        return value.item()
-    raise TypeError(f"not JSON serialisable: {type(value).__name__}")
+    return json.dumps(data, separators=(",", ":"), default=json_default).replace("</", "<\\/")
 
 
 def _now() -> str:

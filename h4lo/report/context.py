@@ -13,7 +13,7 @@ import numpy as np
 
 from h4lo.errors import H4loError
 from h4lo.geometry import Trajectory, read_tum
-from h4lo import mapfiles
+from h4lo import jsonfiles, mapfiles
 from h4lo.report import artefacts
 from h4lo.report.section import MissingArtefact
 from h4lo.session import MANIFEST, STRING_COLUMNS, Session
@@ -174,9 +174,9 @@ class ReportContext:
         (path,) = self.need("derived/poses/graph.json")
 
         def load() -> dict:
-            doc = artefacts.read_json(path, required=("nodes", "edges"))
-            nodes = artefacts.records(path, doc, "nodes", ("id", "x", "y"))
-            edges = artefacts.records(path, doc, "edges", ("from", "to"))
+            doc = jsonfiles.read_json(path, required=("nodes", "edges"))
+            nodes = jsonfiles.records(path, doc, "nodes", ("id", "x", "y"))
+            edges = jsonfiles.records(path, doc, "edges", ("from", "to"))
             kinds = np.array([str(e.get("kind", "odometry")) for e in doc["edges"]])
             return {**doc, "node": nodes, "edge": edges, "edge_kind": kinds}
 
@@ -187,8 +187,8 @@ class ReportContext:
         (path,) = self.need("derived/poses/landmarks.json")
 
         def load() -> dict[str, np.ndarray]:
-            doc = artefacts.read_json(path, required=("landmarks",))
-            cols = artefacts.records(
+            doc = jsonfiles.read_json(path, required=("landmarks",))
+            cols = jsonfiles.records(
                 path, doc, "landmarks", ("id", "x", "y", "floor", "a", "b", "alpha")
             )
             cols["type"] = np.array([str(m.get("type", "?")) for m in doc["landmarks"]])
@@ -211,8 +211,8 @@ class ReportContext:
         (path,) = self.need("derived/states/states.json")
 
         def load() -> States:
-            doc = artefacts.read_json(path, required=("states",))
-            cols = artefacts.records(
+            doc = jsonfiles.read_json(path, required=("states",))
+            cols = jsonfiles.records(
                 path, doc, "states", ("id", "x", "y", "size", "floor", "n_samples")
             )
             bad = ~np.isfinite(np.column_stack([cols["x"], cols["y"], cols["size"]])).all(axis=1)
@@ -283,7 +283,7 @@ class ReportContext:
 
     def _json(self, rel: str, required: tuple[str, ...]) -> dict:
         (path,) = self.need(rel)
-        return self._cached(rel, lambda: artefacts.read_json(path, required=required))
+        return self._cached(rel, lambda: jsonfiles.read_json(path, required=required))
 
     # -- embedding figures -------------------------------------------------------------------
     def new_id(self, stem: str) -> str:

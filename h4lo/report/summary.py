@@ -7,7 +7,7 @@ from typing import Any
 import numpy as np
 
 from h4lo.errors import H4loError
-from h4lo.report import artefacts
+from h4lo import jsonfiles
 from h4lo.report.context import ReportContext
 from h4lo.report.section import MissingArtefact
 
@@ -49,7 +49,7 @@ def summary_cards(ctx: ReportContext) -> list[dict[str, str]]:
         names = ", ".join(str(d.get("model") or d.get("type") or d.get("id", "?")) for d in devices)
         cards.append({"label": "devices", "value": str(len(devices)), "detail": names or "none listed"})
     if ctx.kind == "model" and ctx.has("provenance.json"):
-        prov = _try(artefacts.read_json, ctx.path("provenance.json")) or {}
+        prov = _try(jsonfiles.read_json, ctx.path("provenance.json")) or {}
         sessions = prov.get("sessions", [])
         cards.append({"label": "trained on", "value": f"{len(sessions)} session{'s' if len(sessions) != 1 else ''}",
                       "detail": _join(str(prov.get("plugin", "")), str(prov.get("states_plugin", "")))})

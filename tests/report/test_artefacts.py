@@ -1,7 +1,5 @@
 """Readers of the report's inputs: valid files read back, damaged ones name the file."""
 
-import json
-
 import numpy as np
 import pytest
 
@@ -58,23 +56,6 @@ def test_map_yaml_bad_origin_names_line(tmp_path):
     (tmp_path / "map.yaml").write_text("image: map.pgm\nresolution: 0.1\norigin: [0, 0]\n")
     with pytest.raises(H4loError, match=r"map.yaml:3: origin expected \[x, y, yaw\]"):
         mapfiles.read_map(tmp_path / "map.yaml")
-
-
-def test_truncated_json_names_file_and_line(tmp_path):
-    path = tmp_path / "states.json"
-    path.write_text('{"states": [\n{"id": 1,\n')
-    with pytest.raises(H4loError, match=r"states.json:3: expected JSON"):
-        artefacts.read_json(path)
-
-
-def test_records_name_the_bad_entry(tmp_path):
-    path = tmp_path / "states.json"
-    doc = {"states": [{"id": 0, "x": 1}, {"id": 1, "x": "left"}]}
-    path.write_text(json.dumps(doc))
-    with pytest.raises(H4loError, match=r"states\[1\].x expected a number"):
-        artefacts.records(path, artefacts.read_json(path), "states", ("id", "x"))
-    cols = artefacts.records(path, {"states": doc["states"][:1]}, "states", ("id", "x"))
-    assert cols["x"].tolist() == [1.0]
 
 
 def test_time_column_ignores_a_cut_last_line(tmp_path):
