@@ -29,9 +29,8 @@ from h4lo.errors import H4loError
 from h4lo.geometry import read_tum
 from h4lo.stage import API_VERSION, StageResult, required_methods
 from h4lo.session import Session
-from h4lo.tables import read_csv_table
+from h4lo.states.files import read_labels, read_states
 
-LABEL_COLUMNS = ("t", "ap", "tag", "rssi", "x", "y", "floor", "state")
 EVALUATION_KEYS = ("n", "mean", "median", "p75", "p90", "rmse", "max", "cdf")
 
 
@@ -110,14 +109,12 @@ def check_states_plugin(plugin: Any, session: Session, tmp_path: Path, params: A
     """Contract of a states plugin: states.json with valid adjacency and one label per RSS sample."""
     result = run_stage_contract(plugin, "states", session, params)
     folder = _write(result, tmp_path / "states")
-    data = json.loads((folder / "states.json").read_text())
-    ids = {s["id"] for s in data["states"]}
+    states = read_states(folder / "states.json")  # H4loError names what is malformed
+    ids = set(states.id.tolist())
     assert ids, "no states"
-    for state in data["states"]:
-        assert {"id", "x", "y", "size", "floor", "n_samples"} <= set(state), state
-    for i, j in data["adjacency"]:
+    for i, j in states.adjacency.tolist():
         assert i in ids and j in ids and i != j, f"adjacency pair {(i, j)} names unknown states"
-    labels = read_csv_table(folder / "labels.csv", required=LABEL_COLUMNS, strings=("ap", "tag"))
+    labels = read_labels(folder / "labels.csv")
     assert len(labels["t"]) == len(session.read_table("rss")["t"]), "one label row per RSS sample"
     assert set(np.unique(labels["state"]).astype(int)) <= ids | {-1}
     return result

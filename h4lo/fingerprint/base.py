@@ -15,6 +15,7 @@ from h4lo.fingerprint.data import (RX_SEP, ap_positions, bin_states, ground_trut
                                    read_labels, read_states, receiver_channels, session_rss, steps)
 from h4lo.fingerprint.model import Observations, RadioMap, bin_observations, load_model, model_files, train_radio_map
 from h4lo.frame import frame_id
+from h4lo.states.files import States
 from h4lo.tables import format_csv_table
 
 
@@ -61,17 +62,17 @@ class FingerprintPlugin:
         state = bin_states(obs.row_bin, labels["state"].astype(np.int64), len(obs))
         return labels, obs, state, aps
 
-    def fit(self, rss: np.ndarray, state: np.ndarray, states: dict, aps: list[str], params,
+    def fit(self, rss: np.ndarray, state: np.ndarray, states: States, aps: list[str], params,
             ap_pos: np.ndarray | None = None) -> RadioMap:
         """The radio map from labelled observations (``ap_pos``: access point positions, for the
         path-loss prior of states nobody measured near)."""
-        return train_radio_map(rss, state, states["centres"], states["floor"], states["adjacency"],
+        return train_radio_map(rss, state, states.centres, states.floor, states.adjacency,
                                aps, params.std_floor, params.shrinkage, ap_pos)
 
-    def _meta(self, params, states: dict, sessions: list, n_obs: int) -> dict:
+    def _meta(self, params, states: States, sessions: list, n_obs: int) -> dict:
         from h4lo.params import params_dict
-        return {"plugin": self.name, "params": params_dict(params), "frame": states["frame"],
-                "state_size": states["size"], "sessions": [str(s.manifest.get("name")) for s in sessions],
+        return {"plugin": self.name, "params": params_dict(params), "frame": states.frame,
+                "state_size": float(states.size[0]), "sessions": [str(s.manifest.get("name")) for s in sessions],
                 "sessions_paths": [str(s.path) for s in sessions], "n_observations": int(n_obs)}
 
     def train(self, sessions: list, params, progress=lambda d, t: None):
@@ -83,12 +84,12 @@ class FingerprintPlugin:
         per = []
         for s in sessions:
             other = read_states(s)
-            if other["centres"].shape != states["centres"].shape or not np.allclose(other["centres"], states["centres"]):
+            if other.centres.shape != states.centres.shape or not np.allclose(other.centres, states.centres):
                 raise H4loError(f"{s.path}: its states differ from those of {sessions[0].path}; "
                                 f"label all sessions together ('h4lo train' does)")
-            if other["frame"] != states["frame"]:
-                raise H4loError(f"{s.path}: in frame {other['frame']!r}, but {sessions[0].path} is in "
-                                f"{states['frame']!r}; register both with 'h4lo frame'")
+            if other.frame != states.frame:
+                raise H4loError(f"{s.path}: in frame {other.frame!r}, but {sessions[0].path} is in "
+                                f"{states.frame!r}; register both with 'h4lo frame'")
             labels = receiver_channels(labels_with_rx(s, read_labels(s)), self._split_rx(params))
             per.append(labels)
             aps_all |= set(labels["ap"][labels["state"] >= 0].tolist())

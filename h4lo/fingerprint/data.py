@@ -3,8 +3,6 @@ on the session clock, ground truth in the building frame, access point positions
 channels."""
 from __future__ import annotations
 
-import json
-
 import numpy as np
 
 from h4lo.clocks import stream_clock
@@ -13,39 +11,32 @@ from h4lo.fingerprint.model import TAG_HEIGHT, Observations
 from h4lo.frame import building_pose, frame_id
 from h4lo.geometry import interpolate_poses
 from h4lo.rss import check_rss
-from h4lo.tables import read_csv_table
-
-LABEL_COLUMNS = ("t", "ap", "tag", "rssi", "x", "y", "floor", "state")
+from h4lo.states import files
+from h4lo.states.files import States
 
 
 # ----------------------------------------------------------------------------- inputs
-def read_states(session) -> dict:
-    """``derived/states/states.json`` as arrays: centres, floor, adjacency, size, frame."""
+def read_states(session) -> States:
+    """The session's ``derived/states/states.json`` (at least one state; ``frame`` filled in from
+    the session when the document does not say)."""
     path = session.derived_dir("states") / "states.json"
     if not path.is_file():
         raise H4loError(f"{session.path}: no states yet (run 'h4lo run {session.path}' or "
                         f"'h4lo train', which label the RSS first)")
-    try:
-        doc = json.loads(path.read_text())
-        rows = doc["states"]
-        out = {"centres": np.array([[r["x"], r["y"]] for r in rows], float).reshape(-1, 2),
-               "floor": np.array([r["floor"] for r in rows], np.int64),
-               "size": float(rows[0]["size"]) if rows else 0.0,
-               "adjacency": np.array(doc["adjacency"], np.int64).reshape(-1, 2),
-               "frame": doc.get("frame", frame_id(session))}
-    except (ValueError, KeyError, TypeError, IndexError) as e:
-        raise H4loError(f"{path}: expected states with x, y, size, floor and an adjacency list ({e})") from None
-    if len(out["centres"]) == 0:
+    states = files.read_states(path)
+    if len(states) == 0:
         raise H4loError(f"{path}: no states")
-    return out
+    if states.frame is None:
+        states.frame = frame_id(session)
+    return states
 
 
 def read_labels(session) -> dict:
-    """``derived/states/labels.csv`` (validated)."""
+    """The session's ``derived/states/labels.csv`` (validated)."""
     path = session.derived_dir("states") / "labels.csv"
     if not path.is_file():
         raise H4loError(f"{session.path}: no labels yet (derived/states/labels.csv)")
-    return read_csv_table(path, required=LABEL_COLUMNS, strings=("ap", "tag"), sorted_by="t")
+    return files.read_labels(path)
 
 
 def session_rss(session) -> dict:

@@ -22,6 +22,7 @@ import numpy as np
 from h4lo.fingerprint.base import FingerprintPlugin
 from h4lo.params import Params, param
 from h4lo.fingerprint.model import RadioMap, emission_loglik, explained, neighbour_matrix, train_radio_map
+from h4lo.states.files import States
 
 
 @dataclass
@@ -184,11 +185,11 @@ class HmmFingerprints(FingerprintPlugin):
     api_version = 1
     Params = HmmParams
 
-    def fit(self, rss: np.ndarray, state: np.ndarray, states: dict, aps: list[str], params: HmmParams,
+    def fit(self, rss: np.ndarray, state: np.ndarray, states: States, aps: list[str], params: HmmParams,
             ap_pos: np.ndarray | None = None) -> RadioMap:
         """The radio map, with the spatial kernel prior when ``params.smooth_m > 0`` and the
         path-loss residual variance scaled by ``params.trend_var``."""
-        return train_radio_map(rss, state, states["centres"], states["floor"], states["adjacency"],
+        return train_radio_map(rss, state, states.centres, states.floor, states.adjacency,
                                aps, params.std_floor, params.shrinkage, ap_pos, params.smooth_m,
                                params.trend_var)
 

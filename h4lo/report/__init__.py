@@ -4,7 +4,8 @@ A section plugin is a class with ``name``, ``api_version = 1``, a ``Params`` dat
 ``render(self, ctx: ReportContext) -> Section | None`` (see docs/report.md).
 """
 
-from h4lo.report.context import ReportContext, States
+from h4lo.report.context import ReportContext
 from h4lo.report.section import MissingArtefact, Section
+from h4lo.states.files import States
 
 __all__ = ["MissingArtefact", "ReportContext", "Section", "States"]

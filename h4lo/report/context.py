@@ -5,7 +5,6 @@ from __future__ import annotations
 import base64
 import io
 import itertools
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, TypeVar
 
@@ -17,32 +16,11 @@ from h4lo import jsonfiles, mapfiles
 from h4lo.report import artefacts
 from h4lo.report.section import MissingArtefact
 from h4lo.session import MANIFEST, STRING_COLUMNS, Session
+from h4lo.states.files import States, read_states
 from h4lo.tables import Table, read_csv_table
 
 T = TypeVar("T")
 MODEL_STAGES = ("poses", "states", "fingerprints")  # whose files a model dir holds directly
-
-
-@dataclass
-class States:
-    """``derived/states/states.json`` as columns plus the adjacency pairs."""
-
-    id: np.ndarray
-    x: np.ndarray
-    y: np.ndarray
-    size: np.ndarray
-    floor: np.ndarray
-    n_samples: np.ndarray
-    n_poses: np.ndarray
-    adjacency: np.ndarray  # (E, 2) state ids
-    unlabelled: int
-
-    def __len__(self) -> int:
-        return len(self.id)
-
-    def on_floor(self, floor: int) -> np.ndarray:
-        """Boolean mask of the states on ``floor``."""
-        return self.floor == floor
 
 
 class ReportContext:
@@ -209,28 +187,7 @@ class ReportContext:
     def states(self) -> States:
         """``derived/states/states.json``."""
         (path,) = self.need("derived/states/states.json")
-
-        def load() -> States:
-            doc = jsonfiles.read_json(path, required=("states",))
-            cols = jsonfiles.records(
-                path, doc, "states", ("id", "x", "y", "size", "floor", "n_samples")
-            )
-            bad = ~np.isfinite(np.column_stack([cols["x"], cols["y"], cols["size"]])).all(axis=1)
-            if bad.any():
-                raise H4loError(f"{path}: states[{int(np.argmax(bad))}] expected finite x, y and size")
-            n_poses = np.array([float(s.get("n_poses", 0)) for s in doc["states"]])
-            try:
-                adjacency = np.array(doc.get("adjacency", []), dtype=float).reshape(-1, 2)
-            except ValueError:
-                raise H4loError(f"{path}: 'adjacency' expected a list of [i, j] pairs") from None
-            return States(
-                id=cols["id"].astype(int), x=cols["x"], y=cols["y"], size=cols["size"],
-                floor=cols["floor"].astype(int), n_samples=cols["n_samples"].astype(int),
-                n_poses=n_poses.astype(int), adjacency=adjacency.astype(int),
-                unlabelled=int(doc.get("unlabelled", 0)),
-            )
-
-        return self._cached("states", load)
+        return self._cached("states", lambda: read_states(path))
 
     def labels(self) -> Table:
         """``derived/states/labels.csv`` (one row per RSS sample)."""

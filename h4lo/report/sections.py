@@ -14,11 +14,12 @@ import numpy as np
 from h4lo.geometry import Trajectory, inverse, transform_points
 from h4lo.params import Params as BaseParams
 from h4lo.params import param
-from h4lo.report.context import ReportContext, States
+from h4lo.report.context import ReportContext
 from h4lo.report.figures import (
     adjacency, coverage, errors, floorplan, landmarks, pose_graph, radio, streams, style,
 )
 from h4lo.report.section import MissingArtefact, Section
+from h4lo.states.files import States
 
 
 def _floor_states(states: States | None, floor: int) -> dict[str, np.ndarray] | None:
