@@ -32,11 +32,12 @@ import numpy as np
 
 from h4lo.evaluate.localisation import error_stats, segment_distance
 from h4lo.fingerprint.data import (ap_positions, bin_states, ground_truth_at, labels_with_rx, read_labels,
-                                   read_states, receiver_channels, session_rss, steps)
+                                   read_states, receiver_channels, steps)
 from h4lo.fingerprint.hmm import HmmFingerprints
 from h4lo.fingerprint.knn import KnnFingerprints
 from h4lo.fingerprint.model import bin_observations, train_radio_map
 from h4lo.importers.ble_robot import BleRobotImporter, BleRobotParams
+from h4lo.rss import read_rss
 from h4lo.session import Session
 from h4lo.states.buffer import BufferParams, BufferStates
 from h4lo.states.discretise import make_states
@@ -113,7 +114,7 @@ class Bench:
         tkey = (test, params.bin_s, split_rx, tuple(aps))
         if tkey not in self.test_cache:
             if test not in self.test_cache:
-                rows = session_rss(self.sessions[test])
+                rows = read_rss(self.sessions[test])[0]
                 self.test_cache[test] = (rows, ground_truth_at(self.sessions[test], rows["t"]))
             rows, truth = self.test_cache[test]
             rows = receiver_channels(rows, split_rx)

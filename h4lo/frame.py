@@ -11,19 +11,31 @@ from __future__ import annotations
 import hashlib
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Mapping
 
 import numpy as np
 
 from h4lo.errors import H4loError
-from h4lo.geometry import fit_se2, transform_points
+from h4lo.geometry import compose, fit_se2, transform_points
 from h4lo.mapfiles import read_map
+
+
+def frame_pose(manifest: Mapping) -> np.ndarray:
+    """``[frame]`` transform ``(x, y, yaw)`` of a session manifest (identity when absent)."""
+    f = manifest.get("frame") or {}
+    return np.array([float(f.get("x", 0.0)), float(f.get("y", 0.0)),
+                     np.deg2rad(float(f.get("yaw_deg", 0.0)))])
 
 
 def building_pose(session) -> np.ndarray:
     """``[frame]`` transform ``(x, y, yaw)`` of a session (identity when absent)."""
-    f = session.manifest.get("frame") or {}
-    return np.array([float(f.get("x", 0.0)), float(f.get("y", 0.0)),
-                     np.deg2rad(float(f.get("yaw_deg", 0.0)))])
+    return frame_pose(session.manifest)
+
+
+def to_building(session, poses: np.ndarray) -> np.ndarray:
+    """Poses ``(N, 3)`` in the session's own frame, in its building frame."""
+    poses = np.asarray(poses, float)
+    return compose(np.broadcast_to(building_pose(session), poses.shape), poses)
 
 
 def frame_id(session) -> str:

@@ -1,9 +1,16 @@
-"""RSS rows validated: dBm in range, finite sorted times, no duplicated rows."""
+"""RSS rows: a session's ``rss`` stream read on the session clock and validated (dBm in range,
+finite sorted times, no duplicated rows)."""
 from __future__ import annotations
+
+from typing import TYPE_CHECKING
 
 import numpy as np
 
+from h4lo.clocks import stream_clock
 from h4lo.errors import H4loError
+
+if TYPE_CHECKING:
+    from h4lo.session import Session
 
 
 RSS_MIN, RSS_MAX = -120.0, 0.0
@@ -39,3 +46,17 @@ def check_rss(t: np.ndarray, ap: np.ndarray, tag: np.ndarray, rssi: np.ndarray, 
             i = int(max(order[dup[0]], order[dup[0] + 1]))
             raise H4loError(f"{source}:{i + 2}: duplicate row (same t, ap, tag"
                             f"{' and packet' if extra_keys else ''} as another row)")
+
+
+def read_rss(session: "Session") -> tuple[dict, dict]:
+    """The session's ``rss`` rows with ``t`` on the session clock (validated), and the report of
+    how that clock was found (see :func:`h4lo.clocks.stream_clock`)."""
+    rss = session.read_table("rss")
+    src = str(session.stream_path("rss"))
+    for col in ("ap", "tag", "rssi"):
+        if col not in rss:
+            raise H4loError(f"{src}:1: missing column {col!r}; expected t, ap, tag, rssi")
+    clock, clock_report = stream_clock(session, "rss")
+    t = clock.to_session(rss["t"])
+    check_rss(t, rss["ap"], rss["tag"], rss["rssi"], src, tuple(rss[c] for c in ("rx", "packet") if c in rss))
+    return {**rss, "t": t}, clock_report

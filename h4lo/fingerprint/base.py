@@ -12,9 +12,10 @@ import numpy as np
 from h4lo.errors import H4loError
 from h4lo.evaluate.localisation import error_stats, position_errors
 from h4lo.fingerprint.data import (RX_SEP, ap_positions, bin_states, ground_truth_at, labels_with_rx,
-                                   read_labels, read_states, receiver_channels, session_rss, steps)
+                                   read_labels, read_states, receiver_channels, steps)
 from h4lo.fingerprint.model import Observations, RadioMap, bin_observations, load_model, model_files, train_radio_map
 from h4lo.frame import frame_id
+from h4lo.rss import read_rss
 from h4lo.states.files import States
 from h4lo.tables import format_csv_table
 
@@ -143,7 +144,7 @@ class FingerprintPlugin:
         if fid != meta.get("frame"):
             raise H4loError(f"{session.path}: in frame {fid!r}, the model {model_dir} in {meta.get('frame')!r}; "
                             f"put the session into the model's frame with 'h4lo frame'")
-        rows = session_rss(session)
+        rows, _ = read_rss(session)
         obs, est, ok, unknown = self.localise_rows(rows, rm, params, str(session.stream_path("rss")))
         truth = ground_truth_at(session, rows["t"])
         cols = estimates_table(rows["t"], obs.row_bin, est, ok, truth)

@@ -5,12 +5,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from h4lo.clocks import stream_clock
 from h4lo.errors import H4loError
 from h4lo.fingerprint.model import TAG_HEIGHT, Observations
-from h4lo.frame import building_pose, frame_id
+from h4lo.frame import building_pose, frame_id, to_building
 from h4lo.geometry import interpolate_poses
-from h4lo.rss import check_rss
 from h4lo.states import files
 from h4lo.states.files import States
 
@@ -39,18 +37,6 @@ def read_labels(session) -> dict:
     return files.read_labels(path)
 
 
-def session_rss(session) -> dict:
-    """The session's RSS rows on the session clock (validated)."""
-    rss = session.read_table("rss")
-    src = str(session.stream_path("rss"))
-    for col in ("ap", "tag", "rssi"):
-        if col not in rss:
-            raise H4loError(f"{src}:1: missing column {col!r}; expected t, ap, tag, rssi")
-    t = stream_clock(session, "rss")[0].to_session(rss["t"])
-    check_rss(t, rss["ap"], rss["tag"], rss["rssi"], src, tuple(rss[c] for c in ("rx", "packet") if c in rss))
-    return {**rss, "t": t}
-
-
 def ground_truth_at(session, t: np.ndarray, max_gap: float = 1.0) -> np.ndarray | None:
     """True positions ``(N, 2)`` in the session's building frame (NaN where not covered) from the
     session's ``ground_truth`` stream, or None when it has none.
@@ -66,12 +52,12 @@ def ground_truth_at(session, t: np.ndarray, max_gap: float = 1.0) -> np.ndarray 
     gt = session.read_trajectory("ground_truth")
     gt_frame = session.streams()["ground_truth"].get("frame")
     if gt_frame is None:
-        poses = compose(np.broadcast_to(building_pose(session), gt.poses.shape), gt.poses)
+        poses = to_building(session, gt.poses)
     elif gt_frame == frame_id(session):
         poses = gt.poses
     else:
         est = session.poses()
-        est_xy = compose(np.broadcast_to(building_pose(session), est.poses.shape), est.poses)[:, :2]
+        est_xy = to_building(session, est.poses)[:, :2]
         gt_at_est, ok = interpolate_poses(gt.t, gt.poses, est.t, max_gap)
         if ok.sum() < 3:
             raise H4loError(f"{session.path}: ground truth and poses overlap at {int(ok.sum())} times; cannot align them")

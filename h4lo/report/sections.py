@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from h4lo.frame import frame_pose
 from h4lo.geometry import Trajectory, inverse, transform_points
 from h4lo.params import Params as BaseParams
 from h4lo.params import param
@@ -153,9 +154,7 @@ class StatesSection:
 
 def _building_to_session(manifest: dict, xy: np.ndarray) -> np.ndarray:
     """Building-frame points in the session's frame (``[frame]``: p_building = frame ⊕ p_session)."""
-    frame = manifest["frame"]
-    pose = np.array([frame.get("x", 0.0), frame.get("y", 0.0), np.radians(frame.get("yaw_deg", 0.0))])
-    return transform_points(inverse(pose), xy)
+    return transform_points(inverse(frame_pose(manifest)), xy)
 
 
 def walls_in_session_frame(ctx: ReportContext) -> np.ndarray | None:

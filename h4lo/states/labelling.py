@@ -9,9 +9,11 @@ from typing import TYPE_CHECKING, Any, ClassVar
 import numpy as np
 
 from h4lo.errors import H4loError
-from h4lo.frame import building_pose, frame_id
+from h4lo.frame import building_pose, frame_id, to_building
+from h4lo.geometry import interpolate_poses
 from h4lo.lever_arm import apply_lever_arm, tag_lever_arm
 from h4lo.params import Params, param
+from h4lo.rss import read_rss
 from h4lo.stage import API_VERSION, Progress, StageResult, no_progress
 from h4lo.states.discretise import Cutting, assign, make_states
 from h4lo.states.files import states_json
@@ -36,20 +38,10 @@ class SessionPaths:
 
 def session_paths(session, lever: tuple[float, float], max_gap: float) -> SessionPaths:
     """Tag path and RSS positions of a session, on the session clock and in the building frame."""
-    from h4lo.clocks import stream_clock
-    from h4lo.geometry import compose, interpolate_poses
-    from h4lo.rss import check_rss
-
     traj = session.poses()
-    poses = compose(np.broadcast_to(building_pose(session), traj.poses.shape), traj.poses)
-    rss = session.read_table("rss")
-    for col in ("ap", "tag", "rssi"):
-        if col not in rss:
-            raise H4loError(f"{session.stream_path('rss')}:1: missing column {col!r}")
-    clock, clock_report = stream_clock(session, "rss")
-    t = clock.to_session(rss["t"])
-    check_rss(t, rss["ap"], rss["tag"], rss["rssi"], str(session.stream_path("rss")), tuple(rss[c] for c in ("rx", "packet") if c in rss))
-    rss = {**rss, "t": t}
+    poses = to_building(session, traj.poses)
+    rss, clock_report = read_rss(session)
+    t = rss["t"]
     at, valid = interpolate_poses(traj.t, poses, t, max_gap)
     z = np.interp(t, traj.t, traj.z) if len(traj) else np.zeros(len(t))
     xy = np.full((len(t), 2), np.nan)
