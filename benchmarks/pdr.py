@@ -36,6 +36,7 @@ import scipy.io as sio  # noqa: E402
 
 from h4lo.geometry import read_tum  # noqa: E402
 from h4lo.session import Session  # noqa: E402
+from h4lo.stage import no_progress  # noqa: E402
 from h4lo_actionslam.actions import ActionParams, recognise  # noqa: E402
 from h4lo_actionslam.importer import read_mat  # noqa: E402
 from h4lo_actionslam.ins import run_ins  # noqa: E402
@@ -46,7 +47,6 @@ from h4lo_actionslam.zupt import runs, zero_velocity  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 PARAMS = ActionSlamParams()
-QUIET = lambda done, total: None  # noqa: E731
 
 
 def heading_fit(est: np.ndarray, gt: np.ndarray, k: int = 3) -> float:
@@ -97,11 +97,11 @@ def hallway(data: Path, tmp: Path) -> tuple[list[dict], dict]:
         gcp, idx = rec.extras["gcp"], rec.extras["strides"]
         s = write_walk(tmp / f"hall-{f.stem}", rec.t, rec.acc, rec.gyro)
         t0 = time.perf_counter()
-        res = Zupt().run(s, PARAMS, QUIET)
+        res = Zupt().run(s, PARAMS, no_progress)
         seconds = time.perf_counter() - t0
         ours = stride_errors(at_times(res.files["trajectory.tum"], rec.t[idx], tmp / "x.tum"), gcp)
         authors = stride_errors(rec.extras["authors"], gcp)
-        fixed = Zupt().run(s, Zupt.Params(adaptive=False), QUIET)
+        fixed = Zupt().run(s, Zupt.Params(adaptive=False), no_progress)
         ours_fixed = stride_errors(at_times(fixed.files["trajectory.tum"], rec.t[idx], tmp / "x.tum"), gcp)
         rows.append({"walk": f.stem.split("_")[1], "strides": len(idx), "distance_m": round(ours["distance"], 1),
                      "mean_m": round(ours["mean"], 3), "final_m": round(ours["final"], 3),
@@ -231,7 +231,7 @@ def injected(data: Path, tmp: Path, radius: float = 0.6, bias: float = 0.002) ->
         for variant, g in (("recorded", gyro), (f"gyro bias +{bias} rad/s", gyro + bias * up),
                            (f"gyro bias -{bias} rad/s", gyro - bias * up)):
             s = write_walk(tmp / f"inj-{f.stem}-{len(rows)}", t, acc, g)
-            res = ActionSlam().run(s, PARAMS, QUIET)
+            res = ActionSlam().run(s, PARAMS, no_progress)
             ts = rec.t[idx] + shift[idx]
             est_zupt = at_times(res.files["zupt.tum"], ts, tmp / "x.tum")
             est_slam = at_times(res.files["trajectory.tum"], ts, tmp / "x.tum")
@@ -261,7 +261,7 @@ def simulated(tmp: Path, seeds: list[int]) -> tuple[list[dict], dict]:
         simulate_session(path, seed=seed, floors=2, minutes=4.0)
         add_foot_imu(Session.open(path), seed=seed, gyro_bias=(0.0, 0.0, 0.002))
         s = Session.open(path)
-        res = ActionSlam().run(s, PARAMS, QUIET)
+        res = ActionSlam().run(s, PARAMS, no_progress)
         gt = s.read_trajectory("ground_truth")
         (tmp / "x.tum").write_text(res.files["trajectory.tum"])
         steps_t = read_tum(tmp / "x.tum").t

@@ -15,7 +15,9 @@ from h4lo.fingerprint.data import (RX_SEP, ap_positions, bin_states, ground_trut
                                    read_labels, read_states, receiver_channels, steps)
 from h4lo.fingerprint.model import Observations, RadioMap, bin_observations, load_model, model_files, train_radio_map
 from h4lo.frame import frame_id
+from h4lo.params import params_dict
 from h4lo.rss import read_rss
+from h4lo.stage import Progress, StageResult, no_progress
 from h4lo.states.files import States
 from h4lo.tables import format_csv_table
 
@@ -71,15 +73,12 @@ class FingerprintPlugin:
                                aps, params.std_floor, params.shrinkage, ap_pos)
 
     def _meta(self, params, states: States, sessions: list, n_obs: int) -> dict:
-        from h4lo.params import params_dict
         return {"plugin": self.name, "params": params_dict(params), "frame": states.frame,
                 "state_size": float(states.size[0]), "sessions": [str(s.manifest.get("name")) for s in sessions],
                 "sessions_paths": [str(s.path) for s in sessions], "n_observations": int(n_obs)}
 
-    def train(self, sessions: list, params, progress=lambda d, t: None):
+    def train(self, sessions: list, params, progress: Progress = no_progress):
         """A model from several sessions labelled with one shared state set."""
-        from h4lo.stage import StageResult
-
         states = read_states(sessions[0])
         rss_all, st_all, aps_all = [], [], set()
         per = []
@@ -137,8 +136,6 @@ class FingerprintPlugin:
     def localise(self, model_dir: Path, session, params):
         """Estimates for every RSS sample of ``session`` (``estimates.csv``, and
         ``evaluation.json`` when the session has ground truth)."""
-        from h4lo.stage import StageResult
-
         rm, meta = load_model(model_dir)
         fid = frame_id(session)
         if fid != meta.get("frame"):
@@ -160,12 +157,10 @@ class FingerprintPlugin:
         return StageResult(files=files, summary=summary)
 
     # -- pipeline stage: train on this session + time-blocked self-evaluation -------------
-    def run(self, session, params, progress=lambda d, t: None):
+    def run(self, session, params, progress: Progress = no_progress):
         """Model from this session's labels, and its held-out error by time-blocked
         cross-validation (``params.folds`` contiguous blocks; truth = ``ground_truth`` stream
         when present, else the labels' positions)."""
-        from h4lo.stage import StageResult
-
         states = read_states(session)
         labels, obs, state, aps = self.labelled_observations(session, params)
         ap_pos = ap_positions(session, aps)

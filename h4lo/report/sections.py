@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from h4lo.evaluate.localisation import error_stats
 from h4lo.frame import frame_pose
 from h4lo.geometry import Trajectory, inverse, transform_points
 from h4lo.params import Params as BaseParams
@@ -304,26 +305,19 @@ class CoverageSection:
 STAT_KEYS = ("n", "mean", "median", "p75", "p90", "rmse", "max")
 
 
-def error_stats(error: np.ndarray) -> dict[str, float]:
-    """Summary statistics (m) of localisation errors."""
-    e = error[np.isfinite(error)]
-    if len(e) == 0:
-        return {"n": 0}
-    return {
-        "n": int(len(e)), "mean": float(e.mean()), "median": float(np.median(e)),
-        "p75": float(np.percentile(e, 75)), "p90": float(np.percentile(e, 90)),
-        "rmse": float(np.sqrt(np.mean(e * e))), "max": float(e.max()),
-    }
-
-
 def localisation_errors(ctx: ReportContext) -> tuple[str, dict, dict[str, np.ndarray] | None]:
     """``(stage, statistics, estimates)``: errors from estimates.csv (or its evaluation.json)."""
     stage, est, evaluation = ctx.localisation()
     if "error" in est:
-        return stage, error_stats(est["error"]), est
+        return stage, _shown(error_stats(est["error"])), est
     if evaluation is not None:
-        return stage, {k: evaluation[k] for k in STAT_KEYS if k in evaluation}, None
+        return stage, _shown(evaluation), None
     return stage, {}, None
+
+
+def _shown(stats: dict) -> dict[str, float]:
+    """The statistics of the table that have a value."""
+    return {k: stats[k] for k in STAT_KEYS if stats.get(k) is not None}
 
 
 def stats_table(rows: dict[str, dict]) -> str:

@@ -13,7 +13,7 @@ import numpy as np
 from h4lo.errors import H4loError
 from h4lo.params import param
 from h4lo.geometry import Trajectory, format_tum, quaternion_to_yaw
-from h4lo.stage import StageResult
+from h4lo.stage import Progress, StageResult, no_progress
 from h4lo.session import Scans, Session
 from h4lo.slam.backend import BackendParams, close_loops_and_optimise
 from h4lo.slam.local import LocalParams, run_local_slam
@@ -103,10 +103,9 @@ class GridSlam:
     api_version = 1
     Params = GridSlamParams
 
-    def run(self, session: Session, params: GridSlamParams, progress=None) -> StageResult:
+    def run(self, session: Session, params: GridSlamParams, progress: Progress = no_progress) -> StageResult:
         """Poses of every scan of ``params.scan_stream``, the occupancy map and the pose graph."""
         started = time.perf_counter()
-        progress = progress or (lambda done, total: None)
         if not session.has_stream(params.scan_stream):
             raise H4loError(f"{session.path}: no scans stream {params.scan_stream!r}; the grid plugin needs LiDAR scans")
         scans = session.read_scans(params.scan_stream)

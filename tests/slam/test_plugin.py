@@ -11,6 +11,7 @@ from h4lo.geometry import read_tum
 from h4lo.plugins import load_plugin
 from h4lo.session import Scans, Session
 from h4lo.slam.plugin import GridSlam, GridSlamParams
+from h4lo.stage import no_progress
 from h4lo.testing import check_poses_plugin
 from tests.slam.conftest import scan_at
 
@@ -53,7 +54,7 @@ def _room_session(path, room, times, empty=()):
 def test_grid_plugin_skips_repeated_times_and_empty_scans_and_says_how_many(room, tmp_path):
     times = [0.0, 0.1, 0.2, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8]
     session = _room_session(tmp_path / "s", room, times, empty=(5, 6, 9))
-    result = GridSlam().run(session, GridSlamParams(), None)
+    result = GridSlam().run(session, GridSlamParams(), no_progress)
     assert result.summary["skipped_duplicate_time"] == 1
     assert result.summary["empty_scans"] == 3
     lines = [ln for ln in result.files["trajectory.tum"].splitlines() if not ln.startswith("#")]
@@ -63,10 +64,10 @@ def test_grid_plugin_skips_repeated_times_and_empty_scans_and_says_how_many(room
 def test_grid_plugin_rejects_sessions_it_cannot_use(room, tmp_path):
     empty = Session.create(tmp_path / "none", "none")
     with pytest.raises(H4loError, match="no scans stream 'lidar'"):
-        GridSlam().run(empty, GridSlamParams(), None)
+        GridSlam().run(empty, GridSlamParams(), no_progress)
     dark = _room_session(tmp_path / "dark", room, [0.0, 0.1, 0.2], empty=(0, 1, 2))
     with pytest.raises(H4loError, match="no scan of 'lidar' has valid returns"):
-        GridSlam().run(dark, GridSlamParams(), None)
+        GridSlam().run(dark, GridSlamParams(), no_progress)
     with pytest.raises(ValueError, match="expected resolution > 0"):
         GridSlamParams(resolution=0)
     with pytest.raises(ValueError, match="min_range < max_range"):

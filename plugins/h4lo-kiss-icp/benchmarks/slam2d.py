@@ -22,7 +22,7 @@ import numpy as np
 from h4lo.geometry import Trajectory, read_tum, relative
 from h4lo.params import make_params
 from h4lo.plugins import load_plugin
-from h4lo.stage import StageResult
+from h4lo.stage import StageResult, no_progress
 from h4lo.session import Scans, Session
 
 DATASETS = ("mit-csail", "aces")
@@ -82,7 +82,7 @@ def run(session: Session, values: dict) -> tuple[StageResult, float]:
     plugin = load_plugin("poses", "kiss-icp")
     params = make_params(plugin, values, "benchmark")
     started = time.perf_counter()
-    result = plugin.run(session, params, lambda done, total: None)
+    result = plugin.run(session, params, no_progress)
     return result, time.perf_counter() - started
 
 

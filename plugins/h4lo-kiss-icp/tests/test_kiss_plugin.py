@@ -16,6 +16,7 @@ from h4lo.geometry import compose, read_tum
 from h4lo.params import make_params
 from h4lo.plugins import load_plugin
 from h4lo.session import Scans, Session
+from h4lo.stage import no_progress
 from h4lo.testing import check_poses_plugin
 
 from h4lo_kiss_icp import kiss, priors
@@ -83,14 +84,14 @@ def _session_with_scans(path: Path, n: int) -> Session:
 def test_missing_scans_stream_is_one_line_error(tmp_path):
     session = Session.create(tmp_path / "empty", "empty")
     with pytest.raises(H4loError, match="needs a scans stream 'lidar'") as info:
-        KissIcpPoses().run(session, KissIcpPoses.Params(), lambda d, t: None)
+        KissIcpPoses().run(session, KissIcpPoses.Params(), no_progress)
     assert "\n" not in str(info.value)
 
 
 def test_too_few_scans_is_an_error(tmp_path):
     session = _session_with_scans(tmp_path / "one", 1)
     with pytest.raises(H4loError, match="1 scan"):
-        KissIcpPoses().run(session, KissIcpPoses.Params(), lambda d, t: None)
+        KissIcpPoses().run(session, KissIcpPoses.Params(), no_progress)
 
 
 @pytest.mark.parametrize("values, message", [
