@@ -17,7 +17,7 @@ from h4lo.fingerprint.model import Observations, RadioMap, bin_observations, loa
 from h4lo.frame import frame_id
 from h4lo.params import params_dict
 from h4lo.rss import read_rss
-from h4lo.stage import Progress, StageResult, no_progress
+from h4lo.stage import API_VERSION, Progress, StageResult, no_progress
 from h4lo.states.files import States
 from h4lo.tables import format_csv_table
 
@@ -47,7 +47,7 @@ class FingerprintPlugin:
     """Shared ``run`` / ``train`` / ``localise``; subclasses define ``Params`` and ``infer``."""
 
     name = "?"
-    api_version = 1
+    api_version = API_VERSION
 
     def infer(self, rss, dt, new_seq, rm: RadioMap, params) -> dict:  # pragma: no cover
         raise NotImplementedError

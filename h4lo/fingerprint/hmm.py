@@ -182,7 +182,6 @@ class HmmFingerprints(FingerprintPlugin):
     """Fingerprints plugin ``hmm``."""
 
     name = "hmm"
-    api_version = 1
     Params = HmmParams
 
     def fit(self, rss: np.ndarray, state: np.ndarray, states: States, aps: list[str], params: HmmParams,

@@ -42,7 +42,6 @@ class KnnFingerprints(FingerprintPlugin):
     """Fingerprints plugin ``knn``."""
 
     name = "knn"
-    api_version = 1
     Params = KnnParams
 
     def infer(self, rss: np.ndarray, dt, new_seq, rm: RadioMap, params: KnnParams) -> dict:

@@ -30,6 +30,7 @@ import numpy as np
 
 from h4lo.errors import H4loError
 from h4lo.geometry import Trajectory
+from h4lo.importers.base import SessionImporter
 from h4lo.params import Params, param
 from h4lo.session import Scans, Session
 
@@ -202,20 +203,20 @@ def parse_authors_poses(path: Path) -> Trajectory:
                       np.zeros(int(keep.sum())))
 
 
-class BleRobotImporter:
+class BleRobotImporter(SessionImporter):
     """Import one run of the BLE-RSS robot dataset (../shared/datasets/ble-rss-robot)."""
 
     name = "ble-robot"
-    api_version = 1
     Params = BleRobotParams
+    source_kind = "folder"
+    source_name = "ble-rss-robot dataset"
 
-    def import_session(self, source: Path, out: Path, params: BleRobotParams) -> Session:
-        """Create the session ``out`` from run ``params.run`` of the dataset at ``source``."""
+    def write(self, source: Path, out: Path, params: BleRobotParams) -> Session:
+        """The session ``out`` from run ``params.run`` of the dataset at ``source``."""
         from h4lo.lever_arm import apply_lever_arm
         from h4lo.stage import StageResult
         from h4lo.tables import read_csv_table
 
-        source = Path(source)
         files = run_files(source, params.run)
         anchors = read_csv_table(source / "anchors.csv", required=("id", "x", "y", "z"))
         rss, counts = parse_ble(files["ble"])
@@ -262,4 +263,4 @@ class BleRobotImporter:
                                   provenance={"plugin": "ble-robot-import", "imported_by": "ble-robot", "dataset": "ble-rss-robot",
                                               "run": params.run, "file": files["df"].name,
                                               "transform": "p = R(179 deg) p_slam + (0.4608, 6.3429)"})
-        return Session.open(session.path)
+        return session

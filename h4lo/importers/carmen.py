@@ -17,6 +17,7 @@ import numpy as np
 
 from h4lo.errors import H4loError
 from h4lo.geometry import Trajectory
+from h4lo.importers.base import SessionImporter
 from h4lo.params import Params, param
 from h4lo.session import Scans, Session, nominal_rate
 
@@ -134,18 +135,15 @@ def read_carmen(path: Path, laser: str = "FLASER", max_range: float = 80.0) -> C
     return log
 
 
-class CarmenImporter:
+class CarmenImporter(SessionImporter):
     """Import a CARMEN ``.clf`` log: stream ``lidar`` (scans) and ``odometry`` (TUM)."""
 
     name = "carmen"
-    api_version = 1
     Params = CarmenParams
+    source_name = "CARMEN log"
 
-    def import_session(self, source: Path, out: Path, params: CarmenParams) -> Session:
-        """Create the session ``out`` from the log ``source``; the log is copied under ``raw/``."""
-        source = Path(source)
-        if not source.is_file():
-            raise H4loError(f"{source}: no such CARMEN log file")
+    def write(self, source: Path, out: Path, params: CarmenParams) -> Session:
+        """The session ``out`` from the log ``source``; the log is copied under ``raw/``."""
         log = read_carmen(source, params.laser, params.max_range)
         if not log.t:
             where = f" (damaged at line {log.damaged_line})" if log.damaged_line else ""
@@ -167,4 +165,4 @@ class CarmenImporter:
             odom = np.array(log.odom, float)
             session.write_trajectory("odometry", Trajectory(np.array(log.odom_t), odom),
                                      device="laser", clock="session", raw=raw, decoder="carmen")
-        return Session.open(session.path)
+        return session

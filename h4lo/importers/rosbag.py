@@ -16,6 +16,7 @@ import numpy as np
 
 from h4lo.errors import H4loError
 from h4lo.geometry import Trajectory, quaternion_to_yaw
+from h4lo.importers.base import SessionImporter
 from h4lo.params import Params, param
 from h4lo.session import Scans, Session, nominal_rate
 
@@ -61,20 +62,18 @@ def _choose(connections, msgtype: str, wanted: str, what: str, path: Path):
     return max(typed.values(), key=lambda cs: sum(c.msgcount for c in cs))
 
 
-class RosbagImporter:
+class RosbagImporter(SessionImporter):
     """Import a ROS1 ``.bag`` file or a ROS2 bag folder."""
 
     name = "rosbag"
-    api_version = 1
     Params = RosbagParams
+    source_kind = "file or folder"
+    source_name = "ROS bag"
 
-    def import_session(self, source: Path, out: Path, params: RosbagParams) -> Session:
-        """Create the session ``out`` from the bag ``source``; the bag is copied under ``raw/``."""
+    def write(self, source: Path, out: Path, params: RosbagParams) -> Session:
+        """The session ``out`` from the bag ``source``; the bag is copied under ``raw/``."""
         from rosbags.highlevel import AnyReader, AnyReaderError
 
-        source = Path(source)
-        if not source.exists():
-            raise H4loError(f"{source}: no such bag")
         try:
             with AnyReader([source]) as reader:
                 data = self._read(reader, source, params)
@@ -95,7 +94,7 @@ class RosbagImporter:
             session.write_trajectory("odometry", odom, device="robot", clock="session", raw=raw, decoder="rosbag")
         if imu is not None:
             session.write_table("imu", imu, device="imu", clock="session", raw=raw, decoder="rosbag")
-        return Session.open(session.path)
+        return session
 
     def _read(self, reader, source: Path, params: RosbagParams):
         scan_conns = _choose(reader.connections, SCAN_TYPE, params.scan_topic, "scan", source)

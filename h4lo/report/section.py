@@ -1,9 +1,13 @@
-"""What a report-section plugin returns, and how it says that an input is missing."""
+"""A report-section plugin's base, what it returns, and how it says that an input is missing."""
 
 from __future__ import annotations
 
 import html
 from dataclasses import dataclass
+from typing import Any, ClassVar
+
+from h4lo.params import Params
+from h4lo.stage import API_VERSION
 
 
 @dataclass
@@ -13,6 +17,30 @@ class Section:
     title: str
     html: str
     order: int = 100
+
+
+@dataclass
+class NoParams(Params):
+    """The parameters of a section that has none."""
+
+
+class SectionPlugin:
+    """Base of the ``h4lo.report_sections`` plugins: a subclass sets ``name``, ``title``,
+    ``order`` (lower first), ``Params`` when it has parameters, and implements :meth:`render`."""
+
+    name: ClassVar[str]
+    title: ClassVar[str]
+    order: ClassVar[int] = 100
+    api_version: ClassVar[int] = API_VERSION
+    Params: ClassVar[type[Params]] = NoParams
+
+    def render(self, ctx: Any) -> Section | None:
+        """This section for the report context ``ctx``, or None when it has nothing to show."""
+        raise NotImplementedError
+
+    def section(self, body: str) -> Section:
+        """This plugin's section with the HTML fragment ``body``."""
+        return Section(self.title, body, order=self.order)
 
 
 class MissingArtefact(LookupError):

@@ -20,7 +20,7 @@ from h4lo.report.context import ReportContext
 from h4lo.report.figures import (
     adjacency, coverage, errors, floorplan, landmarks, pose_graph, radio, streams, style,
 )
-from h4lo.report.section import MissingArtefact, Section
+from h4lo.report.section import MissingArtefact, Section, SectionPlugin
 from h4lo.states.files import States
 
 
@@ -36,11 +36,10 @@ def _state_gid(ctx: ReportContext):
     return lambda state: f"{prefix}-state-{state}"
 
 
-class MapSection:
+class MapSection(SectionPlugin):
     """The occupancy map with the trajectory, start and end, and the states as numbered squares."""
 
     name = "map"
-    api_version = 1
     title = "Map, trajectory and states"
     order = 10
 
@@ -79,20 +78,15 @@ class MapSection:
             notes.append("missing: <code>derived/states/states.json</code> (no states drawn)")
         hint = '<p class="hint">Hover over or click a state square for its samples and RSS means.</p>'
         body = "".join(f'<p class="missing">{n}</p>' for n in notes) + (hint if states else "")
-        return Section(self.title, body + "".join(parts), order=self.order)
+        return self.section(body + "".join(parts))
 
 
-class PoseGraphSection:
+class PoseGraphSection(SectionPlugin):
     """The SLAM pose graph with its loop closures (when the poses plugin wrote one)."""
 
     name = "pose_graph"
-    api_version = 1
     title = "Pose graph"
     order = 15
-
-    @dataclass
-    class Params(BaseParams):
-        pass
 
     def render(self, ctx: ReportContext) -> Section | None:
         if not ctx.has("derived/poses/graph.json"):
@@ -107,20 +101,15 @@ class PoseGraphSection:
         pruned = f" ({int(g['loops_pruned'])} more pruned as outliers)" if g.get("loops_pruned") else ""
         facts = (f"<p>{len(g['node']['id'])} nodes, {int(g.get('loop_closures', 0))} loop closures{pruned}, "
                  f"{int(g.get('submaps', 0))} submaps.</p>")
-        return Section(self.title, facts + ctx.png(fig, "pose graph"), order=self.order)
+        return self.section(facts + ctx.png(fig, "pose graph"))
 
 
-class StatesSection:
+class StatesSection(SectionPlugin):
     """The state adjacency graph and a table of the states."""
 
     name = "states"
-    api_version = 1
     title = "States and their adjacency"
     order = 20
-
-    @dataclass
-    class Params(BaseParams):
-        pass
 
     def render(self, ctx: ReportContext) -> Section | None:
         states = ctx.states()
@@ -150,7 +139,7 @@ class StatesSection:
             "<tr><th>state</th><th>floor</th><th>x (m)</th><th>y (m)</th><th>size (m)</th>"
             f"<th>RSS samples</th><th>poses</th></tr>{rows}</table></details>"
         )
-        return Section(self.title, "".join(parts), order=self.order)
+        return self.section("".join(parts))
 
 
 def _building_to_session(manifest: dict, xy: np.ndarray) -> np.ndarray:
@@ -181,11 +170,10 @@ def access_points_in_session_frame(manifest: dict, floor: int) -> dict[str, tupl
     return {str(k): (float(x), float(y)) for k, (x, y) in zip(known, local)}
 
 
-class RadioMapSection:
+class RadioMapSection(SectionPlugin):
     """Per access point RSS heat maps (Gaussian-process regression) with the measured points."""
 
     name = "radio_map"
-    api_version = 1
     title = "Radio map"
     order = 30
 
@@ -229,14 +217,14 @@ class RadioMapSection:
             if len(aps) > len(shown):
                 parts.append(f"<p>{len(aps) - len(shown)} access points with fewer samples not shown.</p>")
         if not parts:
-            return Section(self.title, "<p>no labelled RSS samples with positions.</p>", order=self.order)
+            return self.section("<p>no labelled RSS samples with positions.</p>")
         stars = ("stars are the known access point positions" if "frame" in ctx.manifest else
                  "access point positions are not drawn: the session is not registered to the "
                  "building frame (<code>h4lo frame</code>)")
         note = ("<p>Gaussian-process regression (RBF kernel, length scale "
                 f"{p.length_scale:g} m) of the RSS averaged over {p.cell:g} m cells; dots are "
                 f"measured cells; {stars}.</p>")
-        return Section(self.title, note + "".join(parts), order=self.order)
+        return self.section(note + "".join(parts))
 
 
     def _from_radio_map(self, ctx: ReportContext) -> Section:
@@ -265,14 +253,13 @@ class RadioMapSection:
         note = ("<p>Gaussian-process regression (RBF kernel, length scale "
                 f"{p.length_scale:g} m) of the model's mean RSS per state (<code>radio_map.csv</code>); "
                 "dots are the state centres.</p>")
-        return Section(self.title, note + "".join(parts), order=self.order)
+        return self.section(note + "".join(parts))
 
 
-class CoverageSection:
+class CoverageSection(SectionPlugin):
     """Where the survey is thin: RSS samples per state, thin states flagged."""
 
     name = "coverage"
-    api_version = 1
     title = "Coverage"
     order = 40
 
@@ -299,7 +286,7 @@ class CoverageSection:
                 f"coverage, {ctx.floor_name(floor)}", gid=_state_gid(ctx),
             )
             parts.append(ctx.svg(fig, f"coverage, {ctx.floor_name(floor)}"))
-        return Section(self.title, "".join(parts), order=self.order)
+        return self.section("".join(parts))
 
 
 STAT_KEYS = ("n", "mean", "median", "p75", "p90", "rmse", "max")
@@ -333,11 +320,10 @@ def stats_table(rows: dict[str, dict]) -> str:
     return f'<table class="data"><tr><th></th>{head}</tr>{body}</table><p class="hint">errors in metres</p>'
 
 
-class LocalisationSection:
+class LocalisationSection(SectionPlugin):
     """Localisation error: CDF, error along time and mean error per state."""
 
     name = "localisation"
-    api_version = 1
     title = "Localisation error"
     order = 50
 
@@ -357,7 +343,7 @@ class LocalisationSection:
         if est is None:
             parts.append('<p class="missing">missing: ground truth (no <code>error</code> column '
                           f"in <code>derived/{stage}/estimates.csv</code>)</p>")
-            return Section(self.title, "".join(parts), order=self.order)
+            return self.section("".join(parts))
         error = est["error"]
         parts.append(ctx.png(errors.cdf_figure({stage: error}, "error CDF"), "error CDF"))
         parts.append(ctx.png(
@@ -382,14 +368,13 @@ class LocalisationSection:
                     ctx.optional(ctx.occupancy_map, floor), fs, mean,
                     f"mean error per state, {ctx.floor_name(floor)}", gid=_state_gid(ctx))
                 parts.append(ctx.svg(fig, f"error per state, {ctx.floor_name(floor)}"))
-        return Section(self.title, "".join(parts), order=self.order)
+        return self.section("".join(parts))
 
 
-class StreamsSection:
+class StreamsSection(SectionPlugin):
     """Stream rates over the session and the dropped data the recorder accounted."""
 
     name = "streams"
-    api_version = 1
     title = "Streams and drops"
     order = 60
 
@@ -421,20 +406,15 @@ class StreamsSection:
                          f"<th>lost</th></tr>{rows}</table>")
         else:
             parts.append("<p>No drops recorded.</p>")
-        return Section(self.title, "".join(parts), order=self.order)
+        return self.section("".join(parts))
 
 
-class LandmarksSection:
+class LandmarksSection(SectionPlugin):
     """ActionSLAM landmarks with their uncertainty ellipses (only for ActionSLAM runs)."""
 
     name = "landmarks"
-    api_version = 1
     title = "ActionSLAM landmarks"
     order = 70
-
-    @dataclass
-    class Params(BaseParams):
-        pass
 
     def render(self, ctx: ReportContext) -> Section | None:
         if not ctx.has("derived/poses/landmarks.json"):
@@ -451,7 +431,7 @@ class LandmarksSection:
                 path = np.column_stack([steps["x"][on], steps["y"][on]])
             fig = landmarks.landmarks_figure(sub, path, f"landmarks, {ctx.floor_name(floor)}")
             parts.append(ctx.png(fig, f"landmarks, {ctx.floor_name(floor)}"))
-        return Section(self.title, "".join(parts), order=self.order)
+        return self.section("".join(parts))
 
 
 __all__ = [

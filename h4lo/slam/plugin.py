@@ -13,7 +13,7 @@ import numpy as np
 from h4lo.errors import H4loError
 from h4lo.params import param
 from h4lo.geometry import Trajectory, format_tum, quaternion_to_yaw
-from h4lo.stage import Progress, StageResult, no_progress
+from h4lo.stage import API_VERSION, Progress, StageResult, no_progress
 from h4lo.session import Scans, Session
 from h4lo.slam.backend import BackendParams, close_loops_and_optimise
 from h4lo.slam.local import LocalParams, run_local_slam
@@ -100,7 +100,7 @@ class GridSlam:
     name = "grid"
     needs = ("lidar",)
     priority = 20
-    api_version = 1
+    api_version = API_VERSION
     Params = GridSlamParams
 
     def run(self, session: Session, params: GridSlamParams, progress: Progress = no_progress) -> StageResult:

@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from h4lo.errors import H4loError
+from h4lo.importers.base import SessionImporter
 from h4lo.params import param
 from h4lo.geometry import Trajectory
 from h4lo.session import Session
@@ -173,16 +174,15 @@ def read_recording(path: Path) -> Recording:
     raise H4loError(f"{path}: expected a MATLAB .mat walk/trial or an x-io CSV (header 'Time (s),...')")
 
 
-class FootImuImporter:
+class FootImuImporter(SessionImporter):
     """Import a foot-mounted IMU file (hallway walk, Vicon trial or x-io CSV)."""
 
     name = "foot-imu"
-    api_version = 1
     Params = FootImuParams
+    source_name = "foot-IMU"
 
-    def import_session(self, source: Path, out: Path, params: FootImuParams) -> Session:
-        """Create the session ``out`` from the foot-IMU file ``source``."""
-        source = Path(source)
+    def write(self, source: Path, out: Path, params: FootImuParams) -> Session:
+        """The session ``out`` from the foot-IMU file ``source``."""
         rec = read_recording(source)
         acc_unit = rec.acc_unit if params.acc_unit == "auto" else params.acc_unit
         gyro_unit = rec.gyro_unit if params.gyro_unit == "auto" else params.gyro_unit
@@ -221,4 +221,4 @@ class FootImuImporter:
             if ex["zv"]:
                 session.write_table("zv_reference", {"t": rec.t, **ex["zv"]},
                                     thresholds=ex["zv_thresholds"], note="zv_*_opt: per-trial tuned detectors", **entry)
-        return Session.open(session.path)
+        return session

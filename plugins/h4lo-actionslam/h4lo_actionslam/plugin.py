@@ -10,7 +10,7 @@ import numpy as np
 from h4lo.errors import H4loError
 from h4lo.params import param
 from h4lo.geometry import Trajectory, format_tum, wrap_angle
-from h4lo.stage import StageResult
+from h4lo.stage import API_VERSION, StageResult
 from h4lo.session import Session
 from h4lo.tables import format_csv_table
 
@@ -202,7 +202,7 @@ class Zupt:
     name = "zupt"
     needs = ("foot_imu",)
     priority = 10
-    api_version = 1
+    api_version = API_VERSION
     Params = ZuptParams
 
     def run(self, session: Session, params: ZuptParams, progress) -> StageResult:
@@ -226,7 +226,7 @@ class ActionSlam:
     name = "actionslam"
     needs = ("foot_imu",)
     priority = 20
-    api_version = 1
+    api_version = API_VERSION
     Params = ActionSlamParams
 
     def run(self, session: Session, params: ActionSlamParams, progress) -> StageResult:

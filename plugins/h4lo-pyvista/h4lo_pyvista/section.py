@@ -13,7 +13,7 @@ import numpy as np
 from h4lo.errors import H4loError
 from h4lo.params import Params as BaseParams
 from h4lo.params import param
-from h4lo.report import ReportContext, Section
+from h4lo.report import ReportContext, Section, SectionPlugin
 from h4lo_pyvista.scene import FloorMap, Scene
 
 
@@ -35,11 +35,10 @@ def scene_of(ctx: ReportContext) -> Scene:
     return Scene(np.column_stack([traj.xy, traj.z]), traj.t, rows, maps)
 
 
-class View3DSection:
+class View3DSection(SectionPlugin):
     """An off-screen pyvista/VTK view of multi-floor sessions (single-floor ones unless ``always``)."""
 
     name = "view3d"
-    api_version = 1
     title = "3D view of the floors"
     order = 12
 
@@ -60,7 +59,7 @@ class View3DSection:
         png = render_png(scene, (ctx.params.width, ctx.params.height), ctx.params.timeout_s)
         note = (f"<p>{len(floors)} floor height(s), {len(scene.maps)} occupancy map(s), "
                 f"{len(scene.states)} states; path coloured by time, start green, end red.</p>")
-        return Section(self.title, note + ctx.png_bytes(png, "3D view of the floors"), self.order)
+        return self.section(note + ctx.png_bytes(png, "3D view of the floors"))
 
 
 def render_png(scene: Scene, size: tuple[int, int], timeout_s: float) -> bytes:

@@ -1,0 +1,37 @@
+"""The base of the importer plugins (group ``h4lo.importers``)."""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, ClassVar
+
+from h4lo.errors import H4loError
+from h4lo.session import Session
+from h4lo.stage import API_VERSION
+
+
+class SessionImporter:
+    """A foreign recording into a new session folder.
+
+    A subclass sets ``name``, ``Params`` and what its source is (``source_kind``: ``"file"``,
+    ``"folder"`` or ``"file or folder"``; ``source_name``, e.g. ``"CARMEN log"``, for messages),
+    and implements :meth:`write`. :meth:`import_session` refuses a missing source and returns the
+    written session opened again, so its manifest is validated."""
+
+    name: ClassVar[str]
+    Params: ClassVar[type]
+    api_version: ClassVar[int] = API_VERSION
+    source_kind: ClassVar[str] = "file"
+    source_name: ClassVar[str] = "recording"
+
+    def import_session(self, source: Path, out: Path, params: Any) -> Session:
+        """Create the session ``out`` from ``source`` (refusing an existing non-empty ``out``)."""
+        source = Path(source)
+        found = {"file": source.is_file, "folder": source.is_dir, "file or folder": source.exists}[self.source_kind]
+        if not found():
+            raise H4loError(f"{source}: no such {self.source_name} {self.source_kind}")
+        return Session.open(self.write(source, Path(out), params).path)
+
+    def write(self, source: Path, out: Path, params: Any) -> Session:
+        """Create ``out`` with ``Session.create``, keep the original bytes under ``raw/``
+        (``Session.keep_raw``) and write the streams."""
+        raise NotImplementedError
