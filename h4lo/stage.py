@@ -25,6 +25,24 @@ def no_progress(done: int, total: int) -> None:
     """A progress callback that shows nothing."""
 
 
+class PluginBase:
+    """Base of the plugin base classes h4lo ships: ``api_version`` set, and the class attributes a
+    subclass declares given as class keywords (``class Doors(SectionPlugin, name="doors", order=45)``);
+    a keyword the class does not declare is refused."""
+
+    api_version: ClassVar[int] = API_VERSION
+
+    def __init_subclass__(cls, **declared: Any) -> None:
+        super().__init_subclass__()
+        known = {key for klass in cls.__mro__ for key in vars(klass).get("__annotations__", {})}
+        unknown = sorted(set(declared) - known)
+        if unknown:
+            raise TypeError(f"{cls.__name__}: unknown class keyword(s) {', '.join(unknown)}; "
+                            f"expected {', '.join(sorted(known))}")
+        for key, value in declared.items():
+            setattr(cls, key, value)
+
+
 @dataclass
 class StageResult:
     """What a stage returns: files for its derived/<stage>/ folder and a small JSON summary."""

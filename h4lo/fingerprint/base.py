@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import ClassVar
 
 import numpy as np
 
@@ -17,7 +18,7 @@ from h4lo.fingerprint.model import Observations, RadioMap, bin_observations, loa
 from h4lo.frame import frame_id
 from h4lo.params import params_dict
 from h4lo.rss import read_rss
-from h4lo.stage import API_VERSION, Progress, StageResult, no_progress
+from h4lo.stage import PluginBase, Progress, StageResult, no_progress
 from h4lo.states.files import States
 from h4lo.tables import format_csv_table
 
@@ -43,11 +44,11 @@ def evaluation(cols: dict, extra: dict) -> dict:
     return {**error_stats(cols["error"]), **extra}
 
 
-class FingerprintPlugin:
-    """Shared ``run`` / ``train`` / ``localise``; subclasses define ``Params`` and ``infer``."""
+class FingerprintPlugin(PluginBase):
+    """Shared ``run`` / ``train`` / ``localise``; a subclass declares its ``name`` (a class
+    keyword) and defines ``Params`` and ``infer``."""
 
-    name = "?"
-    api_version = API_VERSION
+    name: ClassVar[str]
 
     def infer(self, rss, dt, new_seq, rm: RadioMap, params) -> dict:  # pragma: no cover
         raise NotImplementedError

@@ -178,10 +178,9 @@ def hmmlearn_infer(ll: np.ndarray, tr: Transitions, lengths: list[int]) -> tuple
     return post, path.astype(np.int64), float(logp)
 
 
-class HmmFingerprints(FingerprintPlugin):
+class HmmFingerprints(FingerprintPlugin, name="hmm"):
     """Fingerprints plugin ``hmm``."""
 
-    name = "hmm"
     Params = HmmParams
 
     def fit(self, rss: np.ndarray, state: np.ndarray, states: States, aps: list[str], params: HmmParams,

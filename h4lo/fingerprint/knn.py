@@ -38,10 +38,9 @@ def knn_distances(obs: np.ndarray, rm: RadioMap) -> np.ndarray:
     return np.sqrt(np.maximum(d2, 0.0) / np.maximum(M.sum(axis=1, keepdims=True), 1))
 
 
-class KnnFingerprints(FingerprintPlugin):
+class KnnFingerprints(FingerprintPlugin, name="knn"):
     """Fingerprints plugin ``knn``."""
 
-    name = "knn"
     Params = KnnParams
 
     def infer(self, rss: np.ndarray, dt, new_seq, rm: RadioMap, params: KnnParams) -> dict:

@@ -6,20 +6,19 @@ from typing import Any, ClassVar
 
 from h4lo.errors import H4loError
 from h4lo.session import Session
-from h4lo.stage import API_VERSION
+from h4lo.stage import PluginBase
 
 
-class SessionImporter:
+class SessionImporter(PluginBase):
     """A foreign recording into a new session folder.
 
-    A subclass sets ``name``, ``Params`` and what its source is (``source_kind``: ``"file"``,
-    ``"folder"`` or ``"file or folder"``; ``source_name``, e.g. ``"CARMEN log"``, for messages),
-    and implements :meth:`write`. :meth:`import_session` refuses a missing source and returns the
+    A subclass declares ``name`` and what its source is (``source_kind``: ``"file"``, ``"folder"``
+    or ``"file or folder"``; ``source_name``, e.g. ``"CARMEN log"``, for messages) as class
+    keywords, sets ``Params`` and implements :meth:`write`. :meth:`import_session` refuses a missing source and returns the
     written session opened again, so its manifest is validated."""
 
     name: ClassVar[str]
     Params: ClassVar[type]
-    api_version: ClassVar[int] = API_VERSION
     source_kind: ClassVar[str] = "file"
     source_name: ClassVar[str] = "recording"
 

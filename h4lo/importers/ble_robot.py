@@ -203,13 +203,10 @@ def parse_authors_poses(path: Path) -> Trajectory:
                       np.zeros(int(keep.sum())))
 
 
-class BleRobotImporter(SessionImporter):
+class BleRobotImporter(SessionImporter, name="ble-robot", source_kind="folder", source_name="ble-rss-robot dataset"):
     """Import one run of the BLE-RSS robot dataset (../shared/datasets/ble-rss-robot)."""
 
-    name = "ble-robot"
     Params = BleRobotParams
-    source_kind = "folder"
-    source_name = "ble-rss-robot dataset"
 
     def write(self, source: Path, out: Path, params: BleRobotParams) -> Session:
         """The session ``out`` from run ``params.run`` of the dataset at ``source``."""

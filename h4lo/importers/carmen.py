@@ -135,12 +135,10 @@ def read_carmen(path: Path, laser: str = "FLASER", max_range: float = 80.0) -> C
     return log
 
 
-class CarmenImporter(SessionImporter):
+class CarmenImporter(SessionImporter, name="carmen", source_name="CARMEN log"):
     """Import a CARMEN ``.clf`` log: stream ``lidar`` (scans) and ``odometry`` (TUM)."""
 
-    name = "carmen"
     Params = CarmenParams
-    source_name = "CARMEN log"
 
     def write(self, source: Path, out: Path, params: CarmenParams) -> Session:
         """The session ``out`` from the log ``source``; the log is copied under ``raw/``."""

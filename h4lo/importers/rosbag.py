@@ -62,13 +62,10 @@ def _choose(connections, msgtype: str, wanted: str, what: str, path: Path):
     return max(typed.values(), key=lambda cs: sum(c.msgcount for c in cs))
 
 
-class RosbagImporter(SessionImporter):
+class RosbagImporter(SessionImporter, name="rosbag", source_kind="file or folder", source_name="ROS bag"):
     """Import a ROS1 ``.bag`` file or a ROS2 bag folder."""
 
-    name = "rosbag"
     Params = RosbagParams
-    source_kind = "file or folder"
-    source_name = "ROS bag"
 
     def write(self, source: Path, out: Path, params: RosbagParams) -> Session:
         """The session ``out`` from the bag ``source``; the bag is copied under ``raw/``."""

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 from typing import Any, ClassVar
 
 from h4lo.params import Params
-from h4lo.stage import API_VERSION
+from h4lo.stage import PluginBase
 
 
 @dataclass
@@ -24,14 +24,14 @@ class NoParams(Params):
     """The parameters of a section that has none."""
 
 
-class SectionPlugin:
-    """Base of the ``h4lo.report_sections`` plugins: a subclass sets ``name``, ``title``,
-    ``order`` (lower first), ``Params`` when it has parameters, and implements :meth:`render`."""
+class SectionPlugin(PluginBase):
+    """Base of the ``h4lo.report_sections`` plugins: a subclass declares ``name``, ``title`` and
+    ``order`` (lower first) as class keywords, ``Params`` when it has parameters, and implements
+    :meth:`render`."""
 
     name: ClassVar[str]
     title: ClassVar[str]
     order: ClassVar[int] = 100
-    api_version: ClassVar[int] = API_VERSION
     Params: ClassVar[type[Params]] = NoParams
 
     def render(self, ctx: Any) -> Section | None:

@@ -36,12 +36,8 @@ def _state_gid(ctx: ReportContext):
     return lambda state: f"{prefix}-state-{state}"
 
 
-class MapSection(SectionPlugin):
+class MapSection(SectionPlugin, name="map", title="Map, trajectory and states", order=10):
     """The occupancy map with the trajectory, start and end, and the states as numbered squares."""
-
-    name = "map"
-    title = "Map, trajectory and states"
-    order = 10
 
     @dataclass
     class Params(BaseParams):
@@ -81,12 +77,8 @@ class MapSection(SectionPlugin):
         return self.section(body + "".join(parts))
 
 
-class PoseGraphSection(SectionPlugin):
+class PoseGraphSection(SectionPlugin, name="pose_graph", title="Pose graph", order=15):
     """The SLAM pose graph with its loop closures (when the poses plugin wrote one)."""
-
-    name = "pose_graph"
-    title = "Pose graph"
-    order = 15
 
     def render(self, ctx: ReportContext) -> Section | None:
         if not ctx.has("derived/poses/graph.json"):
@@ -104,12 +96,8 @@ class PoseGraphSection(SectionPlugin):
         return self.section(facts + ctx.png(fig, "pose graph"))
 
 
-class StatesSection(SectionPlugin):
+class StatesSection(SectionPlugin, name="states", title="States and their adjacency", order=20):
     """The state adjacency graph and a table of the states."""
-
-    name = "states"
-    title = "States and their adjacency"
-    order = 20
 
     def render(self, ctx: ReportContext) -> Section | None:
         states = ctx.states()
@@ -170,12 +158,8 @@ def access_points_in_session_frame(manifest: dict, floor: int) -> dict[str, tupl
     return {str(k): (float(x), float(y)) for k, (x, y) in zip(known, local)}
 
 
-class RadioMapSection(SectionPlugin):
+class RadioMapSection(SectionPlugin, name="radio_map", title="Radio map", order=30):
     """Per access point RSS heat maps (Gaussian-process regression) with the measured points."""
-
-    name = "radio_map"
-    title = "Radio map"
-    order = 30
 
     @dataclass
     class Params(BaseParams):
@@ -256,12 +240,8 @@ class RadioMapSection(SectionPlugin):
         return self.section(note + "".join(parts))
 
 
-class CoverageSection(SectionPlugin):
+class CoverageSection(SectionPlugin, name="coverage", title="Coverage", order=40):
     """Where the survey is thin: RSS samples per state, thin states flagged."""
-
-    name = "coverage"
-    title = "Coverage"
-    order = 40
 
     @dataclass
     class Params(BaseParams):
@@ -320,12 +300,8 @@ def stats_table(rows: dict[str, dict]) -> str:
     return f'<table class="data"><tr><th></th>{head}</tr>{body}</table><p class="hint">errors in metres</p>'
 
 
-class LocalisationSection(SectionPlugin):
+class LocalisationSection(SectionPlugin, name="localisation", title="Localisation error", order=50):
     """Localisation error: CDF, error along time and mean error per state."""
-
-    name = "localisation"
-    title = "Localisation error"
-    order = 50
 
     @dataclass
     class Params(BaseParams):
@@ -371,12 +347,8 @@ class LocalisationSection(SectionPlugin):
         return self.section("".join(parts))
 
 
-class StreamsSection(SectionPlugin):
+class StreamsSection(SectionPlugin, name="streams", title="Streams and drops", order=60):
     """Stream rates over the session and the dropped data the recorder accounted."""
-
-    name = "streams"
-    title = "Streams and drops"
-    order = 60
 
     @dataclass
     class Params(BaseParams):
@@ -409,12 +381,8 @@ class StreamsSection(SectionPlugin):
         return self.section("".join(parts))
 
 
-class LandmarksSection(SectionPlugin):
+class LandmarksSection(SectionPlugin, name="landmarks", title="ActionSLAM landmarks", order=70):
     """ActionSLAM landmarks with their uncertainty ellipses (only for ActionSLAM runs)."""
-
-    name = "landmarks"
-    title = "ActionSLAM landmarks"
-    order = 70
 
     def render(self, ctx: ReportContext) -> Section | None:
         if not ctx.has("derived/poses/landmarks.json"):

@@ -29,10 +29,9 @@ def buffer_cutting(size: float, buffer: float, assign: str = "boundary") -> Cutt
                    label_reach=np.inf if assign == "nearest" else size / 2.0)
 
 
-class BufferStates(PathStates):
+class BufferStates(PathStates, name="buffer"):
     """States plugin ``buffer``: the H4LO buffer algorithm."""
 
-    name = "buffer"
     Params = BufferParams
 
     def cutting(self, params: BufferParams) -> Cutting:

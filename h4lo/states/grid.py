@@ -22,10 +22,9 @@ def grid_cutting(size: float) -> Cutting:
                    aligned_fill=True, label_reach=size / 2.0)
 
 
-class GridStates(PathStates):
+class GridStates(PathStates, name="grid"):
     """States plugin ``grid``: regular square cells."""
 
-    name = "grid"
     Params = GridParams
 
     def cutting(self, params: GridParams) -> Cutting:

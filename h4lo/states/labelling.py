@@ -14,7 +14,7 @@ from h4lo.geometry import interpolate_poses
 from h4lo.lever_arm import apply_lever_arm, tag_lever_arm
 from h4lo.params import Params, param
 from h4lo.rss import read_rss
-from h4lo.stage import API_VERSION, Progress, StageResult, no_progress
+from h4lo.stage import PluginBase, Progress, StageResult, no_progress
 from h4lo.states.discretise import Cutting, assign, make_states
 from h4lo.states.files import states_json
 from h4lo.tables import format_csv_table
@@ -117,15 +117,14 @@ class LabelParams(Params):
     fill: bool = param(False, "also cover the layout polygon where the path never went")
 
 
-class PathStates:
+class PathStates(PluginBase):
     """Base of the states plugins that cut the walked path into square states.
 
-    A subclass sets ``name`` and ``Params`` (a :class:`LabelParams`) and says how it cuts in
-    :meth:`cutting`; labelling the sessions' RSS samples is shared."""
+    A subclass declares its ``name`` (a class keyword), sets ``Params`` (a :class:`LabelParams`)
+    and says how it cuts in :meth:`cutting`; labelling the sessions' RSS samples is shared."""
 
     name: ClassVar[str]
     Params: ClassVar[type[LabelParams]]
-    api_version: ClassVar[int] = API_VERSION
 
     def cutting(self, params: Any) -> Cutting:
         """How these parameters cut a path into states."""

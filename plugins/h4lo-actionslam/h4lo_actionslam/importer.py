@@ -174,12 +174,10 @@ def read_recording(path: Path) -> Recording:
     raise H4loError(f"{path}: expected a MATLAB .mat walk/trial or an x-io CSV (header 'Time (s),...')")
 
 
-class FootImuImporter(SessionImporter):
+class FootImuImporter(SessionImporter, name="foot-imu", source_name="foot-IMU"):
     """Import a foot-mounted IMU file (hallway walk, Vicon trial or x-io CSV)."""
 
-    name = "foot-imu"
     Params = FootImuParams
-    source_name = "foot-IMU"
 
     def write(self, source: Path, out: Path, params: FootImuParams) -> Session:
         """The session ``out`` from the foot-IMU file ``source``."""

@@ -35,12 +35,8 @@ def scene_of(ctx: ReportContext) -> Scene:
     return Scene(np.column_stack([traj.xy, traj.z]), traj.t, rows, maps)
 
 
-class View3DSection(SectionPlugin):
+class View3DSection(SectionPlugin, name="view3d", title="3D view of the floors", order=12):
     """An off-screen pyvista/VTK view of multi-floor sessions (single-floor ones unless ``always``)."""
-
-    name = "view3d"
-    title = "3D view of the floors"
-    order = 12
 
     @dataclass
     class Params(BaseParams):
