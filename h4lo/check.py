@@ -71,5 +71,11 @@ def check_session(path: Path) -> list[str]:
     problems = []
     for name, entry in session.streams().items():
         problems += stream_problems(session, name, entry)
-    stale = stale_frame(session)
-    return problems + derived_problems(session) + ([stale] if stale else [])
+    return problems + derived_problems(session) + stale_outputs(session)
+
+
+def stale_outputs(session: Session) -> list[str]:
+    """What no longer fits the stage outputs now in the session, one line each (a ``[frame]``
+    found on other poses than derived/poses/ holds). The pipeline reports what a stage run made
+    stale."""
+    return [why for why in (stale_frame(session),) if why]

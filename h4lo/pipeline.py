@@ -1,8 +1,12 @@
-"""Runs the stages of a session in order, skipping a stage whose provenance still matches.
+"""Runs stages, skipping a stage whose provenance still matches: a session's stages in order
+(``h4lo run``), one states plugin over several sessions and a model trained on them
+(``h4lo train``), a session localised with a model (``h4lo localise``).
 
-A stage's cache key hashes the plugin (name, distribution version), its parameters, the contents of
-every stream in the session and the key of the stage before it, so a changed parameter reruns that
-stage and those after it, and nothing else.
+A stage's cache key hashes the plugin (name, distribution version), its parameters and the key of
+what it was computed from (the session's streams, the stage before it, the model), so a changed
+parameter reruns that stage and those after it, and nothing else. Every run goes through
+:func:`run_cached`, which writes each result with its provenance. A run reads and writes only the
+folders of the sessions (and model) it is given, so different sessions can be run in parallel.
 """
 
 from __future__ import annotations
@@ -15,17 +19,25 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Mapping
 
+from h4lo import provenance
+from h4lo.check import stale_outputs
 from h4lo.errors import H4loError
-from h4lo.frame import stale_frame
+from h4lo.frame import poses_digest
 from h4lo.params import make_params, params_dict, parse_dotted_sets
 from h4lo.plugins import list_plugins, load_plugin, plugin_info
-from h4lo.stage import Progress
-from h4lo.session import Session
+from h4lo.session import Session, read_stage_provenance, write_stage_dir
+from h4lo.stage import Progress, StageResult, no_progress, run_plugin
 
 STAGES = ("poses", "states", "fingerprints")
 DEFAULT_PLUGINS = {"states": "buffer", "fingerprints": "hmm"}
 
 ProgressFactory = Callable[[str], Progress]
+MODEL_FILES = ("model.json", "model.npz")  # what a model folder's digest covers
+
+
+def quiet(stage: str) -> Progress:
+    """A progress factory that shows nothing."""
+    return no_progress
 
 
 @dataclass
@@ -84,6 +96,49 @@ def stage_key(stage: str, plugin: str, version: str, params: Mapping[str, Any], 
     return hashlib.sha256(payload.encode()).hexdigest()
 
 
+def digest(*parts: Any) -> str:
+    """One hash of several keys or digests (in order)."""
+    return hashlib.sha256(json.dumps(parts, default=str).encode()).hexdigest()
+
+
+def session_inputs(session: Session) -> str:
+    """The key of what later stages read from a session: its streams and its derived poses."""
+    return digest(streams_digest(session), poses_digest(session))
+
+
+def model_digest(model_dir: Path) -> str:
+    """A hash of a model folder's model files."""
+    sha = hashlib.sha256()
+    for name in MODEL_FILES:
+        path = Path(model_dir) / name
+        sha.update(path.read_bytes() if path.is_file() else b"")
+    return sha.hexdigest()
+
+
+def run_cached(stage: str, group: str, plugin_name: str, params: Any, upstreams: list[str], folders: list[Path],
+               call: Callable[[], list[StageResult]], force: bool = False,
+               inputs: Mapping[str, Any] | None = None) -> tuple[list[StageOutcome], list[str]]:
+    """Run ``call`` (one result per folder) unless every folder's provenance already holds this
+    run's key, then write each result and its provenance (``inputs`` added) into its folder."""
+    info = plugin_info(group, plugin_name)
+    keys = [stage_key(stage, plugin_name, info.version, params_dict(params), up) for up in upstreams]
+    previous = [_provenance(folder, stage) for folder in folders]
+    if not force and all(p is not None and p.get("key") == k for p, k in zip(previous, keys)):
+        return [StageOutcome(stage, plugin_name, "cached", summary=p.get("summary", {})) for p in previous], keys
+    started = time.perf_counter()
+    results = call()
+    seconds = round(time.perf_counter() - started, 3)
+    for folder, result, key, upstream in zip(folders, results, keys, upstreams):
+        write_stage_dir(folder, stage, result, provenance.record(group, plugin_name, params, key=key, upstream=upstream,
+                                                                 seconds=seconds, **(inputs or {})))
+    return [StageOutcome(stage, plugin_name, "ran", seconds, r.summary) for r in results], keys
+
+
+def _provenance(folder: Path, stage: str) -> dict[str, Any] | None:
+    """The folder's provenance, or None when it has none (never run, or interrupted)."""
+    return read_stage_provenance(folder, stage) if (Path(folder) / "provenance.json").is_file() else None
+
+
 def choose_plugin(session: Session, stage: str, explicit: str | None, config: Mapping[str, Any]) -> str | None:
     """The plugin a stage runs: explicit choice, then h4lo.toml, then the stage's default.
 
@@ -128,30 +183,14 @@ def resolve_params(plugin: Any, stage: str, config: Mapping[str, Any], sets: Map
 
 def run_stage(session: Session, stage: str, plugin_name: str, plugin: Any, params: Any, upstream: str,
               progress: Progress, force: bool = False) -> tuple[StageOutcome, str]:
-    """Run (or skip, when cached) one stage with a loaded plugin; returns its outcome and cache key."""
-    info = plugin_info(stage, plugin_name)
-    values = params_dict(params)
-    key = stage_key(stage, plugin_name, info.version, values, upstream)
-    if not force and session.has_derived(stage):
-        previous = session.read_provenance(stage)
-        if previous.get("key") == key:
-            return StageOutcome(stage, plugin_name, "cached", summary=previous.get("summary", {})), key
-    started = time.perf_counter()
-    result = plugin.run_many([session], params, progress)[0] if stage == "states" else plugin.run(session, params, progress)
-    seconds = time.perf_counter() - started
-    provenance = {
-        "plugin": plugin_name,
-        "distribution": info.distribution,
-        "version": info.version,
-        "parameters": values,
-        "key": key,
-        "upstream": upstream,
-        "seconds": round(seconds, 3),
-        "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-    }
-    session.write_derived(stage, result, provenance)
-    warning = stale_frame(session) if stage == "poses" else None
-    return StageOutcome(stage, plugin_name, "ran", seconds, result.summary, detail=warning or ""), key
+    """Run (or skip, when cached) one stage of a session with a loaded plugin; returns its outcome
+    (with what the run made stale, e.g. a ``[frame]`` found on other poses) and its cache key."""
+    before = stale_outputs(session)
+    (outcome,), (key,) = run_cached(stage, stage, plugin_name, params, [upstream], [session.derived_dir(stage)],
+                                    lambda: run_plugin(stage, plugin, [session], params, progress), force)
+    if outcome.status == "ran":
+        outcome.detail = "; ".join(why for why in stale_outputs(session) if why not in before)
+    return outcome, key
 
 
 def run_pipeline(
@@ -160,7 +199,7 @@ def run_pipeline(
     sets: Mapping[str, Mapping[str, str]],
     config: Mapping[str, Any],
     config_path: Path | None,
-    progress_for: ProgressFactory,
+    progress_for: ProgressFactory = quiet,
     stages: tuple[str, ...] = STAGES,
 ) -> list[StageOutcome]:
     """Run the stages in order; a stage whose plugin is not installed ends the run as 'missing'."""
@@ -189,3 +228,50 @@ def run_pipeline(
     outcomes.extend(StageOutcome(s, None, "missing", detail="not run: an earlier stage is missing")
                     for s in stages if s not in ran)
     return outcomes
+
+
+def train(sessions: list[Session], states_name: str, fingerprints_name: str, sets: Mapping[str, Mapping[str, Any]],
+          out: Path, progress_for: ProgressFactory = quiet, force: bool = False) -> tuple[list[StageOutcome], StageOutcome]:
+    """Label ``sessions`` with one shared state set (each session's ``derived/states/``) and train
+    a fingerprint model on them into the folder ``out``; both steps are cached like the stages of
+    :func:`run_pipeline`. Returns the states outcome of every session and the model's outcome."""
+    out = Path(out)
+    if out.exists() and any(out.iterdir()) and not (out / "model.json").is_file():
+        raise H4loError(f"{out}: exists, is not empty and is not a model; refusing to overwrite it")
+    states_plugin = load_plugin("states", states_name)
+    model_plugin = load_plugin("fingerprints", fingerprints_name)
+    states_params = make_params(states_plugin, sets.get("states", {}), "--set states")
+    model_params = make_params(model_plugin, sets.get("fingerprints", {}), "--set fingerprints")
+    paths = [str(s.path) for s in sessions]
+    joint = digest(*[session_inputs(s) for s in sessions])
+    labelled, keys = run_cached(
+        "states", "states", states_name, states_params, [joint] * len(sessions), [s.derived_dir("states") for s in sessions],
+        lambda: run_plugin("states", states_plugin, sessions, states_params, progress_for("states")), force,
+        {"sessions": paths})
+
+    def train_model() -> list[StageResult]:
+        model = model_plugin.train(sessions, model_params, progress_for("fingerprints"))
+        model.files["states.json"] = (sessions[0].derived_dir("states") / "states.json").read_text()
+        return [model]
+
+    (trained,), _ = run_cached("model", "fingerprints", fingerprints_name, model_params, [digest(*keys)], [out],
+                               train_model, force, {"sessions": paths, "states_plugin": states_name,
+                                                    "states_parameters": params_dict(states_params)})
+    return labelled, trained
+
+
+def localise(model_dir: Path, session: Session, sets: Mapping[str, Mapping[str, Any]], force: bool = False) -> StageOutcome:
+    """Localise every RSS sample of ``session`` with the model in ``model_dir`` into its
+    ``derived/localisation/`` (cached on the session's inputs, the model and the parameters: the
+    model's own, overridden by ``sets["fingerprints"]``)."""
+    from h4lo.fingerprint.model import load_model
+
+    _, meta = load_model(model_dir)
+    name = str(meta.get("plugin", "hmm"))
+    plugin = load_plugin("fingerprints", name)
+    params = make_params(plugin, {**meta.get("params", {}), **sets.get("fingerprints", {})}, "--set fingerprints")
+    upstream = digest(session_inputs(session), model_digest(model_dir))
+    (outcome,), _ = run_cached("localisation", "fingerprints", name, params, [upstream], [session.derived_dir("localisation")],
+                               lambda: [plugin.localise(Path(model_dir), session, params)], force,
+                               {"model": str(model_dir)})
+    return outcome

@@ -331,38 +331,11 @@ class Session:
 
     def read_provenance(self, stage: str) -> dict[str, Any]:
         """The stage's provenance record; H4loError when missing or corrupt."""
-        path = self.derived_dir(stage) / "provenance.json"
-        try:
-            return json.loads(path.read_text())
-        except FileNotFoundError:
-            raise H4loError(f"{path}: stage {stage!r} has not been run") from None
-        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-            raise H4loError(f"{path}: corrupt provenance ({exc})") from None
+        return read_stage_provenance(self.derived_dir(stage), stage)
 
     def write_derived(self, stage: str, result: "StageResult", provenance: Mapping[str, Any]) -> Path:
         """Replace the stage's folder with ``result.files`` plus provenance.json, atomically."""
-        final = self.derived_dir(stage)
-        final.parent.mkdir(parents=True, exist_ok=True)
-        tmp = Path(tempfile.mkdtemp(dir=final.parent, prefix=f".{stage}."))
-        try:
-            for rel, content in result.files.items():
-                target = tmp / rel
-                target.parent.mkdir(parents=True, exist_ok=True)
-                target.write_bytes(content.encode() if isinstance(content, str) else content)
-            record = {**provenance, "stage": stage, "files": sorted(result.files), "summary": result.summary}
-            (tmp / "provenance.json").write_text(json.dumps(record, indent=2, default=json_default) + "\n")
-            old = None
-            if final.exists():
-                old = final.with_name(f".{stage}.old")
-                shutil.rmtree(old, ignore_errors=True)
-                os.replace(final, old)
-            os.replace(tmp, final)
-            if old is not None:
-                shutil.rmtree(old, ignore_errors=True)
-        except BaseException:
-            shutil.rmtree(tmp, ignore_errors=True)
-            raise
-        return final
+        return write_stage_dir(self.derived_dir(stage), stage, result, provenance)
 
     def poses(self) -> Trajectory:
         """The poses stage's trajectory (derived/poses/trajectory.tum)."""
@@ -387,6 +360,44 @@ class Session:
     def access_points(self) -> dict[str, dict[str, Any]]:
         """Known access point positions by id (may be empty)."""
         return self.manifest.get("access_points", {})
+
+
+def read_stage_provenance(folder: Path, stage: str) -> dict[str, Any]:
+    """``provenance.json`` of a stage's folder; H4loError when missing or corrupt."""
+    path = Path(folder) / "provenance.json"
+    try:
+        return json.loads(path.read_text())
+    except FileNotFoundError:
+        raise H4loError(f"{path}: stage {stage!r} has not been run") from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise H4loError(f"{path}: corrupt provenance ({exc})") from None
+
+
+def write_stage_dir(final: Path, stage: str, result: "StageResult", provenance: Mapping[str, Any]) -> Path:
+    """Replace the folder ``final`` with ``result.files`` plus provenance.json, atomically (a
+    session's ``derived/<stage>/``, or a model folder)."""
+    final = Path(final)
+    final.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(dir=final.parent, prefix=f".{final.name}."))
+    try:
+        for rel, content in result.files.items():
+            target = tmp / rel
+            target.parent.mkdir(parents=True, exist_ok=True)
+            target.write_bytes(content.encode() if isinstance(content, str) else content)
+        record = {**provenance, "stage": stage, "files": sorted(result.files), "summary": result.summary}
+        (tmp / "provenance.json").write_text(json.dumps(record, indent=2, default=json_default) + "\n")
+        old = None
+        if final.exists():
+            old = final.with_name(f".{final.name}.old")
+            shutil.rmtree(old, ignore_errors=True)
+            os.replace(final, old)
+        os.replace(tmp, final)
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return final
 
 
 def _toml_clean(value: Any) -> Any:

@@ -1,6 +1,6 @@
 """The plugin contract: what a stage returns, how it reports progress, and one Protocol per group.
 
-This module sits at the bottom of the package (it imports nothing of h4lo's but for type checks),
+This module sits at the bottom of the package (it imports nothing of h4lo's but its error type),
 so the session layer, the pipeline and every plugin can share it. Plugin authors import from here
 and from :mod:`h4lo.params`.
 """
@@ -10,6 +10,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Callable, ClassVar, Protocol, runtime_checkable
+
+from h4lo.errors import H4loError
 
 if TYPE_CHECKING:
     from h4lo.session import Session
@@ -121,6 +123,20 @@ GROUP_PROTOCOLS: dict[str, type] = {
     "report_sections": ReportSection,
 }
 """Entry-point group (without the ``h4lo.`` prefix) → the Protocol its plugins implement."""
+
+
+def run_plugin(group: str, plugin: Any, sessions: list["Session"], params: Any,
+               progress: Progress = no_progress) -> list[StageResult]:
+    """Run a stage plugin of ``group`` as its Protocol says: a states plugin once over all
+    ``sessions`` (one result each), any other on its one session."""
+    if group == "states":
+        results = list(plugin.run_many(sessions, params, progress))
+        if len(results) != len(sessions):
+            raise H4loError(f"states plugin {plugin.name!r} returned {len(results)} results for {len(sessions)} sessions")
+        return results
+    if len(sessions) != 1:
+        raise H4loError(f"a {group} plugin runs on one session at a time, got {len(sessions)}")
+    return [plugin.run(sessions[0], params, progress)]
 
 
 def required_methods(group: str) -> tuple[str, ...]:

@@ -27,7 +27,7 @@ import pytest
 from h4lo.check import check_session
 from h4lo.errors import H4loError
 from h4lo.geometry import read_tum
-from h4lo.stage import API_VERSION, StageResult, required_methods
+from h4lo.stage import API_VERSION, StageResult, required_methods, run_plugin
 from h4lo.session import Session
 from h4lo.states.files import read_labels, read_states
 
@@ -60,7 +60,7 @@ def run_stage_contract(plugin: Any, group: str, session: Session, params: Any = 
     calls: list[tuple[int, int]] = []
     chosen = params if params is not None else plugin.Params()
     record = lambda d, t: calls.append((d, t))  # noqa: E731
-    result = plugin.run_many([session], chosen, record)[0] if group == "states" else plugin.run(session, chosen, record)
+    (result,) = run_plugin(group, plugin, [session], chosen, record)
     assert tree_digest(session.path) == before, "a stage plugin must not write into the session"
     assert isinstance(result, StageResult), "run() must return a StageResult"
     for rel, content in result.files.items():

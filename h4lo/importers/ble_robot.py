@@ -30,6 +30,7 @@ import numpy as np
 
 from h4lo.errors import H4loError
 from h4lo.geometry import Trajectory
+from h4lo import provenance
 from h4lo.importers.base import SessionImporter
 from h4lo.params import Params, param
 from h4lo.session import Scans, Session
@@ -257,7 +258,6 @@ class BleRobotImporter(SessionImporter, name="ble-robot", source_kind="folder", 
             from h4lo.geometry import format_tum
             session.write_derived("poses", StageResult(files={"trajectory.tum": format_tum(traj)},
                                                        summary={"poses": len(traj), "source": "authors' LiDAR SLAM"}),
-                                  provenance={"plugin": "ble-robot-import", "imported_by": "ble-robot", "dataset": "ble-rss-robot",
-                                              "run": params.run, "file": files["df"].name,
-                                              "transform": "p = R(179 deg) p_slam + (0.4608, 6.3429)"})
+                                  provenance.imported(self.name, params, dataset="ble-rss-robot", file=files["df"].name,
+                                                      transform="p = R(179 deg) p_slam + (0.4608, 6.3429)"))
         return session

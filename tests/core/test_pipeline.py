@@ -120,3 +120,28 @@ def test_imported_dataset_poses_are_kept_unless_a_plugin_is_chosen(walked):
     assert choose_plugin(walked, "poses", "reference", {}) == "reference"
     outcomes = run_pipeline(walked, {"states": "kmeans"}, {}, {}, None, lambda s: no_progress, stages=("poses", "states"))
     assert stages(outcomes) == [("poses", "kept"), ("states", "ran")]
+
+
+def test_train_and_localise_go_through_the_cached_stage_runner(h4lo_session_with_poses, tmp_path):
+    from h4lo.pipeline import localise, train
+
+    s, model_dir = h4lo_session_with_poses, tmp_path / "model"
+    labelled, model = train([s], "buffer", "knn", {}, model_dir)
+    assert [o.status for o in labelled] == ["ran"] and model.status == "ran"
+    states = s.read_provenance("states")
+    assert states["distribution"] == "h4lo" and states["key"] and states["sessions"] == [str(s.path)]
+    record = json.loads((model_dir / "provenance.json").read_text())
+    assert record["stage"] == "model" and record["states_plugin"] == "buffer" and record["key"]
+    assert record["summary"] == model.summary and (model_dir / "states.json").is_file()
+    labelled, model = train([s], "buffer", "knn", {}, model_dir)
+    assert labelled[0].status == model.status == "cached"
+    labelled, model = train([s], "buffer", "knn", {"states": {"size": "0.8"}}, model_dir)
+    assert labelled[0].status == model.status == "ran"  # other states: labelled and trained again
+    assert localise(model_dir, s, {}).status == "ran"
+    assert localise(model_dir, s, {}).status == "cached"
+    again = localise(model_dir, s, {"fingerprints": {"k": "1"}})
+    assert again.status == "ran" and s.read_provenance("localisation")["parameters"]["k"] == 1
+    (tmp_path / "other").mkdir()
+    (tmp_path / "other" / "notes.txt").write_text("mine")
+    with pytest.raises(H4loError, match="is not a model; refusing to overwrite it"):
+        train([s], "buffer", "knn", {}, tmp_path / "other")
