@@ -1,1 +1,11 @@
-"""The built-in 2D LiDAR SLAM: probability grids, scan matching, submaps, loop closure, pose graph."""
+"""The built-in 2D LiDAR SLAM: probability grids, scan matching, submaps, loop closure, pose graph.
+
+The names below are this package's public API: other packages (the kiss-icp plugin closes loops
+and builds maps with them) import them from ``h4lo.slam``; everything else in its modules may
+change without notice.
+"""
+
+from h4lo.slam.backend import BackendParams, BackendResult, close_loops_and_optimise
+from h4lo.slam.mapping import OccupancyMap, build_map, map_files
+
+__all__ = ["BackendParams", "BackendResult", "OccupancyMap", "build_map", "close_loops_and_optimise", "map_files"]

@@ -6,7 +6,7 @@ import math
 from dataclasses import dataclass, fields
 
 from h4lo.params import param
-from h4lo.slam.backend import BackendParams
+from h4lo.slam import BackendParams
 
 
 @dataclass

@@ -10,8 +10,7 @@ from h4lo.errors import H4loError
 from h4lo.geometry import Trajectory, format_tum, relative
 from h4lo.stage import API_VERSION, Progress, StageResult
 from h4lo.session import Scans, Session
-from h4lo.slam.backend import close_loops_and_optimise
-from h4lo.slam.mapping import build_map, map_files
+from h4lo.slam import build_map, close_loops_and_optimise, map_files
 
 from h4lo_kiss_icp import __version__, kiss, priors
 from h4lo_kiss_icp.odometry import run_odometry
