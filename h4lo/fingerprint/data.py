@@ -9,8 +9,9 @@ from h4lo.errors import H4loError
 from h4lo.fingerprint.model import TAG_HEIGHT, Observations
 from h4lo.frame import building_pose, frame_id, to_building
 from h4lo.geometry import interpolate_poses
-from h4lo.states import files
 from h4lo.states.files import States
+from h4lo.states.files import read_labels as read_labels_file
+from h4lo.states.files import read_states as read_states_file
 
 
 # ----------------------------------------------------------------------------- inputs
@@ -21,7 +22,7 @@ def read_states(session) -> States:
     if not path.is_file():
         raise H4loError(f"{session.path}: no states yet (run 'h4lo run {session.path}' or "
                         f"'h4lo train', which label the RSS first)")
-    states = files.read_states(path)
+    states = read_states_file(path)
     if len(states) == 0:
         raise H4loError(f"{path}: no states")
     if states.frame is None:
@@ -34,7 +35,7 @@ def read_labels(session) -> dict:
     path = session.derived_dir("states") / "labels.csv"
     if not path.is_file():
         raise H4loError(f"{session.path}: no labels yet (derived/states/labels.csv)")
-    return files.read_labels(path)
+    return read_labels_file(path)
 
 
 def ground_truth_at(session, t: np.ndarray, max_gap: float = 1.0) -> np.ndarray | None:
