@@ -1,5 +1,7 @@
-"""States from a path, on arrays: the H4LO buffer algorithm (``buffer``), regular cells (``grid``),
-filling a layout polygon, the adjacency of states and the assignment of points to states.
+"""States from a path, on arrays: a path cut into states by a plugin's :class:`Cutting` (its
+centres: the H4LO buffer algorithm in :mod:`h4lo.states.buffer`, regular cells in
+:mod:`h4lo.states.grid`), filling a layout polygon, the adjacency of states and the assignment of
+points to states.
 
 A state is a square of side ``size`` (its hard boundary) centred at ``(x, y)`` on one floor.
 """
@@ -23,43 +25,6 @@ class StateSet:
 
     def __len__(self) -> int:
         return len(self.centres)
-
-
-def buffer_centres(xy: np.ndarray, size: float, buffer: float) -> np.ndarray:
-    """The H4LO buffer algorithm on one floor's path ``xy (N, 2)``.
-
-    Walking the path in order, a new state is centred on the pose whenever the pose lies outside
-    the buffer (the square of side ``size + 2 * buffer``) of every existing state.
-    """
-    xy = np.asarray(xy, dtype=np.float64)
-    reach = size / 2.0 + buffer
-    centres = np.empty((0, 2))
-    last = -1
-    i = 0
-    n = len(xy)
-    while i < n:
-        if last >= 0:
-            # Skip, in one vectorised step, the run of poses still inside the last state's buffer.
-            d = np.max(np.abs(xy[i:] - centres[last]), axis=1)
-            out = np.flatnonzero(d > reach)
-            if out.size == 0:
-                break
-            i += int(out[0])
-        d_all = np.max(np.abs(centres - xy[i]), axis=1) if len(centres) else np.empty(0)
-        inside = np.flatnonzero(d_all <= reach)
-        if inside.size:
-            last = int(inside[np.argmin(d_all[inside])])
-        else:
-            centres = np.vstack([centres, xy[i]])
-            last = len(centres) - 1
-        i += 1
-    return centres
-
-
-def grid_centres(xy: np.ndarray, size: float) -> np.ndarray:
-    """Centres of the regular cells of side ``size`` (aligned to the origin) that ``xy`` visits."""
-    cells = np.unique(np.floor(np.asarray(xy, float) / size).astype(np.int64), axis=0)
-    return (cells + 0.5) * size
 
 
 def assign(xy: np.ndarray, floor: np.ndarray, states: StateSet, reach: float) -> np.ndarray:

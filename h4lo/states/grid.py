@@ -4,8 +4,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 from functools import partial
 
+import numpy as np
+
 from h4lo.params import param
-from h4lo.states.discretise import Cutting, grid_centres
+from h4lo.states.discretise import Cutting
 from h4lo.states.labelling import LabelParams, PathStates
 
 
@@ -14,6 +16,12 @@ class GridParams(LabelParams):
     """Parameters of the ``grid`` states plugin."""
 
     size: float = param(0.6, "cell side (m)", gt=0)
+
+
+def grid_centres(xy: np.ndarray, size: float) -> np.ndarray:
+    """Centres of the regular cells of side ``size`` (aligned to the origin) that ``xy`` visits."""
+    cells = np.unique(np.floor(np.asarray(xy, float) / size).astype(np.int64), axis=0)
+    return (cells + 0.5) * size
 
 
 def grid_cutting(size: float) -> Cutting:
