@@ -15,18 +15,13 @@ def test_numpy_values_and_paths_are_written_as_plain_json(tmp_path):
         json.dumps({"o": object()}, default=json_default)
 
 
-def test_truncated_json_names_file_and_line(tmp_path):
+def test_a_damaged_document_names_its_line_or_entry(tmp_path):
     path = tmp_path / "states.json"
     path.write_text('{"states": [\n{"id": 1,\n')
     with pytest.raises(H4loError, match=r"states.json:3: expected JSON"):
         read_json(path)
-
-
-def test_records_name_the_bad_entry(tmp_path):
-    path = tmp_path / "states.json"
     doc = {"states": [{"id": 0, "x": 1}, {"id": 1, "x": "left"}]}
     path.write_text(json.dumps(doc))
     with pytest.raises(H4loError, match=r"states\[1\].x expected a number"):
         records(path, read_json(path), "states", ("id", "x"))
-    cols = records(path, {"states": doc["states"][:1]}, "states", ("id", "x"))
-    assert cols["x"].tolist() == [1.0]
+    assert records(path, {"states": doc["states"][:1]}, "states", ("id", "x"))["x"].tolist() == [1.0]
