@@ -13,10 +13,10 @@ import click
 from h4lo.check import check_session
 from h4lo.cli_output import emit
 from h4lo.errors import H4loError
-from h4lo.pipeline import load_config, parse_sets, run_pipeline, run_stage, streams_digest
+from h4lo.pipeline import load_config, parse_sets, quiet, run_pipeline, run_stage, streams_digest
 from h4lo.params import describe, make_params
 from h4lo.plugins import check_plugins, list_plugins, load_plugin
-from h4lo.stage import Progress, no_progress
+from h4lo.stage import Progress
 from h4lo.session import Session
 
 session_argument = click.argument("session", type=click.Path(path_type=Path))
@@ -25,7 +25,7 @@ session_argument = click.argument("session", type=click.Path(path_type=Path))
 def progress_factory(json_mode: bool) -> Callable[[str], Progress]:
     """A maker of progress callbacks: a bar on a terminal, nothing in --json mode or when piped."""
     if json_mode or not sys.stderr.isatty():
-        return lambda stage: no_progress
+        return quiet
 
     def make(stage: str) -> Progress:
         state: dict[str, Any] = {}
