@@ -193,14 +193,16 @@ def poses(session: Path, plugin_name: str, sets: tuple[str, ...], json_mode: boo
 @click.command()
 @click.option("--out", type=click.Path(path_type=Path), required=True, help="New session folder.")
 @click.option("--seed", type=int, default=0, show_default=True)
-@click.option("--floors", type=int, default=1, show_default=True, help="1, or 2 with stairs.")
+@click.option("--floors", type=int, default=1, show_default=True, help="1 to 3 (stairs between them).")
+@click.option("--lift", is_flag=True, help="A lift serves the floors too (taken half of the time).")
 @click.option("--minutes", type=float, default=2.0, show_default=True)
 @click.option("--access-points", type=int, default=8, show_default=True, help="6 to 12.")
-def simulate(out: Path, seed: int, floors: int, minutes: float, access_points: int) -> None:
+def simulate(out: Path, seed: int, floors: int, lift: bool, minutes: float, access_points: int) -> None:
     """Write a synthetic session (building, walk, LiDAR, IMU, RSS, wrist, ground truth) to OUT."""
     from h4lo.simulate import simulate_session
 
-    session = simulate_session(out, seed=seed, floors=floors, minutes=minutes, access_points=access_points)
+    session = simulate_session(out, seed=seed, floors=floors, minutes=minutes, access_points=access_points,
+                               lift=lift)
     click.echo(f"wrote {session.path} ({', '.join(session.streams())})")
 
 

@@ -1,9 +1,11 @@
-"""Synthetic buildings: rooms along a corridor, walls with door gaps, furniture, stairs; ray casting.
+"""Synthetic buildings: rooms along a corridor, walls with door gaps, furniture, stairs, a lift;
+ray casting.
 
 A floor is a row of rooms below a corridor and a row above it (the corridor spans the building).
-Every room has a door to the corridor; neighbouring rooms sometimes share a door too. With two
-floors a stairwell at the corridor's east end holds a straight stair run between the floors. Walls
-and furniture are line segments ``(x0, y0, x1, y1)``; furniture stands against walls and is at most
+Every room has a door to the corridor; neighbouring rooms sometimes share a door too. With two or
+three floors a stairwell at the corridor's east end holds a straight stair run between each pair of
+floors (stacked), and optionally a lift shaft at its west end serves every floor. Walls and
+furniture are line segments ``(x0, y0, x1, y1)``; furniture stands against walls and is at most
 ``FURNITURE_DEPTH`` deep, so a walk that keeps ``CLEARANCE`` from every wall never touches it.
 """
 
@@ -23,6 +25,9 @@ CLEARANCE = 0.8  # m, least distance of the walk's waypoints from any wall
 FURNITURE_DEPTH = 0.5  # m, deepest furniture block (away from its wall)
 STAIRWELL_LENGTH = 6.0  # m (x)
 STAIRWELL_WIDTH = 3.0  # m (y)
+LIFT_SIZE = 1.8  # m, the lift cab's inside (square)
+LIFT_DOOR_WIDTH = 1.0  # m
+MAX_FLOORS = 3
 
 
 @dataclass
@@ -41,7 +46,7 @@ class Building:
     """Rooms, walls, doors and furniture per floor (floors share the footprint and the rooms)."""
 
     rooms: np.ndarray  # (R, 4) x0 y0 x1 y1, the same rectangles on every floor
-    room_kind: list[str]  # "room", "corridor" or "stairwell" per room
+    room_kind: list[str]  # "room", "corridor", "stairwell" or "lift" per room
     floor_heights: np.ndarray  # (F,) m
     walls: list[np.ndarray]  # per floor (K, 4) structural wall segments
     doors: list[np.ndarray]  # per floor (D, 4) door openings as segments across the gap
@@ -53,6 +58,17 @@ class Building:
     @property
     def n_floors(self) -> int:
         return len(self.floor_heights)
+
+    @property
+    def lift(self) -> int | None:
+        """Index of the lift shaft's room, None without a lift."""
+        return self.room_kind.index("lift") if "lift" in self.room_kind else None
+
+    def lift_door(self, floor: int) -> np.ndarray:
+        """The lift's door opening on ``floor`` as a segment (1, 4); (0, 4) without a lift."""
+        if self.lift is None:
+            return np.zeros((0, 4))
+        return self.doors[floor][np.any(self.door_rooms[floor] == self.lift, axis=1)]
 
     def segments(self, floor: int = 0) -> np.ndarray:
         """All segments a LiDAR sees on ``floor``: walls and furniture, (K, 4)."""
@@ -79,8 +95,10 @@ class Building:
                 float(self.rooms[:, 2].max()), float(self.rooms[:, 3].max()))
 
 
-def make_building(rng: np.random.Generator, floors: int = 1) -> Building:
-    """A random building with ``floors`` (1 or 2) floors, drawn from ``rng``."""
+def make_building(rng: np.random.Generator, floors: int = 1, lift: bool = False) -> Building:
+    """A random building with ``floors`` (1 to 3) floors, drawn from ``rng``; with ``lift`` (and
+    more than one floor) a lift shaft at the corridor's west end. The lift draws nothing from
+    ``rng``, so a building with a lift is the same building as without one, plus the shaft."""
     n_side = int(rng.integers(2, 4))
     bottom_w = rng.uniform(3.5, 5.5, n_side)
     length = float(bottom_w.sum())
@@ -100,18 +118,18 @@ def make_building(rng: np.random.Generator, floors: int = 1) -> Building:
     kinds.append("corridor")
     y_mid = (y_c0 + y_c1) / 2
     stairs: list[Stairs] = []
-    if floors == 2:
+    if floors >= 2:
         rooms.append((length, y_mid - STAIRWELL_WIDTH / 2, length + STAIRWELL_LENGTH, y_mid + STAIRWELL_WIDTH / 2))
         kinds.append("stairwell")
-        stairs.append(Stairs(bottom=np.array([length + 1.0, y_mid + 0.6]),
-                             top=np.array([length + 4.4, y_mid + 0.6]), width=1.0, from_floor=0, to_floor=1))
+        stairs = [Stairs(bottom=np.array([length + 1.0, y_mid + 0.6]), top=np.array([length + 4.4, y_mid + 0.6]),
+                         width=1.0, from_floor=f, to_floor=f + 1) for f in range(floors - 1)]
     room_arr = np.array(rooms, dtype=float)
     corridor_index = kinds.index("corridor")
     walls, doors, door_rooms, furniture = [], [], [], []
     for floor in range(floors):
         d, pairs = _make_doors(rng, room_arr, kinds, corridor_index)
         segs = _walls_from_rooms(room_arr, d)
-        if floors == 2:  # railing along the stair run (longer upstairs, where it guards the void)
+        if floors >= 2:  # railing along the stair run (longer upstairs, where it guards the void)
             start = length + (1.6 if floor == 0 else 1.0)
             segs = np.vstack([segs, [[start, y_mid + 0.05, length + 4.4, y_mid + 0.05]]])
         walls.append(segs)
@@ -119,14 +137,32 @@ def make_building(rng: np.random.Generator, floors: int = 1) -> Building:
         door_rooms.append(pairs)
         furniture.append(_make_furniture(rng, room_arr, kinds, d))
     outline = [(0, 0), (length, 0)]
-    if floors == 2:
+    if floors >= 2:
         x1 = length + STAIRWELL_LENGTH
         outline += [(length, y_mid - STAIRWELL_WIDTH / 2), (x1, y_mid - STAIRWELL_WIDTH / 2),
                     (x1, y_mid + STAIRWELL_WIDTH / 2), (length, y_mid + STAIRWELL_WIDTH / 2)]
     outline += [(length, height), (0, height)]
-    return Building(rooms=room_arr, room_kind=kinds, floor_heights=np.arange(floors) * FLOOR_HEIGHT,
-                    walls=walls, doors=doors, door_rooms=door_rooms, furniture=furniture,
-                    stairs=stairs, outline=np.array(outline, dtype=float))
+    building = Building(rooms=room_arr, room_kind=kinds, floor_heights=np.arange(floors) * FLOOR_HEIGHT,
+                        walls=walls, doors=doors, door_rooms=door_rooms, furniture=furniture,
+                        stairs=stairs, outline=np.array(outline, dtype=float))
+    return _add_lift(building, y_mid) if lift and floors >= 2 else building
+
+
+def _add_lift(b: Building, y_mid: float) -> Building:
+    """The building with a lift shaft west of the corridor: a cab of ``LIFT_SIZE`` whose door (in
+    the corridor's west wall) opens on every floor."""
+    rooms = np.vstack([b.rooms, [[-LIFT_SIZE, y_mid - LIFT_SIZE / 2, 0.0, y_mid + LIFT_SIZE / 2]]])
+    kinds = b.room_kind + ["lift"]
+    lift, corridor = len(rooms) - 1, kinds.index("corridor")
+    door = np.array([[0.0, y_mid - LIFT_DOOR_WIDTH / 2, 0.0, y_mid + LIFT_DOOR_WIDTH / 2]])
+    doors = [np.vstack([d, door]) for d in b.doors]
+    door_rooms = [np.vstack([p, [[lift, corridor]]]) for p in b.door_rooms]
+    railing = [w[len(_walls_from_rooms(b.rooms, d)):] for w, d in zip(b.walls, b.doors)]
+    walls = [np.vstack([_walls_from_rooms(rooms, d), r]) for d, r in zip(doors, railing)]
+    x0, y0, _, y1 = rooms[lift]
+    outline = np.vstack([b.outline, [[0.0, y1], [x0, y1], [x0, y0], [0.0, y0]]])  # after (0, height)
+    return Building(rooms=rooms, room_kind=kinds, floor_heights=b.floor_heights, walls=walls, doors=doors,
+                    door_rooms=door_rooms, furniture=b.furniture, stairs=b.stairs, outline=outline)
 
 
 def _make_doors(rng: np.random.Generator, rooms: np.ndarray, kinds: list[str], corridor: int

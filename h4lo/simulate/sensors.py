@@ -9,7 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.ndimage import gaussian_filter, map_coordinates
+from scipy.ndimage import gaussian_filter, gaussian_filter1d, map_coordinates
 
 from h4lo.geometry import wrap_angle
 from h4lo.session import Scans
@@ -36,6 +36,8 @@ LIDAR_CHUNK = 1 << 19  # samples measured at a time
 # IMU (BNO055-like, IMUPLUS fusion: no magnetometer, heading relative to power-on)
 IMU_ACC_NOISE = 0.02  # m/s^2 std
 IMU_ACC_BIAS = 0.05  # m/s^2 std of the constant bias per axis
+IMU_ACC_BIAS_DRIFT = 0.015  # m/s^2 std of the bias's slow wander per axis (temperature: ~1 mg/K) ...
+IMU_ACC_BIAS_TIME = 120.0  # s ... over this correlation time
 IMU_GYRO_NOISE = 0.002  # rad/s std
 IMU_GYRO_BIAS = 0.005  # rad/s std of the constant bias per axis
 IMU_YAW_DRIFT = np.radians(1.0) / 60  # rad/s std of the fused heading's drift rate
@@ -105,12 +107,15 @@ def _measure(truth: WalkTruth, building: Building, ts: np.ndarray, theta: np.nda
     true_angle = -np.mod(theta, 2 * np.pi)  # counter-clockwise, sensor frame
     x, y, yaw, z = _pose_at(truth, ts)
     floor = building.floor_of(z)
+    closed = np.zeros(len(ts), bool)  # in the lift with its doors shut: the door is a wall
+    if truth.lift_closed is not None:
+        closed = truth.lift_closed[np.clip(np.round(ts * RATE_HZ).astype(np.int64), 0, len(truth.t) - 1)]
     dist = np.full(len(ts), np.inf)
     cos_inc = np.zeros(len(ts))
     world = yaw + true_angle
-    for f in np.unique(floor):
-        sel = floor == f
-        segs = building.segments(int(f))
+    for f, shut in {(int(a), bool(b)) for a, b in zip(floor, closed)}:
+        sel = (floor == f) & (closed == shut)
+        segs = np.vstack([building.segments(f), building.lift_door(f)]) if shut else building.segments(f)
         d, k = raycast(segs, np.column_stack([x[sel], y[sel]]), world[sel], LIDAR_MAX_RANGE + 0.5)
         dist[sel] = d
         e = segs[np.maximum(k, 0), 2:] - segs[np.maximum(k, 0), :2]
@@ -170,6 +175,7 @@ def simulate_imu(truth: WalkTruth, rng: np.random.Generator) -> dict[str, np.nda
     gyr_cal = np.where(truth.t >= 1.5, 3, 0)
     acc_cal = np.select([truth.t >= 60, truth.t >= 20, truth.t >= 5], [3, 2, 1], 0)
     t = truth.t + rng.uniform(*IMU_LATENCY, n)
+    acc += bias_wander(rng, n)  # drawn last, so the other noise is the same as without it
     return {
         "t": np.round(t, 6),
         "ax": np.round(acc[:, 0], 2), "ay": np.round(acc[:, 1], 2), "az": np.round(acc[:, 2], 2),
@@ -182,6 +188,19 @@ def simulate_imu(truth: WalkTruth, rng: np.random.Generator) -> dict[str, np.nda
         "calib_acc": acc_cal.astype(np.int64),
         "calib_mag": np.zeros(n, dtype=np.int64),
     }
+
+
+def bias_wander(rng: np.random.Generator, n: int) -> np.ndarray:
+    """The accelerometer bias's slow wander (n, 3) at ``RATE_HZ``: Gaussian-filtered white noise
+    (drawn at 1 Hz, interpolated) with the std ``IMU_ACC_BIAS_DRIFT`` of the process, not of this
+    stretch of it, and the correlation time ``IMU_ACC_BIAS_TIME``."""
+    sigma = IMU_ACC_BIAS_TIME  # in 1 Hz samples
+    pad = int(3 * sigma)
+    m = int(np.ceil(n / RATE_HZ)) + 2
+    w = gaussian_filter1d(rng.standard_normal((m + 2 * pad, 3)), sigma, axis=0, mode="wrap")[pad:pad + m]
+    w *= IMU_ACC_BIAS_DRIFT * np.sqrt(2 * np.sqrt(np.pi) * sigma)  # unit variance for a Gaussian kernel
+    t = np.arange(n) / RATE_HZ
+    return np.column_stack([np.interp(t, np.arange(m), w[:, k]) for k in range(3)])
 
 
 def wrist_position(truth: WalkTruth) -> np.ndarray:
@@ -198,7 +217,7 @@ def wrist_position(truth: WalkTruth) -> np.ndarray:
 def place_access_points(building: Building, rng: np.random.Generator, count: int) -> dict[str, dict]:
     """``count`` access points on room walls (5 cm into the room, clear of doors), spread over floors."""
     aps: dict[str, dict] = {}
-    rooms = [i for i, k in enumerate(building.room_kind) if k != "stairwell"]
+    rooms = [i for i, k in enumerate(building.room_kind) if k not in ("stairwell", "lift")]
     order = {f: list(rng.permutation(rooms)) for f in range(building.n_floors)}
     for i in range(count):
         floor = i % building.n_floors

@@ -16,17 +16,18 @@ DEVICES = (
     {"id": "bno055", "type": "imu", "model": "BNO055 (simulated, IMUPLUS fusion)", "firmware": "sim"},
     {"id": "wearable", "type": "ble-tag+accelerometer", "model": "wrist wearable (simulated)", "firmware": "sim"},
 )
-FLOOR_NAMES = ("ground", "first")
+FLOOR_NAMES = ("ground", "first", "second")
 
 
 def simulate_session(out: Path, seed: int = 0, floors: int = 1, minutes: float = 2.0,
-                     access_points: int = 8) -> Session:
+                     access_points: int = 8, lift: bool = False) -> Session:
     """Simulate a walk (see ``simulate_walk``) and write it as a new session at ``out``."""
     validate_arguments(seed, floors, minutes, access_points)
     out = Path(out)
     if out.exists() and (not out.is_dir() or any(out.iterdir())):  # fail before the work, not after
         raise H4loError(f"{out}: already exists and is not empty; refusing to overwrite it")
-    return write_session(out, simulate_walk(seed=seed, floors=floors, minutes=minutes, access_points=access_points))
+    return write_session(out, simulate_walk(seed=seed, floors=floors, minutes=minutes, access_points=access_points,
+                                            lift=lift))
 
 
 def write_session(out: Path, sim: SimulatedWalk) -> Session:
@@ -36,13 +37,14 @@ def write_session(out: Path, sim: SimulatedWalk) -> Session:
     session = Session.create(
         Path(out), f"simulated-seed{sim.seed}-{sim.floors}floor", devices=[dict(d) for d in DEVICES],
         floors=floors, clock="simulated",
-        notes=f"Synthetic walk from h4lo.simulate (seed {sim.seed}, {sim.minutes:g} min, {sim.floors} floor(s)).",
+        notes=(f"Synthetic walk from h4lo.simulate (seed {sim.seed}, {sim.minutes:g} min, {sim.floors} floor(s)"
+               f"{', with a lift' if sim.lift else ''})."),
     )
     session.update_manifest(
         clocks={"wrist": {"offset_s": round(sim.wrist_clock_offset_s, 6), "drift_ppm": 0.0, "known": False}},
         access_points=sim.access_points,
         simulation={
-            "seed": sim.seed, "floors": sim.floors, "minutes": sim.minutes,
+            "seed": sim.seed, "floors": sim.floors, "minutes": sim.minutes, "lift": sim.lift,
             "access_points": len(sim.access_points),
             "wrist_clock_offset_s": round(sim.wrist_clock_offset_s, 6),
             "path_loss_p0_dbm": sim.radio.p0, "path_loss_exponent": round(sim.radio.exponent, 4),

@@ -10,7 +10,7 @@ import numpy as np
 from h4lo.errors import H4loError
 from h4lo.geometry import Trajectory, wrap_angle
 from h4lo.session import Scans
-from h4lo.simulate.building import Building, make_building, raycast
+from h4lo.simulate.building import MAX_FLOORS, Building, make_building, raycast
 from h4lo.simulate.sensors import (
     LIDAR_MAX_RANGE,
     RadioModel,
@@ -31,6 +31,7 @@ class SimulatedWalk:
     seed: int
     floors: int
     minutes: float
+    lift: bool
     building: Building
     walk: WalkTruth  # everything about the motion at 100 Hz
     truth: Trajectory  # helmet pose at 100 Hz, z = floor height (continuous on the stairs)
@@ -64,8 +65,8 @@ def validate_arguments(seed: int, floors: int, minutes: float, access_points: in
     """Raise H4loError (one line) on an argument the simulator cannot honour."""
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
         raise H4loError(f"--seed: expected a whole number >= 0, got {seed!r}")
-    if floors not in (1, 2):
-        raise H4loError(f"--floors: expected 1 or 2, got {floors!r}")
+    if isinstance(floors, bool) or floors not in range(1, MAX_FLOORS + 1):
+        raise H4loError(f"--floors: expected 1 to {MAX_FLOORS}, got {floors!r}")
     if not isinstance(minutes, (int, float)) or not math.isfinite(minutes) or minutes <= 0:
         raise H4loError(f"--minutes: expected a number of minutes > 0, got {minutes!r}")
     if minutes > 120:
@@ -74,16 +75,19 @@ def validate_arguments(seed: int, floors: int, minutes: float, access_points: in
         raise H4loError(f"--access-points: expected a whole number from 6 to 12, got {access_points!r}")
 
 
-def simulate_walk(seed: int = 0, floors: int = 1, minutes: float = 2.0, access_points: int = 8) -> SimulatedWalk:
-    """Simulate a building (from ``seed`` and ``floors``) and a walk of ``minutes`` through it.
+def simulate_walk(seed: int = 0, floors: int = 1, minutes: float = 2.0, access_points: int = 8,
+                  lift: bool = False) -> SimulatedWalk:
+    """Simulate a building (from ``seed`` and ``floors``; with ``lift``, a lift shaft too) and a
+    walk of ``minutes`` through it (changing floors by the stairs, or half of the time by the lift).
 
     The same arguments always give identical output. The building depends only on ``seed`` and
-    ``floors``, the access points also on ``access_points``, so walks of different lengths share them.
+    ``floors`` (and ``lift``, which adds the shaft and nothing else), the access points also on
+    ``access_points``, so walks of different lengths share them.
     """
     validate_arguments(seed, floors, minutes, access_points)
     streams = np.random.SeedSequence([int(seed), int(floors)]).spawn(7)
     rngs = [np.random.default_rng(s) for s in streams]
-    building = make_building(rngs[0], floors)
+    building = make_building(rngs[0], floors, lift=lift)
     aps = place_access_points(building, np.random.default_rng(
         np.random.SeedSequence([int(seed), int(floors), int(access_points)])), access_points)
     radio = make_radio(building, aps, rngs[1])
@@ -91,7 +95,8 @@ def simulate_walk(seed: int = 0, floors: int = 1, minutes: float = 2.0, access_p
     truth = Trajectory(t=walk.t, poses=np.column_stack([walk.xy, wrap_angle(walk.yaw)]), z=walk.z)
     wrist, offset = simulate_wrist(walk, rngs[6])
     return SimulatedWalk(
-        seed=int(seed), floors=int(floors), minutes=float(minutes), building=building, walk=walk,
+        seed=int(seed), floors=int(floors), minutes=float(minutes), lift=bool(lift and floors > 1),
+        building=building, walk=walk,
         truth=truth, actions=walk.actions, scans=simulate_lidar(walk, building, rngs[3]),
         imu=simulate_imu(walk, rngs[4]), rss=simulate_rss(walk, building, aps, radio, rngs[5]),
         wrist_acc=wrist, access_points=aps, wrist_clock_offset_s=offset, radio=radio,

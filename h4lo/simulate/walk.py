@@ -2,8 +2,8 @@
 
 The route visits every room through its doors (tours in a greedy nearest-room order, repeated
 until the time is filled, so places are revisited and loops close), walks inner loops in some
-rooms, stands still, sits down on the chair of each floor and, with two floors, takes the stairs
-between tours. Waypoints keep ``CLEARANCE`` from every wall and cross walls only through door
+rooms, stands still, sits down on the chair of each floor and, with more floors, takes the stairs
+(or the lift) to the next floor between tours, up to the top floor and back down. Waypoints keep ``CLEARANCE`` from every wall and cross walls only through door
 centres, perpendicular to the wall; the path is smoothed by a Gaussian (a convex combination of
 nearby points, so it stays clear too) and timed with a speed limit from the curvature and bounded
 acceleration.
@@ -26,6 +26,12 @@ LATERAL_ACC = 1.0  # m/s^2, speed limit in turns: v <= sqrt(LATERAL_ACC / curvat
 ACCELERATION = 0.8  # m/s^2, speeding up and slowing down
 PATH_SMOOTHING = 0.35  # m, Gaussian sigma along the path
 STEP_LENGTH = 0.65  # m on the flat; 0.28 m (one tread) on the stairs
+STAIR_TREAD = 0.28  # m, one step of the stairs (its riser: the floor height over the steps of the run)
+STAIR_RISE_SHAPE = 0.6  # per step the body rises 1 -+ this x cos(phase) times the mean rate (a smoothed staircase)
+STAIR_PITCH = (0.15, 0.30)  # rad, head pitched down looking at the steps going up / going down
+LIFT_ACCELERATION = (0.5, 1.0)  # m/s^2, range of a lift's acceleration (one value per building)
+LIFT_SPEED = (0.8, 1.5)  # m/s, range of its top speed
+LIFT_DOORS = (2.0, 1.5)  # s standing in the cab before it moves (turning, doors closing) / after it stops
 HELMET_HEIGHT = 1.80  # m above the floor standing; SIT_DROP lower when seated
 SIT_DROP = 0.45  # m
 BOB_AMPLITUDE = 0.02  # m vertical head bob per step
@@ -54,16 +60,19 @@ class WalkTruth:
     step_phase: np.ndarray  # (N,) rad, 2 pi per step
     sitting: np.ndarray  # (N,) 0 standing ... 1 seated
     actions: dict[str, np.ndarray]  # t type x y floor duration
+    lift_closed: np.ndarray | None = None  # (N,) bool: in the lift with its doors closed (None: never)
 
 
 class _Route:
-    """Waypoints ``(x, y, z)`` with stops (kind, seconds) at some of them and stair runs."""
+    """Waypoints ``(x, y, z)`` with stops (kind, seconds) at some of them, stair runs and lift rides."""
 
     def __init__(self, building: Building):
         self.b = building
         self.points: list[tuple[float, float, float]] = []
         self.stops: dict[int, tuple[str, float]] = {}
         self.stairs: list[tuple[int, int, str]] = []  # (first point, last point, kind)
+        self.rides: dict[int, float] = {}  # lift stop (point) -> the height the cab takes it to
+        self.lift_motion = (1.0, 1.0)  # the lift's acceleration (m/s^2) and top speed (m/s)
         self.length = 0.0
         self.pause_time = 0.0
 
@@ -116,6 +125,7 @@ class _Planner:
         self.route = _Route(building)
         self.graphs = [_door_graph(building, f) for f in range(building.n_floors)]
         self.floor = 0
+        self.up = True  # the direction of the next change of floor
         ordinary = [i for i, k in enumerate(building.room_kind) if k == "room"]
         self.room = int(rng.choice(ordinary))
         self.chairs = [int(rng.choice(ordinary)) for _ in range(building.n_floors)]
@@ -181,7 +191,7 @@ class _Planner:
 
     def tour(self) -> None:
         """Visit every room of the current floor, nearest (fewest doors) first."""
-        left = [i for i, k in enumerate(self.b.room_kind) if k != "stairwell"]
+        left = [i for i, k in enumerate(self.b.room_kind) if k not in ("stairwell", "lift")]
         while left:
             prev = _bfs(self.graphs[self.floor], self.room)
             hops = {r: self._hops(prev, r) for r in left}
@@ -200,37 +210,91 @@ class _Planner:
             n += 1
         return n
 
-    def take_stairs(self) -> None:
-        """Walk to the stairwell and up (from floor 0) or down (from floor 1)."""
-        stairs = self.b.stairs[0]
+    def next_floor(self) -> int:
+        """The floor after this one: up to the top floor, then down to the ground, and so on."""
+        if self.floor == self.b.n_floors - 1:
+            self.up = False
+        elif self.floor == 0:
+            self.up = True
+        return self.floor + (1 if self.up else -1)
+
+    def change_floor(self) -> None:
+        """To the next floor: by the lift (when the building has one, half of the time; it may
+        skip a floor) or by the stairs."""
+        target = self.next_floor()
+        if self.b.lift is not None and self.rng.random() < 0.5:
+            if self.b.n_floors > 2 and self.rng.random() < 0.5:  # ride on to the far end
+                target = 0 if target < self.floor else self.b.n_floors - 1
+            self.take_lift(target)
+        else:
+            self.take_stairs(target)
+
+    def take_stairs(self, target: int) -> None:
+        """Walk to the stairwell and up or down the run to the floor ``target`` (one floor away)."""
+        stairs = self.b.stairs[min(self.floor, target)]
         well = self.b.room_kind.index("stairwell")
         self.go(well)
         x0, y0 = self.b.rooms[well][:2]
         y_mid = (self.b.rooms[well][1] + self.b.rooms[well][3]) / 2
         entry = (x0 + CLEARANCE, y_mid)
         landing = [(stairs.top[0] + 0.7, stairs.top[1]), (stairs.top[0] + 0.7, y_mid - 0.7), (x0 + CLEARANCE, y_mid - 0.7)]
-        up = self.floor == 0
+        low, high = stairs.from_floor, stairs.to_floor
         r = self.route
-        if up:
-            r.add(entry[0], entry[1] + 0.6, 0)
-            r.add(*stairs.bottom, 0)
+        if target > self.floor:
+            r.add(entry[0], entry[1] + 0.6, low)
+            r.add(*stairs.bottom, low)
             first = len(r.points) - 1
-            r.add(*stairs.top, 1)
+            r.add(*stairs.top, high)
             r.stairs.append((first, len(r.points) - 1, "stairs_up"))
             for p in landing:
-                r.add(*p, 1)
-            r.add(*entry, 1)
+                r.add(*p, high)
+            r.add(*entry, high)
         else:
             for p in reversed(landing):
-                r.add(*p, 1)
-            r.add(*stairs.top, 1)
+                r.add(*p, high)
+            r.add(*stairs.top, high)
             first = len(r.points) - 1
-            r.add(*stairs.bottom, 0)
+            r.add(*stairs.bottom, low)
             r.stairs.append((first, len(r.points) - 1, "stairs_down"))
-            r.add(entry[0], entry[1] + 0.6, 0)
-            r.add(*entry, 0)
-        self.floor = 1 - self.floor
+            r.add(entry[0], entry[1] + 0.6, low)
+            r.add(*entry, low)
+        self.floor = target
         self.room = well
+
+    def take_lift(self, target: int) -> None:
+        """Walk into the lift, ride it to the floor ``target`` (standing still) and stay in the cab
+        (the next tour walks out)."""
+        lift = self.b.lift
+        self.go(lift)
+        c = self.centre(lift)
+        self.route.add(c[0], c[1], self.floor)
+        heights = self.b.floor_heights
+        if not self.route.rides:  # the building's lift, drawn at its first ride
+            self.route.lift_motion = (float(self.rng.uniform(*LIFT_ACCELERATION)), float(self.rng.uniform(*LIFT_SPEED)))
+        ride = (abs(heights[target] - heights[self.floor]), *self.route.lift_motion)
+        self.route.stop("lift", sum(LIFT_DOORS) + ride_seconds(*ride))
+        self.route.rides[len(self.route.points) - 1] = float(heights[target])
+        self.floor = target
+        self.room = lift
+
+
+def ride_seconds(dz: float, acceleration: float, speed: float) -> float:
+    """Duration (s) of a lift ride over ``dz`` m with a trapezoidal speed profile."""
+    ramp = speed / acceleration
+    if dz <= acceleration * ramp**2:  # never reaches top speed
+        return 2 * np.sqrt(dz / acceleration)
+    return 2 * ramp + (dz - acceleration * ramp**2) / speed
+
+
+def ride_profile(tau: np.ndarray, dz: float, acceleration: float, speed: float) -> np.ndarray:
+    """Fraction (0..1) of a ride over ``dz`` m done ``tau`` s after it starts (trapezoidal speed,
+    its corners rounded over 0.25 s as a lift's jerk limit does)."""
+    total = ride_seconds(dz, acceleration, speed)
+    fine = np.linspace(-1.0, total + 1.0, int((total + 2.0) * 400) + 1)
+    v = np.clip(np.minimum(acceleration * fine, acceleration * (total - fine)), 0.0, speed)
+    v = gaussian_filter1d(v, 0.25 * 400, mode="nearest")
+    z = np.concatenate([[0.0], np.cumsum((v[1:] + v[:-1]) / 2 * np.diff(fine))])
+    return np.interp(tau, fine, z / z[-1])
 
 
 def plan_route(building: Building, rng: np.random.Generator, seconds: float) -> _Route:
@@ -241,8 +305,8 @@ def plan_route(building: Building, rng: np.random.Generator, seconds: float) -> 
     p.route.stop("stand", 3.0)  # the surveyor stands still while the devices settle
     while p.route.estimate_seconds() < seconds * 1.15 + 10:
         p.tour()
-        if building.n_floors == 2:
-            p.take_stairs()
+        if building.n_floors > 1:
+            p.change_floor()
     _add_turn_stops(p.route, rng)
     return p.route
 
@@ -255,7 +319,8 @@ def _add_turn_stops(route: _Route, rng: np.random.Generator) -> None:
     d_in = pts[1:-1] - pts[:-2]
     d_out = pts[2:] - pts[1:-1]
     turn = np.abs(wrap_angle(np.arctan2(d_out[:, 1], d_out[:, 0]) - np.arctan2(d_in[:, 1], d_in[:, 0])))
-    for i in np.flatnonzero(turn > np.radians(120)) + 1:
+    moving = (np.hypot(*d_in.T) > 1e-6) & (np.hypot(*d_out.T) > 1e-6)
+    for i in np.flatnonzero((turn > np.radians(120)) & moving) + 1:
         if int(i) not in route.stops:
             route.stops[int(i)] = ("turn", 0.8 + 0.8 * float(turn[i - 1]) / np.pi + rng.uniform(0, 0.3))
 
@@ -306,11 +371,13 @@ def _tangent(dense: np.ndarray) -> np.ndarray:
 
 
 def time_route(route: _Route, rng: np.random.Generator) -> dict:
-    """Timeline of the route: dense samples ``t x y z heading`` plus stop and stair intervals."""
+    """Timeline of the route: dense samples ``t x y z heading`` plus stop, stair and lift intervals
+    (a lift stop carries its waypoint to the height of its ride)."""
     pts = np.array(route.points)
     cuts = sorted({0, len(pts) - 1, *route.stops})
     parts_t, parts_p, parts_h = [np.zeros(1)], [pts[:1]], [np.zeros(1)]
     stops: list[tuple[str, float, float]] = []  # (kind, start, duration)
+    lifts: list[tuple[float, float, str, float, float]] = []  # (start, duration, kind, doors closed, opened)
     way_time = np.zeros(len(pts))
     heading = None
     t0 = 0.0
@@ -319,6 +386,9 @@ def time_route(route: _Route, rng: np.random.Generator) -> dict:
             kind, dur = route.stops[a]
             stops.append((kind, t0, dur))
             t0 += dur
+        ride_from = pts[a, 2]
+        if a in route.rides:
+            pts[a, 2] = route.rides[a]  # the leg out of the cab starts on the floor it rode to
         dense, index = _smooth_leg(pts[a:b + 1])
         times = _time_leg(dense, WALK_SPEED * rng.uniform(0.92, 1.08))
         h = _tangent(dense)
@@ -329,9 +399,18 @@ def time_route(route: _Route, rng: np.random.Generator) -> dict:
         h = h + (heading + turn - h[0])  # continue the unwrapped heading
         if a in route.stops:  # the turn on the spot happens during the stop
             n = max(3, int(route.stops[a][1] * RATE_HZ))
-            ramp = 0.5 - 0.5 * np.cos(np.pi * np.linspace(0, 1, n))
-            parts_t.append(t0 - route.stops[a][1] + np.linspace(0, route.stops[a][1], n)[1:])
-            parts_p.append(np.repeat(dense[:1], n - 1, axis=0))
+            tau = np.linspace(0, route.stops[a][1], n)
+            ramp = 0.5 - 0.5 * np.cos(np.pi * tau / tau[-1])
+            hold = np.repeat(dense[:1], n - 1, axis=0)
+            if a in route.rides:  # the cab carries the surveyor from the old height to the new one
+                z0, z1 = ride_from, route.rides[a]
+                ramp = 0.5 - 0.5 * np.cos(np.pi * np.clip(tau / LIFT_DOORS[0], 0, 1))
+                hold[:, 2] = z0 + (z1 - z0) * ride_profile(tau[1:] - LIFT_DOORS[0], abs(z1 - z0), *route.lift_motion)
+                start = t0 - tau[-1] + LIFT_DOORS[0]
+                ride = tau[-1] - sum(LIFT_DOORS)
+                lifts.append((start, ride, "lift_up" if z1 > z0 else "lift_down", start - 0.5, start + ride + 0.3))
+            parts_t.append(t0 - route.stops[a][1] + tau[1:])
+            parts_p.append(hold)
             parts_h.append(heading + turn * ramp[1:])
         parts_t.append(t0 + times[1:])
         parts_p.append(dense[1:])
@@ -348,7 +427,7 @@ def time_route(route: _Route, rng: np.random.Generator) -> dict:
         parts_h.append(np.array([heading]))
     stairs = [(way_time[i], way_time[j] - way_time[i], kind) for i, j, kind in route.stairs]
     return {"t": np.concatenate(parts_t), "p": np.vstack(parts_p), "heading": np.concatenate(parts_h),
-            "stops": stops, "stairs": stairs}
+            "stops": stops, "stairs": stairs, "lifts": lifts}
 
 
 def simulate_truth(building: Building, rng: np.random.Generator, seconds: float) -> WalkTruth:
@@ -383,15 +462,33 @@ def simulate_truth(building: Building, rng: np.random.Generator, seconds: float)
         elif kind == "stand":
             looking = np.maximum(looking, _plateau(t, start, dur, 0.8))
     height = HELMET_HEIGHT - SIT_DROP * sitting + BOB_AMPLITUDE * gait * np.cos(phase)
+    climbing = np.zeros(n)
+    for start, dur, _kind in line["stairs"]:
+        climbing = np.maximum(climbing, _plateau(t, start, dur, 0.01))
+    if building.stairs:  # the body rises step by step: faster while pushing up, slower between
+        riser = stair_riser(building)
+        height -= (climbing > 0) * STAIR_RISE_SHAPE * riser / (2 * np.pi) * np.sin(2 * np.pi * z / riser)
     head = HEAD_YAW_STD * smooth_noise(rng, n, 0.6 * RATE_HZ)
     head += looking * LOOK_AROUND * np.sin(2 * np.pi * t / 5.0 + rng.uniform(0, 2 * np.pi))
     head += np.radians(1.5) * gait * np.sin(phase / 2)
     pitch = np.radians(1.5) * gait * np.cos(phase) + np.radians(3.0) * smooth_noise(rng, n, 1.0 * RATE_HZ)
     roll = np.radians(1.5) * gait * np.sin(phase / 2) + np.radians(2.0) * smooth_noise(rng, n, 1.0 * RATE_HZ)
+    for start, dur, kind in line["stairs"]:  # looking down at the steps
+        pitch += STAIR_PITCH[kind == "stairs_down"] * _plateau(t, start - 0.3, dur + 0.6, 0.8)
+    closed = np.zeros(n, bool)
+    for *_ride, shut, opened in line["lifts"]:
+        closed |= (t >= shut) & (t < opened)
     actions = _actions(building, line, t, x, y, z, seconds)
     return WalkTruth(t=t, xy=np.column_stack([x, y]), yaw=body + head, body_yaw=body, z=z, height=height,
                      pitch=pitch, roll=roll, speed=speed, gait=gait, step_phase=phase, sitting=sitting,
-                     actions=actions)
+                     actions=actions, lift_closed=closed if closed.any() else None)
+
+
+def stair_riser(building: Building) -> float:
+    """Height (m) of one step of the building's stairs: a floor's rise over the treads of the run."""
+    st = building.stairs[0]
+    steps = max(1, round(float(np.hypot(*(st.top - st.bottom))) / STAIR_TREAD))
+    return float(building.floor_heights[st.to_floor] - building.floor_heights[st.from_floor]) / steps
 
 
 def _plateau(t: np.ndarray, start: float, dur: float, ramp: float) -> np.ndarray:
@@ -413,6 +510,7 @@ def _actions(building: Building, line: dict, t: np.ndarray, x: np.ndarray, y: np
              seconds: float) -> dict[str, np.ndarray]:
     events = [(start, kind, dur) for kind, start, dur in line["stops"] if kind in ("stand", "sit")]
     events += [(start, kind, dur) for start, dur, kind in line["stairs"]]
+    events += [(start, kind, dur) for start, dur, kind, *_doors in line["lifts"]]
     events = sorted(e for e in events if e[0] < seconds)
     starts = np.array([e[0] for e in events], dtype=float)
     ex, ey, ez = (np.interp(starts, t, v) for v in (x, y, z))

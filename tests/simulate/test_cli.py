@@ -20,7 +20,7 @@ def test_simulated_session_passes_check(tmp_path):
     assert again.returncode == 2 and "refusing to overwrite" in again.stderr
 
 
-@pytest.mark.parametrize("args", [["--minutes", "-1"], ["--floors", "3"], ["--access-points", "40"]])
+@pytest.mark.parametrize("args", [["--minutes", "-1"], ["--floors", "4"], ["--access-points", "40"]])
 def test_bad_arguments(tmp_path, args):
     done = subprocess.run([*H4LO, "simulate", "--out", str(tmp_path / "x"), *args], capture_output=True, text=True)
     assert done.returncode == 2

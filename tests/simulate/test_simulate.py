@@ -284,7 +284,7 @@ def test_simulate_session_writes_a_complete_session(tmp_path):
 
 @pytest.mark.parametrize("kwargs, option", [
     ({"minutes": 0}, "--minutes"), ({"minutes": -1.0}, "--minutes"), ({"minutes": float("nan")}, "--minutes"),
-    ({"floors": 3}, "--floors"), ({"floors": 0}, "--floors"),
+    ({"floors": 4}, "--floors"), ({"floors": 0}, "--floors"),
     ({"access_points": 5}, "--access-points"), ({"access_points": 13}, "--access-points"),
     ({"seed": -1}, "--seed"),
 ])
@@ -309,7 +309,7 @@ def test_cli_simulate_writes_a_session_and_rejects_bad_options(tmp_path):
 
     from h4lo.cli import main
 
-    for args, option in ((["--floors", "3"], "--floors"), (["--minutes", "-2"], "--minutes"),
+    for args, option in ((["--floors", "4"], "--floors"), (["--minutes", "-2"], "--minutes"),
                          (["--access-points", "20"], "--access-points")):
         bad = CliRunner().invoke(main, ["simulate", "--out", str(tmp_path / "bad")] + args)
         assert bad.exit_code == 2
