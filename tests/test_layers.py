@@ -14,7 +14,7 @@ LAYERS = {  # layer -> the modules and packages in it (a longer name wins: h4lo.
              "h4lo.jsonfiles", "h4lo.cli_output"),
     "session": ("h4lo.session", "h4lo.mapfiles"),
     "shared": ("h4lo.plugins", "h4lo.clocks", "h4lo.rss", "h4lo.lever_arm", "h4lo.frame", "h4lo.evaluate",
-               "h4lo.check", "h4lo.provenance", "h4lo.states.files"),
+               "h4lo.check", "h4lo.provenance", "h4lo.states.files", "h4lo.floors"),
     "stages": ("h4lo.importers", "h4lo.slam", "h4lo.reference_poses", "h4lo.states", "h4lo.fingerprint",
                "h4lo.report", "h4lo.record", "h4lo.simulate"),
     "pipeline": ("h4lo.pipeline",),
