@@ -22,6 +22,7 @@ from typing import Any, Callable, Mapping
 from h4lo import provenance
 from h4lo.check import stale_outputs
 from h4lo.errors import H4loError
+from h4lo.floors.files import FLOORS, merged_floors, read_floors
 from h4lo.frame import poses_digest
 from h4lo.params import make_params, params_dict, parse_dotted_sets
 from h4lo.plugins import list_plugins, load_plugin, plugin_info
@@ -190,7 +191,20 @@ def run_stage(session: Session, stage: str, plugin_name: str, plugin: Any, param
                                     lambda: run_plugin(stage, plugin, [session], params, progress), force)
     if outcome.status == "ran":
         outcome.detail = "; ".join(why for why in stale_outputs(session) if why not in before)
+    if stage == "poses":
+        fill_floors(session)
     return outcome, key
+
+
+def fill_floors(session: Session) -> None:
+    """Add the floors the poses found (``derived/poses/floors.json``) that the manifest's
+    ``[[floors]]`` lacks, so that every stage after numbers and places them alike."""
+    path = session.derived_dir("poses") / FLOORS
+    if not path.is_file():
+        return
+    floors = merged_floors(session.manifest.get("floors") or session.floors(), read_floors(path))
+    if floors != session.manifest.get("floors"):
+        session.update_manifest(floors=floors)
 
 
 def run_pipeline(

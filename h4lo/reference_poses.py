@@ -1,7 +1,9 @@
 """Poses plugin ``reference``: a reference trajectory of the session (e.g. ground truth) as its poses.
 
 Researchers use it to separate fingerprinting error from pose error: train on perfect labels, or on
-labels perturbed by a known amount of pose noise.
+labels perturbed by a known amount of pose noise. Its floors are the reference's own: a change of
+floor wherever its height moves from one floor of the manifest to another (``floor_changes.csv``,
+``floors.json``, as every poses plugin writes them).
 """
 
 from __future__ import annotations
@@ -12,6 +14,8 @@ import numpy as np
 
 from h4lo.geometry import interpolate_poses
 from h4lo.errors import H4loError
+from h4lo.floors.detect import track_from_heights
+from h4lo.floors.files import floor_files
 from h4lo.geometry import Trajectory, format_tum, wrap_angle
 from h4lo.params import Params, param
 from h4lo.stage import API_VERSION, Progress, StageResult
@@ -58,5 +62,10 @@ class ReferencePoses:
         poses[:, 2] = wrap_angle(poses[:, 2])
         progress(1, 1)
         out = Trajectory(traj.t, poses, traj.z)
-        return StageResult({"trajectory.tum": format_tum(out)},
-                           {"poses": len(out), "distance_m": round(out.distance(), 1)})
+        floors = session.floors()
+        heights = {int(f.get("index", i)): float(f.get("height", 0.0)) for i, f in enumerate(floors)}
+        track = track_from_heights(traj.t, traj.z, traj.poses[:, :2], heights)
+        names = {int(f.get("index", i)): str(f.get("name", "")) for i, f in enumerate(floors) if f.get("name")}
+        return StageResult({"trajectory.tum": format_tum(out), **floor_files(track, names)},
+                           {"poses": len(out), "distance_m": round(out.distance(), 1),
+                            "floor_changes": len(track.transitions)})

@@ -236,3 +236,36 @@ def _refined_heights(heights: dict[int, float], transitions: list[Transition], k
     for f, i in col.items():
         out[f] = round(float(solved[i]), 3)
     return out
+
+
+def track_from_heights(t: np.ndarray, z: np.ndarray, xy: np.ndarray, heights: dict[int, float],
+                       start_floor: int | None = None, tol: float = 0.1, settle_s: float = 1.0) -> FloorTrack:
+    """The floor track of a trajectory whose heights are known (a reference, e.g. ground truth):
+    a change of floor wherever ``z`` leaves one floor's height (by more than ``tol``) and settles
+    on another's for ``settle_s`` (a lift passing a floor does not stop there); a lift when the
+    position hardly moves meanwhile (median speed under 0.2 m/s)."""
+    t, z = np.asarray(t, float), np.asarray(z, float)
+    floors = np.array(sorted(heights))
+    levels = np.array([heights[int(f)] for f in floors])
+    near = np.abs(z[:, None] - levels[None, :])
+    on = near.min(axis=1) <= tol
+    for lo, hi, _ in _runs(on.astype(np.int64)):
+        if 0 < lo and hi < len(t) and t[hi - 1] - t[lo] < settle_s:
+            on[lo:hi] = False
+    which = floors[np.argmin(near, axis=1)]
+    start = int(which[np.argmax(on)]) if on.any() else (start_floor if start_floor is not None else int(floors[0]))
+    track = FloorTrack(start, dict(heights))
+    current = start
+    for lo, hi, _ in _runs((~on).astype(np.int64)):
+        if lo == 0 or hi >= len(t):
+            continue
+        to = int(which[hi])
+        if to == current:
+            continue
+        speed = np.hypot(*np.diff(xy[lo - 1:hi + 1], axis=0).T) / np.maximum(np.diff(t[lo - 1:hi + 1]), 1e-9)
+        kind = "lift" if np.median(speed) < 0.2 else "stairs"
+        track.transitions.append(Transition(float(t[lo - 1]), float(t[hi]), kind, current, to,
+                                            float(heights[to] - heights[current]), decided_by="reference"))
+        current = to
+    return track
+

@@ -67,6 +67,14 @@ def read_floor_changes(path: Path) -> list[Transition]:
     return out
 
 
+def merged_floors(manifest: list[dict], found: list[dict]) -> list[dict]:
+    """The manifest's ``[[floors]]`` with the floors a walk found that it lacks (by index, lowest
+    first); the manifest's own entries (names, heights someone gave) are kept as they are."""
+    have = {int(f.get("index", i)) for i, f in enumerate(manifest)}
+    added = [dict(f) for f in found if f["index"] not in have]
+    return sorted([dict(f) for f in manifest] + added, key=lambda f: int(f.get("index", 0)))
+
+
 def read_floors(path: Path) -> list[dict]:
     """The ``floors`` of ``floors.json`` (``index``, ``name``, ``height``), validated."""
     doc = read_json(Path(path), required=("floors",))

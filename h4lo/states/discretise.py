@@ -3,7 +3,9 @@ centres: the H4LO buffer algorithm in :mod:`h4lo.states.buffer`, regular cells i
 :mod:`h4lo.states.grid`), filling a layout polygon, the adjacency of states and the assignment of
 points to states.
 
-A state is a square of side ``size`` (its hard boundary) centred at ``(x, y)`` on one floor.
+A state is a square of side ``size`` (its hard boundary) centred at ``(x, y)`` on one floor. A
+state the path crossed while changing floor (stairs, lift) is a connector: the floors are joined
+only through connectors.
 """
 from __future__ import annotations
 
@@ -22,9 +24,18 @@ class StateSet:
     size: float
     adjacency: np.ndarray          # (E, 2) int, i < j, unique
     n_path: int = -1               # states [0, n_path) come from the path, the rest fill the layout
+    connector: np.ndarray | None = None  # (S,) str: "stairs", "lift" or "" (not a connector)
 
     def __len__(self) -> int:
         return len(self.centres)
+
+    @property
+    def kind(self) -> np.ndarray:
+        """Each state's kind: ``stairs`` / ``lift`` (connectors), ``path`` or ``fill``."""
+        base = np.where(np.arange(len(self)) < (len(self) if self.n_path < 0 else self.n_path), "path", "fill")
+        if self.connector is None:
+            return base.astype(object)
+        return np.where(self.connector != "", self.connector, base).astype(object)
 
 
 def assign(xy: np.ndarray, floor: np.ndarray, states: StateSet, reach: float) -> np.ndarray:
@@ -50,7 +61,9 @@ def assign(xy: np.ndarray, floor: np.ndarray, states: StateSet, reach: float) ->
 
 def adjacency(states: StateSet, path_states: np.ndarray, touch: float) -> np.ndarray:
     """Edges ``(E, 2)`` between consecutive distinct states of the path (a -1 breaks it) and
-    between states on one floor whose centres are at most ``touch`` apart (Chebyshev)."""
+    between states on one floor whose centres are at most ``touch`` apart (Chebyshev). With
+    connectors known, an edge between floors joins two connectors, or is left out (the path
+    jumped floors elsewhere: a wrong floor, not a way between them)."""
     from scipy.spatial import cKDTree
 
     s = np.asarray(path_states)
@@ -64,6 +77,9 @@ def adjacency(states: StateSet, path_states: np.ndarray, touch: float) -> np.nda
     e = np.concatenate(edges).astype(np.int64) if edges else np.empty((0, 2), np.int64)
     e = np.sort(e, axis=1)
     e = e[e[:, 0] != e[:, 1]]
+    if states.connector is not None and len(e):
+        between = states.floor[e[:, 0]] != states.floor[e[:, 1]]
+        e = e[~between | ((states.connector[e[:, 0]] != "") & (states.connector[e[:, 1]] != ""))]
     return np.unique(e, axis=0) if len(e) else np.empty((0, 2), np.int64)
 
 
@@ -99,11 +115,14 @@ class Cutting:
 
 
 def make_states(xy: np.ndarray, floor: np.ndarray, cutting: Cutting,
-                fill_polygon: np.ndarray | None = None) -> tuple[StateSet, np.ndarray]:
+                fill_polygon: np.ndarray | None = None,
+                connector: np.ndarray | None = None) -> tuple[StateSet, np.ndarray]:
     """States from a path (per floor) and the state of every path point (-1 = none).
 
     With ``fill_polygon`` (the layout of the lowest floor), the polygon's area the path never
-    reached is covered with further states (spacing ``2 * reach``); they follow the path states."""
+    reached is covered with further states (spacing ``2 * reach``); they follow the path states.
+    ``connector`` (per path point: ``stairs``, ``lift`` or ``""``) marks the points that change
+    floor; a state holding one is a connector of that kind."""
     xy = np.asarray(xy, dtype=np.float64)
     floor = np.asarray(floor, dtype=np.int64)
     ok = np.isfinite(xy).all(axis=1)
@@ -117,11 +136,17 @@ def make_states(xy: np.ndarray, floor: np.ndarray, cutting: Cutting,
                   np.empty((0, 2), np.int64))
     path_states = assign(xy, floor, st, cutting.reach)
     st.n_path = len(st)
+    if connector is not None:
+        st.connector = np.full(len(st), "", dtype=object)
+        on = (path_states >= 0) & (np.asarray(connector, dtype=object) != "")
+        st.connector[path_states[on]] = np.asarray(connector, dtype=object)[on]
     if fill_polygon is not None and len(st):
         f0 = int(st.floor.min())
         extra = fill_centres(np.asarray(fill_polygon, float), st.centres[st.floor == f0], 2.0 * cutting.reach,
                              cutting.reach, aligned=cutting.aligned_fill)
         st.centres = np.vstack([st.centres, extra])
         st.floor = np.r_[st.floor, np.full(len(extra), f0)]
+        if st.connector is not None:
+            st.connector = np.r_[st.connector, np.full(len(extra), "", dtype=object)]
     st.adjacency = adjacency(st, path_states, cutting.touch)
     return st, path_states

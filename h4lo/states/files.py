@@ -23,6 +23,9 @@ if TYPE_CHECKING:
 LABEL_COLUMNS = ("t", "ap", "tag", "rssi", "x", "y", "floor", "state")
 """The columns of ``labels.csv``; ``state`` is -1 for an unlabelled sample."""
 
+STATE_KINDS = ("path", "fill", "stairs", "lift")
+"""A state's ``kind``: cut from the path, filling the layout, or a connector between floors."""
+
 
 @dataclass
 class States:
@@ -39,6 +42,7 @@ class States:
     adjacency: np.ndarray  # (E, 2) state ids
     unlabelled: int
     frame: str | None = None  # None in a document that does not say
+    kind: np.ndarray | None = None  # (S,) path, fill, stairs, lift (None: a document without kinds)
 
     def __len__(self) -> int:
         return len(self.id)
@@ -47,6 +51,11 @@ class States:
     def centres(self) -> np.ndarray:
         """State centres ``(S, 2)``."""
         return np.column_stack([self.x, self.y])
+
+    @property
+    def connectors(self) -> np.ndarray:
+        """Boolean mask of the connector states (stairs, lift) that join the floors."""
+        return np.zeros(len(self), bool) if self.kind is None else np.isin(self.kind, ("stairs", "lift"))
 
     def on_floor(self, floor: int) -> np.ndarray:
         """Boolean mask of the states on ``floor``."""
@@ -59,8 +68,8 @@ def states_json(st: StateSet, n_samples: np.ndarray, n_poses: np.ndarray, unlabe
     doc = {
         "states": [{"id": int(i), "x": float(c[0]), "y": float(c[1]), "size": float(st.size),
                     "floor": int(f), "n_samples": int(ns), "n_poses": int(npo),
-                    "kind": "path" if st.n_path < 0 or i < st.n_path else "fill"}
-                   for i, (c, f, ns, npo) in enumerate(zip(st.centres, st.floor, n_samples, n_poses))],
+                    "kind": str(kind)}
+                   for i, (c, f, ns, npo, kind) in enumerate(zip(st.centres, st.floor, n_samples, n_poses, st.kind))],
         "adjacency": st.adjacency.tolist(),
         "unlabelled": int(unlabelled),
     }
@@ -81,10 +90,15 @@ def read_states(path: Path) -> States:
     except (TypeError, ValueError):
         raise H4loError(f"{path}: 'adjacency' expected a list of [i, j] pairs") from None
     frame = doc.get("frame")
+    kinds = [s.get("kind", "path") for s in doc["states"]]
+    bad = [i for i, k in enumerate(kinds) if k not in STATE_KINDS]
+    if bad:
+        raise H4loError(f"{path}: states[{bad[0]}] kind {kinds[bad[0]]!r}; expected one of {', '.join(STATE_KINDS)}")
     return States(id=cols["id"].astype(int), x=cols["x"], y=cols["y"], size=cols["size"],
                   floor=cols["floor"].astype(int), n_samples=cols["n_samples"].astype(int),
                   n_poses=n_poses.astype(int), adjacency=adjacency.astype(int),
-                  unlabelled=int(doc.get("unlabelled", 0)), frame=None if frame is None else str(frame))
+                  unlabelled=int(doc.get("unlabelled", 0)), frame=None if frame is None else str(frame),
+                  kind=np.array(kinds, dtype=object))
 
 
 def read_labels(path: Path) -> Table:

@@ -9,6 +9,7 @@ from typing import TYPE_CHECKING, Any, ClassVar
 import numpy as np
 
 from h4lo.errors import H4loError
+from h4lo.floors.files import CHANGES, read_floor_changes
 from h4lo.frame import building_pose, frame_id, to_building
 from h4lo.geometry import interpolate_poses
 from h4lo.lever_arm import apply_lever_arm, tag_lever_arm
@@ -29,6 +30,7 @@ class SessionPaths:
 
     path_xy: np.ndarray
     path_floor: np.ndarray
+    path_connector: np.ndarray | None  # (N,) "stairs", "lift" or "" per pose; None: floor changes unknown
     rss: dict
     rss_xy: np.ndarray
     rss_floor: np.ndarray
@@ -47,8 +49,20 @@ def session_paths(session, lever: tuple[float, float], max_gap: float) -> Sessio
     xy = np.full((len(t), 2), np.nan)
     if valid.any():
         xy[valid] = apply_lever_arm(at[valid], lever)
-    return SessionPaths(apply_lever_arm(poses, lever), session.floor_of(traj.z), rss, xy,
+    return SessionPaths(apply_lever_arm(poses, lever), session.floor_of(traj.z), connectors(session, traj.t), rss, xy,
                         session.floor_of(z) if len(z) else np.zeros(0, np.int64), valid, clock_report)
+
+
+def connectors(session, t: np.ndarray) -> np.ndarray | None:
+    """The kind of floor change (``stairs``, ``lift``; ``""`` for none) under way at each time
+    ``t``, from the poses stage's ``floor_changes.csv``; None when it wrote none."""
+    path = session.derived_dir("poses") / CHANGES
+    if not path.is_file():
+        return None
+    out = np.full(len(t), "", dtype=object)
+    for change in read_floor_changes(path):
+        out[(t >= change.t) & (t <= change.t_end)] = change.kind
+    return out
 
 
 def layout_polygon(session) -> np.ndarray:
@@ -81,7 +95,11 @@ def label_sessions(sessions: list[Session], cutting: Cutting, params: LabelParam
     sep = np.full((1, 2), np.nan)
     xy = np.concatenate([np.concatenate([p.path_xy, sep]) for p in paths])
     fl = np.concatenate([np.r_[p.path_floor, -1] for p in paths])
-    st, path_states = make_states(xy, fl, cutting, layout_polygon(sessions[0]) if params.fill else None)
+    known = [p.path_connector is not None for p in paths]
+    conn = np.concatenate([np.concatenate([p.path_connector if p.path_connector is not None
+                                           else np.full(len(p.path_floor), "", dtype=object), [""]])
+                           for p in paths]).astype(object) if any(known) else None
+    st, path_states = make_states(xy, fl, cutting, layout_polygon(sessions[0]) if params.fill else None, conn)
     if len(st) == 0:
         raise H4loError(f"{sessions[0].path}: the poses give no states (empty trajectory?)")
     results = []
@@ -98,7 +116,8 @@ def label_sessions(sessions: list[Session], cutting: Cutting, params: LabelParam
                  "lever_arm": list(tag_lever_arm(s, params.lever_x, params.lever_y)),
                  "unlabelled_no_pose": int(np.sum(~p.rss_valid)), "rss_clock": p.clock,
                  "sessions": [str(x.manifest.get("name")) for x in sessions]}
-        summary = {"states": len(st), "edges": int(len(st.adjacency)), "samples": int(len(lab)),
+        summary = {"states": len(st), "edges": int(len(st.adjacency)), "floors": int(len(np.unique(st.floor))),
+                   "connectors": int(np.isin(st.kind, ("stairs", "lift")).sum()), "samples": int(len(lab)),
                    "labelled": int(len(lab) - unl), "unlabelled": unl,
                    "unlabelled_no_pose": int(np.sum(~p.rss_valid))}
         results.append(StageResult(files={"states.json": states_json(st, n_samples, n_poses, unl, extra),
