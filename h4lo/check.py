@@ -6,7 +6,10 @@ from pathlib import Path
 
 from h4lo.errors import H4loError
 from h4lo.frame import stale_frame
+from h4lo.geometry import read_tum
 from h4lo.session import Session
+
+REPORT_FOLDER = "report"  # derived/report/ holds the HTML report, not a stage's outputs
 
 
 def _truncation(path: Path) -> str | None:
@@ -23,9 +26,9 @@ def _truncation(path: Path) -> str | None:
 
 def stream_problems(session: Session, name: str, entry: dict) -> list[str]:
     """Problems of one stream: missing file, truncation, unsorted time, malformed rows."""
-    path = session.path / entry["file"]
-    problems = [f"{session.path / raw}: raw file of stream {name!r} is missing"
-                for raw in entry.get("raw", []) if not (session.path / raw).is_file()]
+    path = session.stream_path(name)
+    problems = [f"{session.resolve(raw)}: raw file of stream {name!r} is missing"
+                for raw in entry.get("raw", []) if not session.resolve(raw).is_file()]
     if not path.is_file():
         return problems + [f"{path}: stream {name!r} is missing"]
     if entry["kind"] in ("table", "trajectory"):
@@ -45,10 +48,14 @@ def stream_problems(session: Session, name: str, entry: dict) -> list[str]:
 
 
 def derived_problems(session: Session) -> list[str]:
-    """Problems of derived stage folders: unreadable provenance or files it lists that are gone."""
+    """Problems of derived stage folders: unreadable provenance, files it lists that are gone or
+    unreadable (trajectories are read), and leftovers of interrupted writes."""
     problems = []
     derived = session.path / "derived"
-    for folder in sorted(p for p in derived.iterdir() if p.is_dir() and not p.name.startswith(".")) if derived.is_dir() else []:
+    folders = sorted(p for p in derived.iterdir() if p.is_dir() and not p.name.startswith(".")) if derived.is_dir() else []
+    for folder in folders:
+        if folder.name == REPORT_FOLDER:
+            continue
         if not (folder / "provenance.json").is_file():
             problems.append(f"{folder}: no provenance.json (an interrupted stage run?)")
             continue
@@ -57,9 +64,25 @@ def derived_problems(session: Session) -> list[str]:
         except H4loError as exc:
             problems.append(str(exc))
             continue
-        problems += [f"{folder / f}: listed in provenance but missing"
-                     for f in record.get("files", []) if not (folder / f).is_file()]
+        files = record.get("files", [])
+        for rel in files if isinstance(files, list) else []:
+            try:
+                path = session.resolve(f"derived/{folder.name}/{rel}", str(folder / "provenance.json"))
+                if not path.is_file():
+                    problems.append(f"{path}: listed in provenance but missing")
+                elif path.suffix == ".tum":
+                    read_tum(path)
+            except H4loError as exc:
+                problems.append(str(exc))
+    problems += [f"{path}: left behind by an interrupted write ({_size(path)}); the stage's next run or "
+                 f"'h4lo check --repair' removes it" for path in session.leftovers()]
     return problems
+
+
+def _size(path: Path) -> str:
+    files = [path] if not path.is_dir() else [p for p in path.rglob("*") if p.is_file() and not p.is_symlink()]
+    total = sum(p.lstat().st_size for p in files)
+    return f"{total / 1e6:.1f} MB" if total >= 1e5 else f"{total} bytes"
 
 
 def check_session(path: Path) -> list[str]:

@@ -42,6 +42,11 @@ def _available(module: str) -> bool:
         return False
 
 
+def one_line(message: str) -> str:
+    """A message on one line (a library's error text may hold line breaks)."""
+    return " ".join(part.strip() for part in message.splitlines() if part.strip())
+
+
 class LazyGroup(click.Group):
     """A group whose commands live in modules imported on first use."""
 
@@ -68,7 +73,7 @@ class LazyGroup(click.Group):
         try:
             return super().invoke(ctx)
         except H4loError as exc:
-            click.echo(f"error: {exc}", err=True)
+            click.echo(f"error: {one_line(str(exc))}", err=True)
             sys.exit(2)
 
 

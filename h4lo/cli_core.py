@@ -55,8 +55,13 @@ def check(session: Path, repair: bool, json_mode: bool) -> None:
     if repair:
         from h4lo.record.replay import repair_session
 
-        actions = repair_session(Session.open(session))
-    problems = check_session(session)
+        opened = Session.open(session)
+        with opened.locked():
+            actions = repair_session(opened)
+            actions += [f"removed {path}, left behind by an interrupted write" for path in opened.clear_leftovers()]
+            problems = check_session(session)
+    else:
+        problems = check_session(session)
     emit({"session": str(session), "repaired": actions, "problems": problems}, json_mode,
          [f"repaired: {a}" for a in actions] + problems + ([] if problems else [f"{session}: ok"]))
     sys.exit(1 if problems else 0)
@@ -131,8 +136,9 @@ def run(session: Path, poses_plugin: str | None, states_plugin: str | None, fing
     opened = Session.open(session)
     choices = {"poses": poses_plugin, "states": states_plugin, "fingerprints": fingerprints_plugin}
     config_data = load_config(config if config.is_file() else None)
-    outcomes = run_pipeline(opened, choices, parse_sets(sets), config_data, config, progress_factory(json_mode))
-    report = write_report(session, report_path)
+    with opened.locked():
+        outcomes = run_pipeline(opened, choices, parse_sets(sets), config_data, config, progress_factory(json_mode))
+        report = write_report(session, report_path)
     emit({"session": str(session), "stages": [dataclasses.asdict(o) for o in outcomes], "report": report},
          json_mode, [_outcome_line(o) for o in outcomes] + [f"report        {report['status']}  {report['path']}"])
 
@@ -157,8 +163,9 @@ def poses(session: Path, plugin_name: str, sets: tuple[str, ...], json_mode: boo
         raise H4loError(f"--set: only poses.* parameters apply here, got {', '.join(sorted(set(parsed) - {'poses'}))}")
     plugin = load_plugin("poses", plugin_name)
     params = make_params(plugin, parsed.get("poses", {}), "--set poses")
-    outcome, _ = run_stage(opened, "poses", plugin_name, plugin, params, streams_digest(opened),
-                           progress_factory(json_mode)("poses"), force=True)
+    with opened.locked():
+        outcome, _ = run_stage(opened, "poses", plugin_name, plugin, params, streams_digest(opened),
+                               progress_factory(json_mode)("poses"), force=True)
     emit(dataclasses.asdict(outcome), json_mode, [_outcome_line(outcome)])
 
 
@@ -216,6 +223,8 @@ def importer_command(name: str) -> click.Command:
             raise H4loError(f"{source}: no such file or folder")
         session = plugin.import_session(source, out, params)
         click.echo(f"imported {source} -> {session.path} ({', '.join(session.streams())})")
+        if session.manifest.get("notes"):
+            click.echo(f"notes: {session.manifest['notes']}")  # what was left out of the source, if anything
 
     return click.Command(
         name,

@@ -120,6 +120,14 @@ def read_tum(path: Path) -> Trajectory:
         text = path.read_text()
     except OSError as exc:
         raise H4loError(f"{path}: cannot read trajectory ({exc.strerror})") from None
+    except UnicodeDecodeError as exc:
+        raise H4loError(f"{path}: not UTF-8 text (byte {exc.start}); expected a TUM trajectory") from None
+    return parse_tum(text, str(path))
+
+
+def parse_tum(text: str, where: str) -> Trajectory:
+    """A TUM trajectory from its text: finite poses, strictly increasing times; H4loError naming
+    ``where`` and the line otherwise."""
     rows = []
     for number, line in enumerate(text.splitlines(), start=1):
         line = line.strip()
@@ -128,19 +136,19 @@ def read_tum(path: Path) -> Trajectory:
         parts = line.split()
         if len(parts) != 8:
             raise H4loError(
-                f"{path}:{number}: expected 8 numbers 't x y z qx qy qz qw', got {len(parts)}"
+                f"{where}:{number}: expected 8 numbers 't x y z qx qy qz qw', got {len(parts)}"
             )
         try:
             rows.append([float(p) for p in parts])
         except ValueError:
-            raise H4loError(f"{path}:{number}: expected numbers, got {line[:60]!r}") from None
+            raise H4loError(f"{where}:{number}: expected numbers, got {line[:60]!r}") from None
     data = np.array(rows, dtype=float).reshape(-1, 8)
     if not np.all(np.isfinite(data)):
         bad = int(np.argmax(~np.all(np.isfinite(data), axis=1)))
-        raise H4loError(f"{path}: pose {bad + 1} is not finite")
+        raise H4loError(f"{where}: pose {bad + 1} is not finite")
     if len(data) > 1 and np.any(np.diff(data[:, 0]) <= 0):
         bad = int(np.argmax(np.diff(data[:, 0]) <= 0)) + 2
-        raise H4loError(f"{path}: timestamps not strictly increasing at pose {bad}")
+        raise H4loError(f"{where}: timestamps not strictly increasing at pose {bad}")
     yaw = quaternion_to_yaw(data[:, 4:8])
     return Trajectory(t=data[:, 0], poses=np.column_stack([data[:, 1:3], yaw]), z=data[:, 3])
 

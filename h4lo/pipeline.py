@@ -17,9 +17,10 @@ from typing import Any, Callable, Mapping
 
 from h4lo.errors import H4loError
 from h4lo.frame import stale_frame
+from h4lo.geometry import parse_tum
 from h4lo.params import make_params, params_dict, parse_dotted_sets
 from h4lo.plugins import list_plugins, load_plugin, plugin_info
-from h4lo.stage import Progress
+from h4lo.stage import Progress, StageResult
 from h4lo.session import Session
 
 STAGES = ("poses", "states", "fingerprints")
@@ -57,6 +58,8 @@ def load_config(path: Path | None) -> dict[str, dict[str, Any]]:
         config = tomllib.loads(Path(path).read_text())
     except tomllib.TOMLDecodeError as exc:
         raise H4loError(f"{path}: malformed TOML ({exc})") from None
+    except UnicodeDecodeError as exc:
+        raise H4loError(f"{path}: not UTF-8 text (byte {exc.start}); expected a TOML configuration file") from None
     for stage, table in config.items():
         if stage not in STAGES or not isinstance(table, dict):
             raise H4loError(f"{path}: unknown table [{stage}]; expected one of {', '.join(STAGES)}")
@@ -68,7 +71,7 @@ def streams_digest(session: Session) -> str:
     digest = hashlib.sha256()
     for name, entry in sorted(session.streams().items()):
         digest.update(json.dumps([name, entry], sort_keys=True, default=str).encode())
-        path = session.path / entry["file"]
+        path = session.stream_path(name)
         if path.is_file():
             with path.open("rb") as handle:
                 for chunk in iter(lambda: handle.read(1 << 20), b""):
@@ -139,6 +142,7 @@ def run_stage(session: Session, stage: str, plugin_name: str, plugin: Any, param
     started = time.perf_counter()
     result = plugin.run_many([session], params, progress)[0] if stage == "states" else plugin.run(session, params, progress)
     seconds = time.perf_counter() - started
+    check_outputs(stage, plugin_name, result)
     provenance = {
         "plugin": plugin_name,
         "distribution": info.distribution,
@@ -154,6 +158,14 @@ def run_stage(session: Session, stage: str, plugin_name: str, plugin: Any, param
     return StageOutcome(stage, plugin_name, "ran", seconds, result.summary, detail=warning or ""), key
 
 
+def check_outputs(stage: str, plugin_name: str, result: StageResult) -> None:
+    """Refuse a result that 'h4lo check' would reject once written: its trajectories must read."""
+    for rel, content in result.files.items():
+        if rel.endswith(".tum"):
+            text = content if isinstance(content, str) else content.decode("utf-8", "replace")
+            parse_tum(text, f"{stage} plugin {plugin_name!r} wrote derived/{stage}/{rel}")
+
+
 def run_pipeline(
     session: Session,
     choices: Mapping[str, str | None],
@@ -163,7 +175,15 @@ def run_pipeline(
     progress_for: ProgressFactory,
     stages: tuple[str, ...] = STAGES,
 ) -> list[StageOutcome]:
-    """Run the stages in order; a stage whose plugin is not installed ends the run as 'missing'."""
+    """Run the stages in order, holding the session's lock; a stage whose plugin is not installed
+    ends the run as 'missing'."""
+    with session.locked():
+        return _run_stages(session, choices, sets, config, config_path, progress_for, stages)
+
+
+def _run_stages(session: Session, choices: Mapping[str, str | None], sets: Mapping[str, Mapping[str, str]],
+                config: Mapping[str, Any], config_path: Path | None, progress_for: ProgressFactory,
+                stages: tuple[str, ...]) -> list[StageOutcome]:
     outcomes: list[StageOutcome] = []
     upstream = streams_digest(session)
     for stage in stages:

@@ -17,6 +17,7 @@ import shutil
 import tempfile
 import tomllib
 import zipfile
+from contextlib import AbstractContextManager
 from dataclasses import dataclass
 from datetime import datetime, timezone
 from pathlib import Path
@@ -26,15 +27,16 @@ import numpy as np
 import tomli_w
 
 from h4lo.errors import H4loError
+from h4lo.files import atomic_write, folder_lock, fsync_dir, write_new
 from h4lo.geometry import Trajectory, read_tum, write_tum
+from h4lo.manifest import FORMAT_VERSION, STREAM_KINDS, inside_path, validate_manifest
 from h4lo.tables import Table, format_csv_table, read_csv_table
 
 if TYPE_CHECKING:
     from h4lo.stage import StageResult
 
-FORMAT_VERSION = 1
 MANIFEST = "session.toml"
-STREAM_KINDS = {"scans": ".npz", "table": ".csv", "trajectory": ".tum"}
+FOLDERS = ("raw", "streams", "derived")
 STRING_COLUMNS = ("ap", "tag", "type", "stream", "kind", "detail", "rx", "action")
 
 
@@ -90,10 +92,15 @@ class Scans:
         for name in ("range", "quality") + (("point_dt",) if self.point_dt is not None else ()):
             if len(getattr(self, name)) != m:
                 out.append(f"{name} has {len(getattr(self, name))} points, expected {m}")
-        if len(self.t) > 1 and np.any(np.diff(self.t) < 0):
+        if not np.all(np.isfinite(self.t)):
+            out.append(f"scan times are not finite (first at scan {int(np.argmax(~np.isfinite(self.t)))})")
+        elif len(self.t) > 1 and np.any(np.diff(self.t) < 0):
             out.append(f"scan times not sorted (first at scan {int(np.argmax(np.diff(self.t) < 0)) + 1})")
-        if not np.all(np.isfinite(self.range)):
-            out.append("ranges contain NaN or inf (use 0 for no return)")
+        for name, label, fix in (("range", "ranges", " (use 0 for no return)"), ("angle", "angles", ""),
+                                 ("point_dt", "point_dt values", "")):
+            values = getattr(self, name)
+            if values is not None and len(values) == m and not np.all(np.isfinite(values)):
+                out.append(f"{label} contain NaN or inf (first at point {int(np.argmax(~np.isfinite(values)))}){fix}")
         return out
 
 
@@ -103,71 +110,19 @@ def nominal_rate(t: np.ndarray) -> float | None:
     return float((len(t) - 1) / (t[-1] - t[0])) if len(t) > 1 and t[-1] > t[0] else None
 
 
-def atomic_write(path: Path, data: bytes | str) -> None:
-    """Write ``data`` to ``path`` through a temporary file, fsync and rename."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        os.fchmod(fd, 0o644)
-        with os.fdopen(fd, "wb") as handle:
-            handle.write(data.encode() if isinstance(data, str) else data)
-            handle.flush()
-            os.fsync(handle.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
-def validate_manifest(manifest: Mapping[str, Any], where: str) -> None:
-    """Raise H4loError (one line, naming ``where``) when the manifest is not a valid v1 manifest."""
-    version = manifest.get("format_version")
-    if version is None:
-        raise H4loError(f"{where}: missing 'format_version' (expected {FORMAT_VERSION})")
-    if version != FORMAT_VERSION:
-        raise H4loError(
-            f"{where}: unknown format_version {version!r}; this h4lo reads version {FORMAT_VERSION}"
-        )
-    if not isinstance(manifest.get("name"), str):
-        raise H4loError(f"{where}: 'name' must be a string")
-    streams = manifest.get("streams", {})
-    if not isinstance(streams, dict):
-        raise H4loError(f"{where}: [streams] must be a table of stream tables")
-    for name, entry in streams.items():
-        if not isinstance(entry, dict):
-            raise H4loError(f"{where}: [streams.{name}] must be a table")
-        if entry.get("kind") not in STREAM_KINDS:
-            raise H4loError(
-                f"{where}: [streams.{name}] kind {entry.get('kind')!r}; expected one of "
-                + ", ".join(STREAM_KINDS)
-            )
-        if not isinstance(entry.get("file"), str):
-            raise H4loError(f"{where}: [streams.{name}] needs 'file' (a path inside the session)")
-        clock = entry.get("clock", "session")
-        if clock != "session" and clock not in manifest.get("clocks", {}):
-            raise H4loError(f"{where}: [streams.{name}] uses clock {clock!r} not in [clocks]")
-    for index, floor in enumerate(manifest.get("floors", [])):
-        if not isinstance(floor, dict) or not isinstance(floor.get("height", 0.0), (int, float)):
-            raise H4loError(f"{where}: floors[{index}] needs a numeric 'height' (m)")
-    for ap, entry in manifest.get("access_points", {}).items():
-        if not isinstance(entry, dict) or not all(
-            isinstance(entry.get(k), (int, float)) for k in ("x", "y")
-        ):
-            raise H4loError(f"{where}: [access_points.{ap}] needs numeric x and y (m)")
-
-
 class Session:
     """A session folder with its parsed manifest."""
 
     def __init__(self, path: Path, manifest: dict[str, Any]):
         self.path = Path(path)
         self.manifest = manifest
+        self._root = self.path.resolve()
 
     # -- opening and creating -------------------------------------------------------------
     @classmethod
     def open(cls, path: Path | str) -> "Session":
-        """Open and validate a session; H4loError when it is not one."""
+        """Open and validate a session; H4loError when it is not one, or when a path its
+        manifest names would lead out of the session folder."""
         path = Path(path)
         manifest_path = path / MANIFEST
         if not manifest_path.is_file():
@@ -179,7 +134,13 @@ class Session:
         except UnicodeDecodeError:
             raise H4loError(f"{manifest_path}: not UTF-8 text") from None
         validate_manifest(manifest, str(manifest_path))
-        return cls(path, manifest)
+        session = cls(path, manifest)
+        for rel in (MANIFEST, *FOLDERS):
+            session.resolve(rel)
+        for name, entry in session.streams().items():
+            for rel in (entry["file"], *entry.get("raw", [])):
+                session.resolve(rel, f"{manifest_path}: [streams.{name}]")
+        return session
 
     @classmethod
     def create(
@@ -196,7 +157,7 @@ class Session:
         path = Path(path)
         if path.exists() and (not path.is_dir() or any(path.iterdir())):
             raise H4loError(f"{path}: already exists and is not empty; refusing to overwrite it")
-        for sub in ("raw", "streams", "derived"):
+        for sub in FOLDERS:
             (path / sub).mkdir(parents=True, exist_ok=True)
         manifest: dict[str, Any] = {
             "format_version": FORMAT_VERSION,
@@ -212,14 +173,50 @@ class Session:
         session._save_manifest()
         return session
 
+    # -- paths and the lock -----------------------------------------------------------------
+    def resolve(self, rel: str, where: str | None = None) -> Path:
+        """The path of ``rel`` (as a manifest names it) inside the session folder.
+
+        H4loError (naming ``where``) when ``rel`` is absolute, has a ``..`` part, or leads through
+        a symlink out of the session folder: every reader and writer of a session path uses this."""
+        path = self.path / inside_path(rel, where or str(self.path))
+        if not path.resolve().is_relative_to(self._root):
+            raise H4loError(f"{path}: a symlink out of the session folder; refusing to read or write through it")
+        return path
+
+    def locked(self) -> AbstractContextManager[None]:
+        """Hold the session's lock for a command that writes it: another process holding it makes
+        this raise H4loError ("session busy"). Re-entrant within a process."""
+        return folder_lock(self.path, "session")
+
+    def leftovers(self) -> list[Path]:
+        """Temporary files and folders of writes killed before their rename (``.<name>.*``)."""
+        derived = self.path / "derived"
+        found = [*self.path.glob(f".{MANIFEST}.*.tmp"), *(self.path / "streams").glob(".*.tmp"),
+                 *(p for p in derived.glob(".*.*") if p.is_dir() or p.is_symlink()), *derived.glob("*/.*.tmp")]
+        return sorted(p for p in found if p.parent.resolve().is_relative_to(self._root))
+
+    def clear_leftovers(self, prefix: str = ".") -> list[Path]:
+        """Remove the leftovers whose names start with ``prefix``; returns what was removed."""
+        with self.locked():
+            removed = [p for p in self.leftovers() if p.name.startswith(prefix)]
+            for path in removed:
+                if path.is_dir() and not path.is_symlink():
+                    shutil.rmtree(path)
+                else:
+                    path.unlink()
+        return removed
+
     def _save_manifest(self) -> None:
-        atomic_write(self.path / MANIFEST, tomli_w.dumps(_toml_clean(self.manifest)))
+        atomic_write(self.resolve(MANIFEST), tomli_w.dumps(_toml_clean(self.manifest)))
 
     def update_manifest(self, **changes: Any) -> None:
         """Set top-level manifest entries and save atomically (write, then rename)."""
-        self.manifest.update(changes)
-        validate_manifest(self.manifest, str(self.path / MANIFEST))
-        self._save_manifest()
+        with self.locked():
+            manifest = {**self.manifest, **changes}
+            validate_manifest(manifest, str(self.path / MANIFEST))
+            self.manifest = manifest
+            self._save_manifest()
 
     # -- streams --------------------------------------------------------------------------
     def streams(self) -> dict[str, dict[str, Any]]:
@@ -237,11 +234,11 @@ class Session:
             raise H4loError(
                 f"{self.path}: no stream {name!r} (has: {', '.join(self.streams()) or 'none'})"
             )
-        return self.path / entry["file"]
+        return self.resolve(entry["file"], f"{self.path / MANIFEST}: [streams.{name}]")
 
     def _checked_path(self, name: str, kind: str) -> Path:
-        entry = self.streams().get(name)
         path = self.stream_path(name)
+        entry = self.streams()[name]
         if entry["kind"] != kind:
             raise H4loError(f"{self.path}: stream {name!r} is of kind {entry['kind']}, not {kind}")
         if not path.is_file():
@@ -249,9 +246,9 @@ class Session:
         return path
 
     def read_table(self, name: str) -> Table:
-        """Read a table stream (columns by name; text columns stay strings)."""
+        """Read a table stream (columns by name; text columns stay strings; finite times)."""
         path = self._checked_path(name, "table")
-        return read_csv_table(path, required=("t",), strings=STRING_COLUMNS, sorted_by="t")
+        return read_csv_table(path, required=("t",), strings=STRING_COLUMNS, sorted_by="t", finite=("t",))
 
     def read_scans(self, name: str = "lidar") -> Scans:
         """Read a scans stream; H4loError when the file is damaged or inconsistent."""
@@ -264,7 +261,10 @@ class Session:
         missing = [k for k in ("t", "offsets", "angle", "range", "quality") if k not in arrays]
         if missing:
             raise H4loError(f"{path}: missing array(s) {', '.join(missing)}")
-        scans = Scans(**{k: arrays.get(k) for k in ("t", "offsets", "angle", "range", "quality", "point_dt")})
+        try:
+            scans = Scans(**{k: arrays.get(k) for k in ("t", "offsets", "angle", "range", "quality", "point_dt")})
+        except (TypeError, ValueError) as exc:
+            raise H4loError(f"{path}: arrays of the wrong type ({exc})") from None
         problems = scans.problems()
         if problems:
             raise H4loError(f"{path}: {problems[0]}")
@@ -275,13 +275,14 @@ class Session:
         return read_tum(self._checked_path(name, "trajectory"))
 
     def _add_stream(self, name: str, kind: str, data: bytes | str, overwrite: bool, entry: dict) -> None:
-        if self.has_stream(name) and not overwrite:
-            raise H4loError(f"{self.path}: stream {name!r} exists; refusing to overwrite it")
-        rel = entry.pop("file", f"streams/{name}{STREAM_KINDS[kind]}")
-        atomic_write(self.path / rel, data)
-        streams = dict(self.streams())
-        streams[name] = {"kind": kind, "file": rel, **{k: v for k, v in entry.items() if v is not None}}
-        self.update_manifest(streams=streams)
+        with self.locked():
+            if self.has_stream(name) and not overwrite:
+                raise H4loError(f"{self.path}: stream {name!r} exists; refusing to overwrite it")
+            rel = entry.pop("file", f"streams/{name}{STREAM_KINDS[kind]}")
+            atomic_write(self.resolve(rel, f"stream {name!r}"), data)
+            streams = dict(self.streams())
+            streams[name] = {"kind": kind, "file": rel, **{k: v for k, v in entry.items() if v is not None}}
+            self.update_manifest(streams=streams)
 
     def write_table(self, name: str, columns: Mapping[str, np.ndarray], overwrite: bool = False, **entry: Any) -> None:
         """Write a table stream and list it in the manifest (entry: device, rate_hz, clock, ...)."""
@@ -309,20 +310,23 @@ class Session:
         """Copy an original file or folder under raw/ (never over anything there); return its
         session-relative path for a stream's ``raw`` entry."""
         source = Path(source)
-        target = self.path / "raw" / source.name
-        if target.exists():
-            raise H4loError(f"{target}: already in raw/; refusing to overwrite recorded data")
-        target.parent.mkdir(parents=True, exist_ok=True)
-        if source.is_dir():
-            shutil.copytree(source, target)
-        else:
-            shutil.copyfile(source, target)
+        with self.locked():
+            target = self.resolve(f"raw/{source.name}", f"{source}")
+            if target.exists() or target.is_symlink():
+                raise H4loError(f"{target}: already in raw/; refusing to overwrite recorded data")
+            target.parent.mkdir(parents=True, exist_ok=True)
+            if source.is_dir():
+                shutil.copytree(source, target)
+            else:
+                shutil.copyfile(source, target)
         return f"raw/{source.name}"
 
     # -- derived stage outputs --------------------------------------------------------------
     def derived_dir(self, stage: str) -> Path:
         """Folder of a stage's outputs."""
-        return self.path / "derived" / stage
+        if not stage or "/" in stage or stage.startswith("."):
+            raise H4loError(f"{self.path}: {stage!r} is not a stage name")
+        return self.resolve(f"derived/{stage}")
 
     def has_derived(self, stage: str) -> bool:
         """Whether the stage has complete outputs (its provenance.json exists)."""
@@ -332,35 +336,52 @@ class Session:
         """The stage's provenance record; H4loError when missing or corrupt."""
         path = self.derived_dir(stage) / "provenance.json"
         try:
-            return json.loads(path.read_text())
+            record = json.loads(path.read_text())
         except FileNotFoundError:
             raise H4loError(f"{path}: stage {stage!r} has not been run") from None
         except (json.JSONDecodeError, UnicodeDecodeError) as exc:
             raise H4loError(f"{path}: corrupt provenance ({exc})") from None
+        if not isinstance(record, dict):
+            raise H4loError(f"{path}: corrupt provenance (expected a JSON object)")
+        return record
 
     def write_derived(self, stage: str, result: "StageResult", provenance: Mapping[str, Any]) -> Path:
-        """Replace the stage's folder with ``result.files`` plus provenance.json, atomically."""
-        final = self.derived_dir(stage)
-        final.parent.mkdir(parents=True, exist_ok=True)
-        tmp = Path(tempfile.mkdtemp(dir=final.parent, prefix=f".{stage}."))
-        try:
-            for rel, content in result.files.items():
-                target = tmp / rel
-                target.parent.mkdir(parents=True, exist_ok=True)
-                target.write_bytes(content.encode() if isinstance(content, str) else content)
-            record = {**provenance, "stage": stage, "files": sorted(result.files), "summary": result.summary}
-            (tmp / "provenance.json").write_text(json.dumps(record, indent=2, default=_json_default) + "\n")
+        """Replace the stage's folder with ``result.files`` plus provenance.json, atomically.
+
+        The files are written into a fresh temporary folder beside it and fsynced, then the folder
+        is renamed into place; what an earlier, killed run of the stage left behind is removed."""
+        with self.locked():
+            final = self.derived_dir(stage)
+            final.parent.mkdir(parents=True, exist_ok=True)
+            self.clear_leftovers(f".{stage}.")
+            tmp = Path(tempfile.mkdtemp(dir=final.parent, prefix=f".{stage}."))
             old = None
-            if final.exists():
-                old = final.with_name(f".{stage}.old")
-                shutil.rmtree(old, ignore_errors=True)
-                os.replace(final, old)
-            os.replace(tmp, final)
-            if old is not None:
-                shutil.rmtree(old, ignore_errors=True)
-        except BaseException:
-            shutil.rmtree(tmp, ignore_errors=True)
-            raise
+            try:
+                record = {**provenance, "stage": stage, "files": sorted(result.files), "summary": result.summary}
+                files = {**result.files, "provenance.json": json.dumps(record, indent=2, default=_json_default) + "\n"}
+                folders = {tmp}
+                for rel, content in files.items():
+                    target = tmp / inside_path(rel, f"stage {stage!r} output")
+                    for parent in reversed(target.relative_to(tmp).parents[:-1]):
+                        (tmp / parent).mkdir(exist_ok=True)
+                        folders.add(tmp / parent)
+                    write_new(target, content)
+                for folder in sorted(folders, key=lambda p: -len(p.parts)):
+                    fsync_dir(folder)
+                if final.exists():
+                    old = Path(tempfile.mkdtemp(dir=final.parent, prefix=f".{stage}.old."))
+                    os.replace(final, old)
+                os.replace(tmp, final)
+                fsync_dir(final.parent)
+            except BaseException:
+                if old is not None and not final.exists():
+                    os.replace(old, final)
+                    old = None
+                shutil.rmtree(tmp, ignore_errors=True)
+                raise
+            finally:
+                if old is not None:
+                    shutil.rmtree(old, ignore_errors=True)
         return final
 
     def poses(self) -> Trajectory:

@@ -43,10 +43,12 @@ def read_csv_table(
     required: tuple[str, ...] = (),
     strings: tuple[str, ...] = (),
     sorted_by: str | None = None,
+    finite: tuple[str, ...] = (),
 ) -> Table:
     """Read a CSV table with a header into columns.
 
-    Columns named in ``strings`` stay text; every other column must be numeric (empty = NaN).
+    Columns named in ``strings`` stay text; every other column must be numeric (empty = NaN), and
+    those named in ``finite`` must hold a finite number on every row.
     A missing column, a short row or a non-number raises H4loError naming the file and line. A
     final line without its newline (a writer killed mid-line) is ignored: the file is read up to the
     damage.
@@ -82,6 +84,11 @@ def read_csv_table(
             raise H4loError(
                 f"{path}:{bad + 2}: column {name!r} expected a number, got {values[bad]!r}"
             ) from None
+    for name in finite:
+        bad_rows = np.flatnonzero(~np.isfinite(table[name])) if name in table else []
+        if len(bad_rows):
+            raise H4loError(f"{path}:{bad_rows[0] + 2}: column {name!r} expected a finite number, "
+                            f"got {body[bad_rows[0]][header.index(name)]!r}")
     if sorted_by is not None and sorted_by in table and len(body) > 1:
         steps = np.diff(table[sorted_by])
         if np.any(steps < 0):

@@ -6,6 +6,7 @@ mean RSS (dBm) of the rows in the bin, NaN where the access point was not heard.
 """
 from __future__ import annotations
 
+import csv
 import io
 import json
 from dataclasses import dataclass
@@ -233,11 +234,12 @@ def explained(d2: np.ndarray, n_heard: np.ndarray, z_max: float) -> np.ndarray:
 def radio_map_csv(rm: RadioMap) -> str:
     """``radio_map.csv``: ``state ap mean std n`` (one row per state and access point)."""
     S, A = rm.mean.shape
-    lines = ["state,ap,mean,std,n"]
-    for s in range(S):
-        for a in range(A):
-            lines.append(f"{s},{rm.aps[a]},{rm.mean[s, a]:.4f},{rm.std[s, a]:.4f},{int(rm.n[s, a])}")
-    return "\n".join(lines) + "\n"
+    out = io.StringIO()
+    writer = csv.writer(out, lineterminator="\n")
+    writer.writerow(["state", "ap", "mean", "std", "n"])
+    writer.writerows([s, rm.aps[a], f"{rm.mean[s, a]:.4f}", f"{rm.std[s, a]:.4f}", int(rm.n[s, a])]
+                     for s in range(S) for a in range(A))
+    return out.getvalue()
 
 
 def model_files(rm: RadioMap, meta: dict) -> dict[str, bytes | str]:

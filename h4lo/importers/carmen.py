@@ -2,10 +2,11 @@
 
 Reads ``FLASER``/``RLASER`` (old format: 180° scans, ranges then laser pose, odometry pose,
 ``ipc_timestamp host logger_timestamp``), ``RAWLASER1..4``, ``ROBOTLASER0/1`` (scan geometry given
-on the line) and ``ODOM`` lines; other messages are ignored. Timestamps are the lines'
-``ipc_timestamp`` (epoch seconds), kept exactly. Readings at or above the laser's maximum range are
-"no return" (range 0). The log is read up to its first damaged line; scans whose timestamp does not
-increase are dropped; both are counted in the session notes.
+on the line) and ``ODOM`` lines; other messages (and comments, in any encoding) are ignored.
+Timestamps are the lines' ``ipc_timestamp`` (epoch seconds), kept exactly. Readings at or above the
+laser's maximum range are "no return" (range 0). Malformed lines (and a last line cut off) are
+skipped; scans whose timestamp does not increase are dropped, and non-finite odometry poses left
+out; all are counted in the session notes, which the import command prints.
 """
 
 from __future__ import annotations
@@ -43,9 +44,16 @@ class CarmenLog:
     odom: list[tuple[float, float, float]]
     odom_lines: int = 0
     lines: int = 0
-    damaged_line: int = 0
+    malformed: int = 0
+    first_malformed: int = 0
     dropped_time: int = 0
+    dropped_odom: int = 0
     no_return: int = 0
+
+    def skip(self, number: int) -> None:
+        """Count a malformed line."""
+        self.malformed += 1
+        self.first_malformed = self.first_malformed or number
 
 
 def _parse_laser(tag: str, parts: list[str], max_range: float) -> tuple[np.ndarray, np.ndarray, float, tuple | None]:
@@ -87,23 +95,18 @@ def _parse_laser(tag: str, parts: list[str], max_range: float) -> tuple[np.ndarr
 
 
 def read_carmen(path: Path, laser: str = "FLASER", max_range: float = 80.0) -> CarmenLog:
-    """Parse a CARMEN log up to its first damaged line."""
+    """Parse a CARMEN log, skipping (and counting) malformed lines."""
     log = CarmenLog([], [], [], [], [])
     odom_lines: tuple[list, list] = ([], [])
     last_t = -np.inf
     with open(path, "rb") as fh:
         for number, raw in enumerate(fh, start=1):
             log.lines = number
-            try:
-                text = raw.decode("ascii")
-            except UnicodeDecodeError:
-                log.damaged_line = number
-                break
-            parts = text.split()
-            if not parts or parts[0].startswith("#") or parts[0] not in (laser, "ODOM"):
-                continue
-            if not text.endswith("\n") and fh.peek(1) == b"":
-                log.damaged_line = number  # a truncated last line
+            parts = raw.decode("ascii", "replace").split()
+            if not parts or parts[0] not in (laser, "ODOM"):
+                continue  # comments, other messages (whatever their bytes)
+            if not raw.endswith(b"\n") and fh.peek(1) == b"":
+                log.skip(number)  # a last line cut off: its last number may be cut too
                 break
             try:
                 if parts[0] == "ODOM":
@@ -115,8 +118,8 @@ def read_carmen(path: Path, laser: str = "FLASER", max_range: float = 80.0) -> C
                     continue
                 angles, ranges, t, odom = _parse_laser(parts[0], parts, max_range)
             except (ValueError, IndexError):
-                log.damaged_line = number
-                break
+                log.skip(number)
+                continue
             if t <= last_t:
                 log.dropped_time += 1
                 continue
@@ -125,9 +128,11 @@ def read_carmen(path: Path, laser: str = "FLASER", max_range: float = 80.0) -> C
             log.angles.append(angles)
             log.ranges.append(ranges)
             last_t = t
-            if odom is not None:
+            if odom is not None and np.all(np.isfinite(odom)):
                 log.odom_t.append(t)
                 log.odom.append(odom)
+            elif odom is not None:
+                log.dropped_odom += 1  # the scan is kept, without an odometry pose
     if odom_lines[0]:  # ODOM messages are the odometry when the log has them
         log.odom_t, log.odom = odom_lines
         log.odom_lines = len(odom_lines[0])
@@ -148,13 +153,15 @@ class CarmenImporter:
             raise H4loError(f"{source}: no such CARMEN log file")
         log = read_carmen(source, params.laser, params.max_range)
         if not log.t:
-            where = f" (damaged at line {log.damaged_line})" if log.damaged_line else ""
+            where = f" ({log.malformed} malformed line(s), first at line {log.first_malformed})" if log.malformed else ""
             raise H4loError(f"{source}: no {params.laser} scans found{where}; expected CARMEN log lines")
         notes = f"CARMEN log {source.name}: {len(log.t)} {params.laser} scans"
-        if log.damaged_line:
-            notes += f"; read up to its damaged line {log.damaged_line}"
+        if log.malformed:
+            notes += f"; skipped {log.malformed} malformed line(s) (first at line {log.first_malformed})"
         if log.dropped_time:
             notes += f"; {log.dropped_time} scans with non-increasing timestamps dropped"
+        if log.dropped_odom:
+            notes += f"; {log.dropped_odom} odometry poses that are not finite left out"
         session = Session.create(out, source.stem, notes=notes, clock="epoch",
                                  devices=[{"id": "laser", "type": "lidar", "model": f"CARMEN {params.laser}"}])
         raw = [session.keep_raw(source)]

@@ -78,8 +78,12 @@ class RosbagImporter:
         try:
             with AnyReader([source]) as reader:
                 data = self._read(reader, source, params)
+        except H4loError:
+            raise
         except AnyReaderError as exc:
             raise H4loError(f"{source}: not a readable ROS bag ({exc})") from None
+        except Exception as exc:  # rosbags meets damaged chunks and metadata with many kinds of error
+            raise H4loError(f"{source}: not a readable ROS bag ({type(exc).__name__}: {exc})") from None
         scans, odom, imu, counts = data
         notes = f"ROS bag {source.name}: {len(scans)} scans from {counts['scan_topic']}"
         for key, text in (("dropped_scans", "scans with non-increasing stamps dropped"),

@@ -11,6 +11,7 @@ from pathlib import Path
 import click
 
 from h4lo.errors import H4loError
+from h4lo.files import write_new
 from h4lo.record import gateway
 from h4lo.record.replay import IMPORT_FORMATS, decode_rss, epoch_origin, other_decoders, replay_session
 from h4lo.session import Session
@@ -54,13 +55,16 @@ def record(lidar, imu, rss_listen, rss_token, out, serve, serve_remote, name, ex
     config = RecorderConfig(out=out, lidar=lidar, imu=imu, rss_listen=rss_listen, rss_token=rss_token, serve=serve,
                             name=name, express=express, imu_rate_hz=imu_rate, imu_offsets=imu_offsets,
                             stall_timeout_s=stall_timeout, reserve_mb=reserve_mb)
-    recorder = Recorder(config)
+    server = StatusServer(serve, serve_remote) if serve else None  # ports are bound before the session exists
     try:
-        server = StatusServer(recorder, serve, serve_remote).start() if serve else None
-        recorder.start()
-    except H4loError:
-        recorder.stop()
+        recorder = Recorder(config)
+    except BaseException:
+        if server is not None:
+            server.close()
         raise
+    recorder.start()
+    if server is not None:
+        server.start(recorder)
 
     def on_signal(signum, frame):
         recorder.stop_event.set()
@@ -125,31 +129,35 @@ def import_rss(session: Path, file: Path, fmt: str) -> None:
 
 
 def import_rss_log(session: Session, file: Path, fmt: str) -> list[str]:
-    """Copy ``file`` to raw/rss-import-N and rebuild the rss stream from every RSS raw file."""
+    """Copy ``file`` to raw/rss-import-N and rebuild the rss stream from every RSS raw file.
+
+    Every row of ``file`` is checked first: a bad one refuses the import with nothing written."""
     file = Path(file)
     if not file.is_file():
         raise H4loError(f"{file}: no such gateway log")
     suffix = next(s for s, f in IMPORT_FORMATS.items() if f == fmt)
-    epoch0 = epoch_origin(session)
-    reader = gateway.read_csv_log if fmt == "csv" else gateway.read_ble_robot_log
-    rows = len(reader(file, epoch0).columns["t"])  # validate before touching the session
-    data = file.read_bytes()
-    raw_dir = session.path / "raw"
-    raw_dir.mkdir(exist_ok=True)
-    for existing in sorted(raw_dir.glob("rss-import-*")):
-        if existing.read_bytes() == data:
-            raise H4loError(f"{file}: already imported into {session.path} as raw/{existing.name}")
-    n = 1 + max([int(p.stem.split("-")[-1]) for p in raw_dir.glob("rss-import-*") if p.stem.split("-")[-1].isdigit()] or [0])
-    target = raw_dir / f"rss-import-{n}{suffix}"
-    with open(target, "xb") as handle:
-        handle.write(data)
-    name, entry = "rss", session.streams().get("rss")
-    if entry is not None and entry.get("decoder") != "gateway-jsonl":
-        name, entry = "rss_gateway", session.streams().get("rss_gateway")
-    entry = dict(entry or {"kind": "table", "file": f"streams/{name}.csv", "clock": "session", "raw": [], "decoder": "gateway-jsonl"})
-    entry["raw"] = list(entry.get("raw", [])) + [f"raw/{target.name}"]
-    decoded = decode_rss(session.path, entry["raw"], epoch0)
-    entry.pop("kind")
-    session.write_table(name, decoded.content, overwrite=True, **entry)
-    return [f"{file}: {rows} RSS samples copied to raw/{target.name}",
-            f"{name}: now {len(decoded.content['t'])} rows from {len(entry['raw'])} raw file(s)"]
+    with session.locked():
+        epoch0, notes = epoch_origin(session)
+        reader = gateway.read_csv_log if fmt == "csv" else gateway.read_ble_robot_log
+        rows = len(reader(file, epoch0).columns["t"])  # validate before touching the session
+        data = file.read_bytes()
+        raw_dir = session.resolve("raw")
+        raw_dir.mkdir(exist_ok=True)
+        imported = sorted(raw_dir.glob("rss-import-*"))
+        for existing in imported:
+            if existing.is_file() and existing.read_bytes() == data:
+                raise H4loError(f"{file}: already imported into {session.path} as raw/{existing.name}")
+        n = 1 + max([int(p.stem.split("-")[-1]) for p in imported if p.stem.split("-")[-1].isdigit()] or [0])
+        target = session.resolve(f"raw/rss-import-{n}{suffix}")
+        write_new(target, data)
+        name, entry = "rss", session.streams().get("rss")
+        if entry is not None and entry.get("decoder") != "gateway-jsonl":
+            name, entry = "rss_gateway", session.streams().get("rss_gateway")
+        entry = dict(entry or {"kind": "table", "file": f"streams/{name}.csv", "clock": "session", "raw": [],
+                               "decoder": "gateway-jsonl"})
+        entry["raw"] = list(entry.get("raw", [])) + [f"raw/{target.name}"]
+        decoded = decode_rss(session, entry["raw"], epoch0)
+        entry.pop("kind")
+        session.write_table(name, decoded.content, overwrite=True, **entry)
+    return notes + decoded.notes + [f"{file}: {rows} RSS samples copied to raw/{target.name}",
+                                    f"{name}: now {len(decoded.content['t'])} rows from {len(entry['raw'])} raw file(s)"]

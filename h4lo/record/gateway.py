@@ -1,9 +1,10 @@
 """RSS from access-point gateways: a live TCP/UDP listener and importers of gateway logs.
 
 Gateways push one JSON object a line: ``{"t": ..., "ap": ..., "tag": ..., "rssi": ...}`` (plus
-``"token"`` when the listener is bound beyond loopback). Every accepted line is kept byte for byte
-in ``raw/rss.bin`` (stamped on arrival); decoding happens from there, so a malformed line is
-recorded, reported and skipped without stopping anything.
+``"token"`` when the listener is bound beyond loopback; see ``listener.py``). Every accepted line
+is kept in ``raw/rss.bin`` (stamped on arrival); decoding happens from there, so a malformed line
+is recorded, reported and skipped without stopping anything. Logs imported later are checked row
+by row before anything reaches ``raw/``.
 """
 
 from __future__ import annotations
@@ -12,13 +13,10 @@ import csv
 import io
 import ipaddress
 import json
-import socket
-import socketserver
-import threading
-import time
+import math
+import unicodedata
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 
@@ -46,22 +44,42 @@ def is_loopback(host: str) -> bool:
         return False
 
 
-def parse_line(line: bytes, token: str | None = None) -> tuple[str, str, float] | str:
+def name_problem(value: object, field: str) -> str | None:
+    """Why ``value`` cannot be an access point or tag name, or None: it must be a string or an
+    integer that writes as UTF-8 (no lone surrogates, e.g. a name cut mid-emoji) with no control
+    characters."""
+    if isinstance(value, bool) or not isinstance(value, (str, int)):
+        return f"expected string '{field}', got {type(value).__name__}"
+    text = str(value)
+    try:
+        text.encode("utf-8")
+    except UnicodeEncodeError:
+        return f"'{field}' is not valid Unicode (a lone surrogate, e.g. a name cut mid-character)"
+    if not text or any(unicodedata.category(c) == "Cc" for c in text):
+        return f"'{field}' must be a non-empty name without control characters"
+    return None
+
+
+def rssi_problem(value: object) -> str | None:
+    """Why ``value`` is not an RSS in dBm (a finite number between -130 and 20), or None."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not -130 <= value <= 20:
+        return f"expected 'rssi' in dBm between -130 and 20, got {value!r}"
+    return None
+
+
+def parse_line(line: bytes) -> tuple[str, str, float] | str:
     """(ap, tag, rssi) from one gateway line, or a one-line reason why it is not valid."""
     try:
         obj = json.loads(line)
     except (UnicodeDecodeError, json.JSONDecodeError) as exc:
         return f"malformed JSON ({exc.__class__.__name__}: {str(exc)[:60]})"
+    except RecursionError:
+        return "malformed JSON (nested too deeply)"
     if not isinstance(obj, dict):
         return "expected a JSON object"
-    if token is not None and obj.get("token") != token:
-        return "missing or wrong token"
     ap, tag, rssi = obj.get("ap"), obj.get("tag"), obj.get("rssi")
-    if not isinstance(ap, (str, int)) or isinstance(ap, bool) or not isinstance(tag, (str, int)) or isinstance(tag, bool):
-        return "expected string 'ap' and 'tag'"
-    if not isinstance(rssi, (int, float)) or isinstance(rssi, bool) or not -130 <= rssi <= 20:
-        return f"expected 'rssi' in dBm between -130 and 20, got {rssi!r}"
-    return str(ap), str(tag), float(rssi)
+    problem = name_problem(ap, "ap") or name_problem(tag, "tag") or rssi_problem(rssi)
+    return problem if problem else (str(ap), str(tag), float(rssi))
 
 
 @dataclass
@@ -93,175 +111,108 @@ def _columns(rows: list[tuple[float, str, str, float]]) -> dict[str, np.ndarray]
     }
 
 
-# -- the listener --------------------------------------------------------------------------------
-class RateLimiter:
-    """Token bucket: ``rate`` lines/s with bursts of ``burst``."""
-
-    def __init__(self, rate: float, burst: float):
-        self.rate, self.burst = rate, burst
-        self.level, self.last = burst, time.monotonic()
-        self.lock = threading.Lock()
-
-    def allow(self) -> bool:
-        with self.lock:
-            now = time.monotonic()
-            self.level = min(self.burst, self.level + (now - self.last) * self.rate)
-            self.last = now
-            if self.level >= 1:
-                self.level -= 1
-                return True
-            return False
-
-
-class GatewayListener:
-    """TCP and UDP listener on ``host:port`` for gateway lines.
-
-    ``on_line(data, tag)`` receives each accepted line (TAG_TCP / TAG_UDP); ``on_problem(kind,
-    count, detail)`` each rejected one (oversized, flooding, bad token). A host other than loopback
-    needs ``token``. Lines longer than ``max_line`` bytes are dropped; each source may send
-    ``max_rate`` lines/s (bursts of twice that).
-    """
-
-    def __init__(self, host: str, port: int, on_line: Callable[[bytes, int], None],
-                 on_problem: Callable[[str, int, str], None], token: str | None = None,
-                 max_line: int = 1024, max_rate: float = 200.0):
-        if not is_loopback(host) and not token:
-            raise H4loError(f"--rss-listen {host}:{port}: binding beyond loopback needs --rss-token")
-        self.on_line, self.on_problem = on_line, on_problem
-        self.token, self.max_line, self.max_rate = token, max_line, max_rate
-        self.counts = {"accepted": 0, "oversized": 0, "flood": 0, "token": 0}
-        self._limiters: dict[str, RateLimiter] = {}
-        self._lock = threading.Lock()
-        listener = self
-
-        class Tcp(socketserver.StreamRequestHandler):
-            def handle(self):
-                source = self.client_address[0]
-                while True:
-                    line = self.rfile.readline(listener.max_line + 1)
-                    if not line:
-                        return
-                    if len(line) > listener.max_line and not line.endswith(b"\n"):
-                        listener._problem("oversized", f"line over {listener.max_line} bytes from {source} (tcp)")
-                        while line and not line.endswith(b"\n"):  # skip the rest of that line
-                            line = self.rfile.readline(listener.max_line + 1)
-                        continue
-                    listener._accept(line.rstrip(b"\r\n"), TAG_TCP, source)
-
-        class Udp(socketserver.BaseRequestHandler):
-            def handle(self):
-                data, source = self.request[0], self.client_address[0]
-                for line in data.splitlines():
-                    if len(line) > listener.max_line:
-                        listener._problem("oversized", f"line over {listener.max_line} bytes from {source} (udp)")
-                    else:
-                        listener._accept(line, TAG_UDP, source)
-
-        family = socket.AF_INET6 if ":" in host else socket.AF_INET
-
-        class TcpServer(socketserver.ThreadingTCPServer):
-            address_family, allow_reuse_address, daemon_threads = family, True, True
-
-        class UdpServer(socketserver.UDPServer):
-            address_family, allow_reuse_address = family, True
-
-        try:
-            self.tcp = TcpServer((host, port), Tcp)
-            self.udp = UdpServer((host, self.tcp.server_address[1]), Udp)
-        except OSError as exc:
-            raise H4loError(f"--rss-listen {host}:{port}: cannot listen ({exc.strerror})") from None
-        self.address = self.tcp.server_address[:2]
-        self._threads = [threading.Thread(target=s.serve_forever, kwargs={"poll_interval": 0.1}, daemon=True) for s in (self.tcp, self.udp)]
-
-    def _problem(self, kind: str, detail: str) -> None:
-        with self._lock:
-            self.counts[kind] += 1
-        self.on_problem(kind, 1, detail)
-
-    def _accept(self, line: bytes, tag: int, source: str) -> None:
-        if not line.strip():
-            return
-        with self._lock:
-            limiter = self._limiters.setdefault(source, RateLimiter(self.max_rate, 2 * self.max_rate))
-        if not limiter.allow():
-            self._problem("flood", f"{source} over {self.max_rate:g} lines/s")
-            return
-        if self.token is not None and parse_line(line, self.token) == "missing or wrong token":
-            self._problem("token", f"line from {source} without the right token")
-            return
-        with self._lock:
-            self.counts["accepted"] += 1
-        self.on_line(line + b"\n", tag)
-
-    def start(self) -> "GatewayListener":
-        for thread in self._threads:
-            thread.start()
-        return self
-
-    def close(self) -> None:
-        for server in (self.tcp, self.udp):
-            server.shutdown()
-            server.server_close()
-
-
 # -- gateway logs imported after a session ------------------------------------------------------
-def read_csv_log(path: Path, epoch0: float) -> RssDecoded:
-    """A CSV gateway log with header ``t,ap,tag,rssi`` (t in Unix seconds) on the session clock."""
-    path = Path(path)
+def _read_text(path: Path, what: str) -> str:
     try:
-        text = path.read_text()
+        return path.read_text()
     except (OSError, UnicodeDecodeError) as exc:
-        raise H4loError(f"{path}: cannot read gateway log ({exc})") from None
-    reader = csv.reader(io.StringIO(text))
-    header = [h.strip() for h in next(reader, [])]
-    missing = [c for c in RSS_COLUMNS if c not in header]
-    if missing:
-        raise H4loError(f"{path}:1: missing column(s) {', '.join(missing)}; expected header t,ap,tag,rssi")
-    col = {c: header.index(c) for c in RSS_COLUMNS}
-    rows = []
-    for number, row in enumerate(reader, start=2):
-        if not row:
-            continue
-        if len(row) != len(header):
-            raise H4loError(f"{path}:{number}: expected {len(header)} fields, got {len(row)}")
-        try:
-            t, rssi = float(row[col["t"]]), float(row[col["rssi"]])
-        except ValueError:
-            raise H4loError(f"{path}:{number}: expected numbers in 't' and 'rssi'") from None
-        rows.append((t - epoch0, row[col["ap"]], row[col["tag"]], rssi))
-    return RssDecoded(_columns(rows))
+        raise H4loError(f"{path}: cannot read {what} ({exc})") from None
 
 
-def read_ble_robot_log(path: Path, epoch0: float) -> RssDecoded:
+def row_problem(t: float, ap: object, tag: object, rssi: float) -> str | None:
+    """Why one imported RSS row cannot be kept, or None."""
+    if not math.isfinite(t):
+        return f"expected a finite Unix time in 't', got {t!r}"
+    return name_problem(ap, "ap") or name_problem(tag, "tag") or rssi_problem(rssi)
+
+
+class _Rows:
+    """Rows of an imported log as they are read: kept, or (when not ``strict``) skipped with the
+    reason; ``strict`` raises H4loError at the first bad row instead."""
+
+    def __init__(self, path: Path, strict: bool, with_rx: bool = False):
+        self.path, self.strict, self.with_rx = path, strict, with_rx
+        self.rows: list[tuple[float, str, str, float]] = []
+        self.rx: list[str] = []
+        self.bad: list[tuple[float, str]] = []
+
+    def reject(self, number: int, reason: str) -> None:
+        if self.strict:
+            raise H4loError(f"{self.path}:{number}: {reason}")
+        self.bad.append((self.rows[-1][0] if self.rows else 0.0, f"{self.path.name}:{number}: {reason}"))
+
+    def add(self, number: int, t: float, ap: str, tag: str, rssi: float, epoch0: float, rx: str | None = None) -> None:
+        problem = row_problem(t, ap, tag, rssi)
+        if problem:
+            self.reject(number, problem)
+            return
+        self.rows.append((t - epoch0, ap, tag, float(rssi)))
+        if rx is not None:
+            self.rx.append(rx)
+
+    def decoded(self) -> RssDecoded:
+        order = sorted(range(len(self.rows)), key=lambda i: self.rows[i][0])
+        columns = _columns(self.rows)
+        if self.with_rx:
+            columns["rx"] = np.array([self.rx[i] for i in order], dtype=str)
+        return RssDecoded(columns, self.bad)
+
+
+def read_csv_log(path: Path, epoch0: float, strict: bool = True) -> RssDecoded:
+    """A CSV gateway log with header ``t,ap,tag,rssi`` (t in Unix seconds) on the session clock.
+
+    Every row is checked (finite time, names, RSS in dBm); ``strict`` raises at the first bad row
+    (before an import), otherwise bad rows are skipped and listed in ``bad`` (a rebuild)."""
+    path = Path(path)
+    reader = csv.reader(io.StringIO(_read_text(path, "gateway log")))
+    out = _Rows(path, strict)
+    try:
+        header = [h.strip() for h in next(reader, [])]
+        missing = [c for c in RSS_COLUMNS if c not in header]
+        if missing:
+            raise H4loError(f"{path}:1: missing column(s) {', '.join(missing)}; expected header t,ap,tag,rssi")
+        col = {c: header.index(c) for c in RSS_COLUMNS}
+        for number, row in enumerate(reader, start=2):
+            if not row:
+                continue
+            if len(row) != len(header):
+                out.reject(number, f"expected {len(header)} fields, got {len(row)}")
+                continue
+            try:
+                t, rssi = float(row[col["t"]]), float(row[col["rssi"]])
+            except ValueError:
+                out.reject(number, "expected numbers in 't' and 'rssi'")
+                continue
+            out.add(number, t, row[col["ap"]], row[col["tag"]], rssi, epoch0)
+    except csv.Error as exc:
+        raise H4loError(f"{path}:{reader.line_num}: not a CSV gateway log ({exc})") from None
+    return out.decoded()
+
+
+def read_ble_robot_log(path: Path, epoch0: float, strict: bool = True) -> RssDecoded:
     """The BLE-robot dataset's raw anchor reports (``calibN_ble.txt``) on the session clock.
 
     Fields: epoch ms, anchor id, seq, length, pressure, n_ble, n_uwb, then n_ble blocks of
     ``rx_id tag_id ble_ts rssi pressure volt steps alert`` and n_uwb blocks of 4; RSS 0 = not heard.
-    The access point is ``<anchor>`` and the receiver goes to ``rx``.
+    The access point is ``<anchor>`` and the receiver goes to ``rx``. ``strict`` as for
+    :func:`read_csv_log`.
     """
     path = Path(path)
-    try:
-        lines = path.read_text().splitlines()
-    except (OSError, UnicodeDecodeError) as exc:
-        raise H4loError(f"{path}: cannot read BLE-robot log ({exc})") from None
-    rows, rx = [], []
-    for number, line in enumerate(lines, start=1):
+    out = _Rows(path, strict, with_rx=True)
+    for number, line in enumerate(_read_text(path, "BLE-robot log").splitlines(), start=1):
         if not line.strip():
             continue
-        fields = line.split("\t")
         try:
-            values = [int(f) for f in fields]
+            values = [int(f) for f in line.split("\t")]
         except ValueError:
-            raise H4loError(f"{path}:{number}: expected tab-separated integers") from None
+            out.reject(number, "expected tab-separated integers")
+            continue
         if len(values) < 7 or len(values) != 7 + 8 * values[5] + 4 * values[6]:
-            raise H4loError(f"{path}:{number}: expected 7 + 8*n_ble + 4*n_uwb fields, got {len(values)}")
-        t = values[0] / 1000.0 - epoch0
+            out.reject(number, f"expected 7 + 8*n_ble + 4*n_uwb fields, got {len(values)}")
+            continue
+        t = values[0] / 1000.0 if abs(values[0]) < 1e300 else math.inf
         for b in range(values[5]):
             rx_id, tag_id, _, rssi = values[7 + 8 * b : 11 + 8 * b]
             if rssi != 0:
-                rows.append((t, str(values[1]), str(tag_id), float(rssi)))
-                rx.append((t, str(rx_id)))
-    order = sorted(range(len(rows)), key=lambda i: rows[i][0])
-    columns = _columns(rows)
-    columns["rx"] = np.array([rx[i][1] for i in order], dtype=str)
-    return RssDecoded(columns)
+                out.add(number, t, str(values[1]), str(tag_id), rssi, epoch0, str(rx_id))
+    return out.decoded()

@@ -12,6 +12,8 @@ from __future__ import annotations
 import json
 import threading
 import time
+from collections import OrderedDict
+from contextlib import ExitStack
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -19,7 +21,9 @@ import numpy as np
 import serial
 
 from h4lo.errors import H4loError
+from h4lo.files import atomic_write, write_new
 from h4lo.record import bno055, gateway, rplidar
+from h4lo.record.listener import GatewayListener
 from h4lo.record.preview import OccupancyPreview
 from h4lo.record.replay import TAG_CONTROL, TAG_EXPRESS, TAG_NODES, rebuild_streams
 from h4lo.record.writer import DiskFull, EventLog, Flusher, RawLog
@@ -48,6 +52,10 @@ class RecorderConfig:
     reserve_mb: float = 64.0
     rss_max_line: int = 1024
     rss_max_rate: float = 200.0
+    rss_max_total_rate: float = 2000.0
+    rss_max_connections: int = 64
+    rss_idle_timeout_s: float = 60.0
+    status_max_aps: int = 200
 
 
 class StreamStatus:
@@ -95,12 +103,20 @@ class Recorder:
         self.config = config
         if not (config.lidar or config.imu or config.rss_listen):
             raise H4loError("nothing to record: give --lidar, --imu and/or --rss-listen")
+        self.listener = self._listener() if config.rss_listen else None  # bound before the session exists
+        out = Path(config.out)
+        self._lock = ExitStack()
+        try:
+            self.session = Session.create(out, config.name or out.name, devices=self._devices(), notes="recorded by h4lo record")
+            self._lock.enter_context(self.session.locked())  # held until stop()
+        except BaseException:
+            if self.listener is not None:
+                self.listener.close()
+            raise
         self.t0 = time.monotonic()
         self.t0_epoch = time.time()
-        out = Path(config.out)
-        self.session = Session.create(out, config.name or out.name, devices=self._devices(), notes="recorded by h4lo record")
         self.raw_dir = out / "raw"
-        (self.raw_dir / "recorder.json").write_text(json.dumps({"t0_epoch": self.t0_epoch, "t0_monotonic": self.t0, "clock": "monotonic"}) + "\n")
+        write_new(self.raw_dir / "recorder.json", json.dumps({"t0_epoch": self.t0_epoch, "t0_monotonic": self.t0, "clock": "monotonic"}) + "\n")
         self.stop_event = threading.Event()
         self.stop_reason = "stopped"
         self.events = EventLog(self.raw_dir / "events.csv")
@@ -109,13 +125,19 @@ class Recorder:
         self.threads: list[threading.Thread] = []
         self.latest_scan: tuple[np.ndarray, np.ndarray] | None = None
         self.preview = OccupancyPreview()
-        self.rss_by_ap: dict[str, dict] = {}
+        self.rss_by_ap: OrderedDict[str, dict] = OrderedDict()  # the last status_max_aps heard
+        self._rss_lock = threading.Lock()
         self._manifest_lock = threading.Lock()
-        self.listener: gateway.GatewayListener | None = None
         self.flusher = Flusher([self.events], out, config.fsync_interval_s, int(config.reserve_mb * (1 << 20)), self._disk_full)
         self._streams_entries()
 
     # -- set-up ---------------------------------------------------------------------------------
+    def _listener(self) -> GatewayListener:
+        c = self.config
+        host, port = gateway.parse_listen(c.rss_listen)
+        return GatewayListener(host, port, self._rss_line, self._rss_problem, c.rss_token, c.rss_max_line,
+                               c.rss_max_rate, c.rss_max_total_rate, c.rss_max_connections, c.rss_idle_timeout_s)
+
     def _devices(self) -> list[dict]:
         devices = []
         if self.config.lidar:
@@ -176,10 +198,8 @@ class Recorder:
             self._spawn("lidar", self._lidar_worker)
         if self.config.imu:
             self._spawn("imu", self._imu_worker)
-        if self.config.rss_listen:
-            host, port = gateway.parse_listen(self.config.rss_listen)
-            self.listener = gateway.GatewayListener(host, port, self._rss_line, self._rss_problem, self.config.rss_token,
-                                                    self.config.rss_max_line, self.config.rss_max_rate).start()
+        if self.listener is not None:
+            self.listener.start()
             self.status["rss"].state = "listening"
             self._device_info("rss", port="{}:{}".format(*self.listener.address))
         return self
@@ -210,7 +230,8 @@ class Recorder:
         for log in self.logs.values():
             log.close()
         self.events.close()
-        return rebuild_streams(Session.open(self.session.path))
+        with self._lock:  # released after the streams are decoded
+            return rebuild_streams(Session.open(self.session.path))
 
     # -- the LiDAR -------------------------------------------------------------------------------
     def _open(self, stream: str, port_name: str, timeout: float):
@@ -388,9 +409,9 @@ class Recorder:
             data = device.offsets()
         except DEVICE_ERRORS:
             return
-        (self.raw_dir / "bno055-offsets.bin").write_bytes(data)
+        write_new(self.raw_dir / "bno055-offsets.bin", data)
         if self.config.imu_offsets:
-            Path(self.config.imu_offsets).write_bytes(data)
+            atomic_write(Path(self.config.imu_offsets), data)
 
     # -- RSS ----------------------------------------------------------------------------------------
     def _rss_line(self, line: bytes, tag: int) -> None:
@@ -405,8 +426,11 @@ class Recorder:
             return
         self.status["rss"].add(1, len(line), time.monotonic())
         ap, tag_id, rssi = parsed
-        entry = self.rss_by_ap.setdefault(ap, {"count": 0})
-        entry.update(count=entry["count"] + 1, rssi=rssi, tag=tag_id, t=round(now, 2))
+        with self._rss_lock:
+            entry = self.rss_by_ap.pop(ap, {"count": 0})
+            self.rss_by_ap[ap] = dict(entry, count=entry["count"] + 1, rssi=rssi, tag=tag_id, t=round(now, 2))
+            while len(self.rss_by_ap) > self.config.status_max_aps:
+                self.rss_by_ap.popitem(last=False)
 
     def _rss_problem(self, kind: str, count: int, detail: str) -> None:
         self.event("rss", kind, count, detail)
@@ -425,12 +449,16 @@ class Recorder:
             "session": str(self.session.path),
             "streams": {name: s.as_dict(now) for name, s in self.status.items()},
             "scan": scan,
-            "rss": self.rss_by_ap,
+            "rss": self._rss_snapshot(),
             "disk_free_bytes": self.flusher.free_bytes,
             "stopping": self.stop_event.is_set(),
             "stop_reason": self.stop_reason if self.stop_event.is_set() else None,
             "preview": self.preview.summary(),
         }
+
+    def _rss_snapshot(self) -> dict[str, dict]:
+        with self._rss_lock:
+            return dict(self.rss_by_ap)
 
     def status_line(self) -> str:
         """One terminal line: rate and drops per stream, disk space."""

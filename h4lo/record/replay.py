@@ -9,7 +9,9 @@ from __future__ import annotations
 
 import csv
 import io
+import json
 from dataclasses import dataclass, field
+from datetime import datetime, timezone
 from pathlib import Path
 
 import numpy as np
@@ -75,23 +77,24 @@ def decode_imu(raw_dir: Path) -> Rebuilt:
     return Rebuilt(out.columns, drops, raw.notes)
 
 
-def decode_rss(session_dir: Path, raw_files: list[str], epoch0: float) -> Rebuilt:
-    """RSS from the live gateway log and any imported gateway logs, merged by time."""
+def decode_rss(session: Session, raw_files: list[str], epoch0: float) -> Rebuilt:
+    """RSS from the live gateway log and any imported gateway logs, merged by time; bad rows of
+    imported logs are skipped and accounted as ``bad_line`` like bad gateway lines."""
     parts, drops, notes = [], [], []
     for rel in raw_files:
-        path = session_dir / rel
+        path = session.resolve(rel)
         if rel == "raw/rss.bin":
-            raw = read_raw(session_dir / "raw", "rss")
+            raw = read_raw(session.path / "raw", "rss")
             decoded = gateway.decode_lines(raw.data, raw.t, raw.end)
-            drops += [(t, "rss", "bad_line", 1, what) for t, what in decoded.bad]
             notes += raw.notes
         elif rel == "raw/rss.idx":
             continue
         elif path.suffix in IMPORT_FORMATS:
             reader = gateway.read_csv_log if IMPORT_FORMATS[path.suffix] == "csv" else gateway.read_ble_robot_log
-            decoded = reader(path, epoch0)
+            decoded = reader(path, epoch0, strict=False)
         else:
             raise H4loError(f"{path}: unknown RSS raw file (expected raw/rss.bin or raw/rss-import-N.csv|.txt)")
+        drops += [(t, "rss", "bad_line", 1, what) for t, what in decoded.bad]
         parts.append(decoded.columns)
     columns = {c: np.concatenate([p[c] for p in parts]) if parts else np.zeros(0) for c in gateway.RSS_COLUMNS}
     for c in ("ap", "tag"):
@@ -102,22 +105,28 @@ def decode_rss(session_dir: Path, raw_files: list[str], epoch0: float) -> Rebuil
     return Rebuilt({k: v[order] for k, v in columns.items()}, drops, notes)
 
 
-def read_events(path: Path) -> list[tuple[float, str, str, int, str]]:
-    """The recorder's ``raw/events.csv`` up to a torn last line."""
+def read_events(path: Path) -> Rebuilt:
+    """The recorder's ``raw/events.csv`` up to a torn last line; malformed rows are skipped, with a
+    note each."""
     if not path.exists():
-        return []
+        return Rebuilt([])
     text = path.read_text(errors="replace")
     text = text[: text.rfind("\n") + 1]
-    rows = list(csv.reader(io.StringIO(text)))[1:]
-    out = []
+    out, notes = [], []
+    try:
+        rows = list(csv.reader(io.StringIO(text)))[1:]
+    except csv.Error as exc:
+        return Rebuilt([], notes=[f"{path}: unreadable ({exc}); its events are left out"])
     for number, row in enumerate(rows, start=2):
         try:
-            out.append((float(row[0]), row[1], row[2], int(row[3]), row[4]))
+            event = (float(row[0]), row[1], row[2], int(row[3]), row[4])
         except (ValueError, IndexError):
-            raise H4loError(f"{path}:{number}: expected t,stream,kind,count,detail") from None
-    return out
-
-
+            event = None
+        if event is None or len(row) != 5 or not np.isfinite(event[0]):
+            notes.append(f"{path.name}:{number}: expected t,stream,kind,count,detail; row left out")
+            continue
+        out.append(event)
+    return Rebuilt(out, notes=notes)
 def drops_table(rows: list[tuple[float, str, str, int, str]]) -> dict[str, np.ndarray]:
     """``t stream kind count detail`` columns sorted by time."""
     rows = sorted(rows, key=lambda r: r[0])
@@ -130,18 +139,25 @@ def drops_table(rows: list[tuple[float, str, str, int, str]]) -> dict[str, np.nd
     }
 
 
-def epoch_origin(session: Session) -> float:
-    """Unix time of session clock 0 (from the recorder's raw/recorder.json, else the manifest)."""
-    import json
-    from datetime import datetime
-
-    info = session.path / "raw" / "recorder.json"
+def epoch_origin(session: Session) -> tuple[float, list[str]]:
+    """Unix time of session clock 0 (from the recorder's raw/recorder.json, else the manifest's
+    ``created``), and a note when recorder.json could not be read."""
+    info = session.resolve("raw/recorder.json")
+    notes = []
     if info.exists():
         try:
-            return float(json.loads(info.read_text())["t0_epoch"])
-        except (ValueError, KeyError, TypeError):
-            raise H4loError(f"{info}: expected a JSON object with 't0_epoch'") from None
-    return datetime.fromisoformat(session.manifest["created"].replace("Z", "+00:00")).timestamp()
+            t0 = float(json.loads(info.read_text())["t0_epoch"])
+            if np.isfinite(t0):
+                return t0, notes
+        except (ValueError, KeyError, TypeError, UnicodeDecodeError):
+            pass
+        notes.append(f"{info}: expected a JSON object with a finite 't0_epoch'; using the manifest's 'created'")
+    created = session.manifest.get("created")
+    if isinstance(created, datetime):
+        return created.replace(tzinfo=created.tzinfo or timezone.utc).timestamp(), notes
+    if isinstance(created, str):
+        return datetime.fromisoformat(created.replace("Z", "+00:00")).timestamp(), notes
+    return 0.0, notes + [f"{session.path}: no 'created' time; imported Unix times are kept as they are"]
 
 
 RECORDER_DECODERS = ("rplidar-a1", "bno055", "gateway-jsonl", "recorder-drops")
@@ -153,28 +169,35 @@ def other_decoders(session: Session) -> dict[str, str]:
             if entry.get("raw") and entry.get("decoder") not in (None, *RECORDER_DECODERS)}
 
 
-def decode_session(session: Session) -> dict[str, Rebuilt]:
-    """Every recorder stream of the session, decoded from raw/ (drops last, from all the others)."""
+def decode_session(session: Session) -> tuple[dict[str, Rebuilt], list[str]]:
+    """Every recorder stream of the session decoded from raw/ (drops last, from all the others),
+    and a line for each stream that could not be decoded (the others are decoded all the same)."""
     out: dict[str, Rebuilt] = {}
+    failed: list[str] = []
     raw_dir = session.path / "raw"
+    epoch0, epoch_notes = epoch_origin(session)
     all_drops: list = []
     for name, entry in session.streams().items():
         decoder = entry.get("decoder")
-        if not entry.get("raw"):
+        if not entry.get("raw") or decoder not in ("rplidar-a1", "bno055", "gateway-jsonl"):
             continue
-        if decoder == "rplidar-a1":
-            out[name] = decode_lidar(raw_dir)
-        elif decoder == "bno055":
-            out[name] = decode_imu(raw_dir)
-        elif decoder == "gateway-jsonl":
-            out[name] = decode_rss(session.path, list(entry["raw"]), epoch_origin(session))
-        else:
+        try:
+            if decoder == "rplidar-a1":
+                out[name] = decode_lidar(raw_dir)
+            elif decoder == "bno055":
+                out[name] = decode_imu(raw_dir)
+            else:
+                out[name] = decode_rss(session, list(entry["raw"]), epoch0)
+                out[name].notes[:0] = epoch_notes
+        except H4loError as exc:
+            failed.append(f"{name}: not rebuilt from raw/ ({exc}); left unchanged")
             continue
         all_drops += out[name].drops
     for name, entry in session.streams().items():
         if entry.get("decoder") == "recorder-drops":
-            out[name] = Rebuilt(drops_table(read_events(session.path / "raw" / "events.csv") + all_drops))
-    return out
+            events = read_events(session.resolve("raw/events.csv"))
+            out[name] = Rebuilt(drops_table(events.content + all_drops), notes=events.notes)
+    return out, failed
 
 
 def _write(session: Session, name: str, decoded: Rebuilt) -> str:
@@ -187,12 +210,15 @@ def _write(session: Session, name: str, decoded: Rebuilt) -> str:
 
 
 def rebuild_streams(session: Session) -> list[str]:
-    """Write every recorder stream from raw/; one message per stream written."""
-    messages = []
-    for name, decoded in decode_session(session).items():
-        messages += [f"{name}: {note}" for note in decoded.notes]
-        messages.append(f"rebuilt {session.streams()[name]['file']} from raw/ ({_write(session, name, decoded)})")
-    return messages
+    """Write every recorder stream from raw/ (holding the session's lock); one message per stream
+    written, per note on damage, and per stream that could not be rebuilt."""
+    with session.locked():
+        decoded_all, failed = decode_session(session)
+        messages = []
+        for name, decoded in decoded_all.items():
+            messages += [f"{name}: {note}" for note in decoded.notes]
+            messages.append(f"rebuilt {session.streams()[name]['file']} from raw/ ({_write(session, name, decoded)})")
+    return messages + failed
 
 
 def repair_session(session: Session) -> list[str]:
@@ -210,9 +236,10 @@ def replay_session(session: Session) -> list[str]:
 
     Only the recorder's streams are compared (see ``other_decoders`` for the rest).
     """
-    problems = []
-    for name, decoded in decode_session(session).items():
-        path = session.path / session.streams()[name]["file"]
+    decoded_all, failed = decode_session(session)
+    problems = list(failed)
+    for name, decoded in decoded_all.items():
+        path = session.stream_path(name)
         if not path.exists():
             problems.append(f"{name}: {path.relative_to(session.path)} is missing (run 'h4lo check --repair')")
             continue

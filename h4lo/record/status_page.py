@@ -22,15 +22,23 @@ def _static(name: str) -> bytes:
 
 
 class StatusServer:
-    """Serves ``recorder.snapshot()`` and ``recorder.preview.png()`` on ``host:port``."""
+    """Serves ``recorder.snapshot()`` and ``recorder.preview.png()`` on ``host:port``: bound on
+    construction (so a port in use is refused before anything is recorded), served from
+    :meth:`start`."""
 
-    def __init__(self, recorder, listen: str, allow_remote: bool = False):
+    IDLE_TIMEOUT_S = 30.0  # a connection silent this long is closed
+
+    def __init__(self, listen: str, allow_remote: bool = False):
         host, port = parse_listen(listen)
         if not is_loopback(host) and not allow_remote:
             raise H4loError(f"--serve {listen}: the status page binds to 127.0.0.1 unless --serve-remote is given")
         pages = {path: (_static(name), kind) for path, (name, kind) in STATIC.items()}
+        status = self
+        self.recorder = None
 
         class Handler(BaseHTTPRequestHandler):
+            timeout = self.IDLE_TIMEOUT_S
+
             def log_message(self, *args):  # keep the terminal for the recorder's own line
                 pass
 
@@ -49,9 +57,9 @@ class StatusServer:
                 if path in pages:
                     self._send(200, *pages[path])
                 elif path == "/api/status":
-                    self._send(200, json.dumps(recorder.snapshot()).encode(), "application/json")
+                    self._send(200, json.dumps(status.recorder.snapshot()).encode(), "application/json")
                 elif path == "/api/occupancy.png":
-                    self._send(200, recorder.preview.png(), "image/png")
+                    self._send(200, status.recorder.preview.png(), "image/png")
                 else:
                     self._send(404, b"not found\n", "text/plain")
 
@@ -73,10 +81,13 @@ class StatusServer:
         self.url = f"http://{host}:{self.server.server_address[1]}/"
         self._thread = threading.Thread(target=self.server.serve_forever, kwargs={"poll_interval": 0.1}, daemon=True)
 
-    def start(self) -> "StatusServer":
+    def start(self, recorder) -> "StatusServer":
+        """Serve ``recorder``'s status."""
+        self.recorder = recorder
         self._thread.start()
         return self
 
     def close(self) -> None:
-        self.server.shutdown()
+        if self._thread.is_alive():
+            self.server.shutdown()
         self.server.server_close()

@@ -130,12 +130,24 @@ def read_raw(raw_dir: Path, name: str) -> RawData:
     if len(bad):
         notes.append(f"raw/{name}.idx: record {bad[0]} and later do not match raw/{name}.bin; read up to it")
         idx, end = idx[: bad[0]], end[: bad[0]]
-    t, tag = idx["t"].astype(float), idx["tag"].astype(np.int64)
+    t, tag = _monotonic(idx["t"].astype(float), name, notes), idx["tag"].astype(np.int64)
     stamped = int(end[-1]) if len(end) else 0
     if stamped < len(data):
         notes.append(f"raw/{name}.bin: {len(data) - stamped} bytes after the last stamp (written just before a stop) left out")
         data = data[:stamped]
     return RawData(data, t, end, tag, notes)
+
+
+def _monotonic(t: np.ndarray, name: str, notes: list[str]) -> np.ndarray:
+    """Receive stamps as the monotonic clock gave them: a stamp that is not finite or goes back
+    (a damaged record) takes the stamp before it, so the chunk's bytes are kept."""
+    held = np.maximum.accumulate(np.where(np.isfinite(t), t, -np.inf)) if len(t) else t
+    held = np.where(np.isfinite(held), held, 0.0)  # before the first finite stamp: the clock's origin
+    damaged = int(np.count_nonzero(held != t))
+    if damaged:
+        notes.append(f"raw/{name}.idx: {damaged} stamp(s) not finite or going back in time (first at record "
+                     f"{int(np.argmax(held != t))}); each took the stamp before it")
+    return held
 
 
 class EventLog:
@@ -201,5 +213,6 @@ class Flusher:
 
     def stop(self) -> None:
         self._stop.set()
-        self._thread.join(timeout=5)
+        if self._thread.is_alive():
+            self._thread.join(timeout=5)
         self.sync_all()

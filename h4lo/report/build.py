@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 import json
-import os
 import re
+from contextlib import nullcontext
 from dataclasses import dataclass
 from datetime import datetime, timezone
 from pathlib import Path
@@ -15,6 +15,7 @@ import numpy as np
 
 from h4lo import __version__
 from h4lo.errors import H4loError
+from h4lo.files import atomic_write
 from h4lo.params import make_params
 from h4lo.plugins import list_plugins, load_plugin
 from h4lo.report import summary as summary_mod
@@ -59,19 +60,22 @@ def build_report(
     ``only`` names the sections to render (default: all installed). Returns the written path.
     """
     ctx = ReportContext(Path(target))
-    out = _writable(out or default_out(ctx.target))
-    sections = render_sections(ctx, settings or {}, only)
-    page = _env.get_template("report.html.j2").render(
-        title=f"h4lo report: {ctx.name}",
-        subtitle=f"{'session' if ctx.kind == 'session' else 'model'} {ctx.target}",
-        summary=summary_mod.summary_cards(ctx),
-        notes=summary_mod.notes(ctx),
-        sections=sections,
-        states_json=_script_json(summary_mod.state_details(ctx)),
-        version=__version__,
-        generated=_now(),
-    )
-    return _write(out, page)
+    if out is None:
+        out = ctx.session.resolve("derived/report/report.html") if ctx.session is not None else default_out(ctx.target)
+    out = _writable(out)
+    with ctx.session.locked() if ctx.session is not None else nullcontext():
+        sections = render_sections(ctx, settings or {}, only)
+        page = _env.get_template("report.html.j2").render(
+            title=f"h4lo report: {ctx.name}",
+            subtitle=f"{'session' if ctx.kind == 'session' else 'model'} {ctx.target}",
+            summary=summary_mod.summary_cards(ctx),
+            notes=summary_mod.notes(ctx),
+            sections=sections,
+            states_json=_script_json(summary_mod.state_details(ctx)),
+            version=__version__,
+            generated=_now(),
+        )
+        return _write(out, page)
 
 
 def build_comparison(
@@ -150,8 +154,10 @@ def _anchored(section: Section, k: int) -> Rendered:
 
 
 def _script_json(data: Any) -> str:
-    """JSON safe inside a <script> element."""
-    return json.dumps(data, separators=(",", ":"), default=_json_default).replace("</", "<\\/")
+    """JSON safe inside a <script> element: no '<', '>' or '&' at all (escaped as \\u003c ...), so
+    no name can end the element or open a comment in it."""
+    text = json.dumps(data, separators=(",", ":"), default=_json_default)
+    return text.replace("<", "\\u003c").replace(">", "\\u003e").replace("&", "\\u0026")
 
 
 def _json_default(value: Any) -> Any:
@@ -176,9 +182,7 @@ def _writable(out: Path) -> Path:
 
 def _write(out: Path, page: str) -> Path:
     try:
-        tmp = out.with_name(f".{out.name}.tmp")
-        tmp.write_text(page, encoding="utf-8")
-        os.replace(tmp, out)
+        atomic_write(out, page)
     except OSError as exc:
         raise H4loError(f"{out}: cannot write the report ({exc.strerror})") from None
     return out

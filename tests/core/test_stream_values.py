@@ -3,6 +3,7 @@ refused by the readers in one line, and a stage never commits a trajectory 'h4lo
 reject (issue 14, item 4)."""
 
 import json
+from dataclasses import dataclass
 
 import numpy as np
 import pytest
@@ -75,6 +76,7 @@ class InfinitePoses:
 
     name, api_version, needs, priority = "inf", 1, (), 0
 
+    @dataclass
     class Params:
         pass
 

@@ -28,7 +28,7 @@ def test_a_malformed_line_is_skipped_and_said_on_the_terminal(tmp_path, clf_line
     lines = clf_lines[:54] + ["FLASER 361 1.0 2.0 garbage\n"] + clf_lines[54:]
     result, out = imported(tmp_path, "".join(lines).encode())
     assert result.exit_code == 0, result.output
-    assert "1 malformed line" in result.output and "line 55" in result.output
+    assert "1 malformed line(s)" in result.output and "line 55" in result.output
     assert len(Session.open(out).read_scans()) == 120 and check_session(out) == []
 
 

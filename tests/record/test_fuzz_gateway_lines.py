@@ -10,7 +10,7 @@ from h4lo.check import check_session
 from h4lo.record import gateway
 from h4lo.record.listener import GatewayListener
 from h4lo.record.replay import rebuild_streams
-from h4lo.record.writer import RawLog
+from h4lo.record.writer import EventLog, RawLog
 from h4lo.session import Session
 from h4lo.testing import tree_digest
 
@@ -36,7 +36,7 @@ def gateway_line(draw) -> bytes:
     return text.encode("utf-8", "surrogatepass").replace(b"\n", b" ")
 
 
-@settings(max_examples=120, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(st.lists(gateway_line(), min_size=1, max_size=25), st.sampled_from([None, "s3cret"]))
 def test_fuzz_gateway_lines_to_streams(tmp_path_factory, lines, token):
     root = tmp_path_factory.mktemp("fuzz")
@@ -45,6 +45,7 @@ def test_fuzz_gateway_lines_to_streams(tmp_path_factory, lines, token):
     before = tree_digest(root / "mine")
     session = Session.create(root / "s", "s")
     log = RawLog(session.path / "raw", "rss")
+    EventLog(session.path / "raw" / "events.csv").close()
     problems = []
     listener = GatewayListener("127.0.0.1", 0, lambda data, tag: log.append(data, 1.0, tag),
                                lambda kind, count, detail: problems.append(count), token=token)

@@ -11,6 +11,7 @@ from click.testing import CliRunner
 from h4lo.cli import main
 from h4lo.errors import H4loError
 from h4lo.record import gateway
+from h4lo.record.listener import GatewayListener
 from h4lo.session import Session
 
 
@@ -22,7 +23,7 @@ def line(ap="ap1", rssi=-60.0, **extra):
     "text, reason",
     [(b"{nope", "malformed JSON"), (b"[1, 2]", "expected a JSON object"), (b'{"ap": 1.5, "tag": "x", "rssi": -50}', "string 'ap'"),
      (b'{"ap": "a", "tag": "x", "rssi": 99}', "between -130 and 20"), (b'{"ap": "a", "tag": "x", "rssi": true}', "'rssi'"),
-     (b"\xff\xfe", "malformed JSON")],
+     (b"\xff\xfe", "malformed JSON"), (b"[" * 2000, "nested too deeply")],
 )
 def test_parse_line_gives_a_reason_for_every_bad_line(text, reason):
     assert reason in gateway.parse_line(text)
@@ -30,8 +31,8 @@ def test_parse_line_gives_a_reason_for_every_bad_line(text, reason):
 
 def test_listener_tcp_udp_limits_and_accounting():
     lines, problems = [], []
-    listener = gateway.GatewayListener("127.0.0.1", 0, lambda data, tag: lines.append((data, tag)),
-                                       lambda kind, count, detail: problems.append(kind), max_line=200, max_rate=50).start()
+    listener = GatewayListener("127.0.0.1", 0, lambda data, tag: lines.append((data, tag)),
+                               lambda kind, count, detail: problems.append(kind), max_line=200, max_rate=50).start()
     try:
         host, port = listener.address
         with socket.create_connection((host, port)) as tcp:
@@ -44,6 +45,10 @@ def test_listener_tcp_udp_limits_and_accounting():
         got = [json.loads(d)["ap"] if d.startswith(b"{\"") else d for d, _ in lines]
         assert b"{broken\n" in got and {"a", "b", "c", "d"} <= set(got) and len(got) == 5
         assert {tag for d, tag in lines if b'"c"' in d} == {gateway.TAG_UDP}
+        assert listener.counts["oversized"] == 1
+        deadline = time.monotonic() + 3
+        while not problems and time.monotonic() < deadline:  # refusals are reported summed, each second
+            time.sleep(0.01)
         assert problems == ["oversized"]
         started = time.monotonic()
         with socket.create_connection((host, port)) as tcp:  # a flood: 50 lines/s, bursts of 100
@@ -60,9 +65,9 @@ def test_listener_tcp_udp_limits_and_accounting():
 
 def test_listener_beyond_loopback_needs_a_token_and_checks_it():
     with pytest.raises(H4loError, match="needs --rss-token"):
-        gateway.GatewayListener("0.0.0.0", 0, print, print)
+        GatewayListener("0.0.0.0", 0, print, print)
     lines, problems = [], []
-    listener = gateway.GatewayListener("127.0.0.1", 0, lambda d, t: lines.append(d), lambda k, c, d: problems.append(k), token="s3cret").start()
+    listener = GatewayListener("127.0.0.1", 0, lambda d, t: lines.append(d), lambda k, c, d: problems.append(k), token="s3cret").start()
     try:
         with socket.create_connection(listener.address) as tcp:
             tcp.sendall(line("a") + line("b", token="s3cret"))

@@ -141,11 +141,12 @@ def test_idle_connections_are_closed_after_the_timeout(listen):
 
 def test_udp_datagrams_up_to_the_largest_size_are_read_whole(listen):
     listener, got = listen()
-    lines = [line(f"ap{i:03d}", extra="x" * 150) for i in range(300)]  # about 60 kB in one datagram
+    lines = [line(f"ap{i:03d}", extra="x" * 150) for i in range(280)]  # 63 kB in one datagram
     udp = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     udp.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, 1 << 17)
     udp.sendto(b"".join(lines), listener.address)
-    assert wait_for(lambda: len(got.lines) == 300), len(got.lines)
+    assert sum(map(len, lines)) > 60_000
+    assert wait_for(lambda: len(got.lines) == 280), len(got.lines)
     assert got.lines == lines and got.refused() == 0
 
 

@@ -59,7 +59,7 @@ def test_ten_minute_session_at_full_rate_decodes_with_no_unexplained_loss(tmp_pa
     lidar = LidarEmulator(tmp_path / "lidar", feed, realtime=False, limit=n_lidar).start()
     imu = ImuEmulator(tmp_path / "imu", feed, limit=n_imu).start()
     config = RecorderConfig(out=tmp_path / "s", lidar=str(lidar.link), imu=str(imu.link), rss_listen="127.0.0.1:0",
-                            imu_rate_hz=0, rss_max_rate=1e6, stall_timeout_s=120.0)  # the emulator goes quiet at its end
+                            imu_rate_hz=0, rss_max_rate=1e6, rss_max_total_rate=1e6, stall_timeout_s=120.0)  # the emulator goes quiet at its end
     recorder = Recorder(config).start()
     try:
         n_rss = send_rss(recorder.listener.address, long_walk.rss)

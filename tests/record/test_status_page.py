@@ -22,7 +22,7 @@ def live(tmp_path, short_feed):
     imu = ImuEmulator(tmp_path / "imu", short_feed).start()
     recorder = Recorder(RecorderConfig(out=tmp_path / "s", lidar=str(lidar.link), imu=str(imu.link),
                                        rss_listen="127.0.0.1:0", reconnect_interval_s=0.2)).start()
-    server = StatusServer(recorder, "127.0.0.1:0").start()
+    server = StatusServer("127.0.0.1:0").start(recorder)
     yield recorder, server, lidar
     server.close()
     recorder.stop()

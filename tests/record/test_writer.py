@@ -56,7 +56,7 @@ def test_events_csv_escapes_details_and_reads_back(tmp_path):
     events.add(1.25, "lidar", "stall", 2000, 'no data, "motor"?')
     events.close()
     EventLog(tmp_path / "events.csv").close()  # reopening does not repeat the header
-    assert read_events(tmp_path / "events.csv") == [(1.25, "lidar", "stall", 2000, 'no data, "motor"?')]
+    assert read_events(tmp_path / "events.csv").content == [(1.25, "lidar", "stall", 2000, 'no data, "motor"?')]
     assert (tmp_path / "events.csv").read_text().count("t,stream") == 1
 
 

@@ -38,14 +38,14 @@ def test_carmen_import_keeps_timestamps_ranges_and_odometry(clf_slice: Path, tmp
     assert (session.path / "raw" / clf_slice.name).read_bytes() == clf_slice.read_bytes()
 
 
-def test_carmen_reads_up_to_a_damaged_line_and_drops_repeated_times(clf_slice: Path, tmp_path: Path):
+def test_carmen_skips_a_damaged_line_and_drops_repeated_times(clf_slice: Path, tmp_path: Path):
     lines = clf_slice.read_text().splitlines(keepends=True)
     damaged = tmp_path / "damaged.clf"
     damaged.write_text("".join(lines[:53] + [lines[52]] + ["FLASER 361 1.0 2.0 garbage\n"] + lines[53:]))
     session = CarmenImporter().import_session(damaged, tmp_path / "d", CarmenParams())
-    assert len(session.read_scans()) == 50
+    assert len(session.read_scans()) == N_SCANS
     notes = session.manifest["notes"]
-    assert "damaged line 55" in notes and "1 scans with non-increasing timestamps dropped" in notes
+    assert "skipped 1 malformed line(s) (first at line 55)" in notes and "1 scans with non-increasing timestamps dropped" in notes
 
 
 def test_carmen_rejects_a_file_without_scans(tmp_path: Path):

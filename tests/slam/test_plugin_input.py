@@ -9,7 +9,7 @@ from h4lo.cli import main
 from h4lo.errors import H4loError
 from h4lo.params import make_params
 from h4lo.session import Scans, Session
-from h4lo.slam.plugin import GridSlam, grid_memory_needed
+from h4lo.slam.plugin import GridSlam, grid_bytes, largest_scan_area
 
 
 def room_session(tmp_path, n=30):
@@ -59,12 +59,11 @@ def test_the_memory_bound_follows_the_data_and_the_cell_size(tmp_path):
     s = room_session(tmp_path)
     scans = s.read_scans()
     params = GridSlam.Params()
-    coarse = grid_memory_needed(scans, params.resolution, params.min_range, params.max_range)
-    fine = grid_memory_needed(scans, params.resolution / 10, params.min_range, params.max_range)
-    assert 50 < fine / coarse <= 100  # cells grow with the square of 1 / cell size
-    assert coarse < 10 << 20  # a 6 x 4 m room at 5 cm needs little
-    short = grid_memory_needed(scans, params.resolution, params.min_range, 1.0)
-    assert short < coarse  # readings beyond max_range are not mapped
+    area = largest_scan_area(scans, params.min_range, params.max_range)
+    assert 20 < area <= 24  # the 6 x 4 m room, less what the 180 beams cut off its corners
+    assert grid_bytes(area, params.resolution / 10) == pytest.approx(100 * grid_bytes(area, params.resolution))
+    assert grid_bytes(area, params.resolution) < 1 << 20  # a room at 5 cm needs little
+    assert largest_scan_area(scans, params.min_range, 1.0) < area  # readings beyond max_range are not mapped
     GridSlam().run(s, make_params(GridSlam, {"resolution": "0.02"}, "--set poses"), None)  # fits: no refusal
 
 
