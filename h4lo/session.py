@@ -30,6 +30,7 @@ from h4lo.errors import H4loError
 from h4lo.files import atomic_write, folder_lock, fsync_dir, write_new
 from h4lo.geometry import Trajectory, read_tum, write_tum
 from h4lo.manifest import FORMAT_VERSION, STREAM_KINDS, inside_path, validate_manifest
+from h4lo.jsonfiles import json_default
 from h4lo.tables import Table, format_csv_table, read_csv_table
 
 if TYPE_CHECKING:
@@ -358,7 +359,7 @@ class Session:
             old = None
             try:
                 record = {**provenance, "stage": stage, "files": sorted(result.files), "summary": result.summary}
-                files = {**result.files, "provenance.json": json.dumps(record, indent=2, default=_json_default) + "\n"}
+                files = {**result.files, "provenance.json": json.dumps(record, indent=2, default=json_default) + "\n"}
                 folders = {tmp}
                 for rel, content in files.items():
                     target = tmp / inside_path(rel, f"stage {stage!r} output")
@@ -407,16 +408,6 @@ class Session:
     def access_points(self) -> dict[str, dict[str, Any]]:
         """Known access point positions by id (may be empty)."""
         return self.manifest.get("access_points", {})
-
-
-def _json_default(value: Any) -> Any:
-    if isinstance(value, np.generic):
-        return value.item()
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    if isinstance(value, Path):
-        return str(value)
-    raise TypeError(f"not JSON serialisable: {type(value).__name__}")
 
 
 def _toml_clean(value: Any) -> Any:

@@ -11,11 +11,11 @@ from pathlib import Path
 from typing import Any, Collection, Mapping
 
 import jinja2
-import numpy as np
 
 from h4lo import __version__
 from h4lo.errors import H4loError
 from h4lo.files import atomic_write
+from h4lo.jsonfiles import json_default
 from h4lo.params import make_params
 from h4lo.plugins import list_plugins, load_plugin
 from h4lo.report import summary as summary_mod
@@ -156,14 +156,8 @@ def _anchored(section: Section, k: int) -> Rendered:
 def _script_json(data: Any) -> str:
     """JSON safe inside a <script> element: no '<', '>' or '&' at all (escaped as \\u003c ...), so
     no name can end the element or open a comment in it."""
-    text = json.dumps(data, separators=(",", ":"), default=_json_default)
+    text = json.dumps(data, separators=(",", ":"), default=json_default)
     return text.replace("<", "\\u003c").replace(">", "\\u003e").replace("&", "\\u0026")
-
-
-def _json_default(value: Any) -> Any:
-    if isinstance(value, np.generic):
-        return value.item()
-    raise TypeError(f"not JSON serialisable: {type(value).__name__}")
 
 
 def _now() -> str:

@@ -1,0 +1,32 @@
+"""States plugin ``grid``: regular square cells over the walked path."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import partial
+
+from h4lo.params import param
+from h4lo.states.discretise import Cutting, grid_centres
+from h4lo.states.labelling import LabelParams, PathStates
+
+
+@dataclass
+class GridParams(LabelParams):
+    """Parameters of the ``grid`` states plugin."""
+
+    size: float = param(0.6, "cell side (m)", gt=0)
+
+
+def grid_cutting(size: float) -> Cutting:
+    """The cells of side ``size`` (aligned to the origin) the path visits; 8-neighbours are adjacent."""
+    return Cutting("grid", size, partial(grid_centres, size=size), reach=size / 2.0, touch=size,
+                   aligned_fill=True, label_reach=size / 2.0)
+
+
+class GridStates(PathStates):
+    """States plugin ``grid``: regular square cells."""
+
+    name = "grid"
+    Params = GridParams
+
+    def cutting(self, params: GridParams) -> Cutting:
+        return grid_cutting(params.size)
