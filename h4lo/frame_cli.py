@@ -19,12 +19,26 @@ from h4lo.errors import H4loError
 def frame(session, ref, points, transform, reference, json_mode):
     """Put SESSION into a building frame (writes [frame] into its session.toml)."""
     from h4lo import frame as fr
-    from h4lo.geometry import compose
     from h4lo.session import Session
 
     if sum(v is not None for v in (ref, points, transform)) != 1:
         raise H4loError("h4lo frame: give exactly one of --to REF_SESSION, --points FILE, --transform x,y,deg")
     opened = Session.open(session)
+    with opened.locked():
+        pose, name, method, detail = _register(opened, ref, points, transform, reference)
+        fr.set_frame(opened, pose, name, method, detail)
+    out = {"x": float(pose[0]), "y": float(pose[1]), "yaw_deg": float(pose[2] * 180 / 3.141592653589793),
+           "reference": name, "method": method, **detail}
+    emit(out, json_mode, [f"{session}: frame {name!r} by {method}: x {out['x']:.3f} m, y {out['y']:.3f} m, "
+                           f"yaw {out['yaw_deg']:.2f} deg" + (f" ({detail['warning']})" if "warning" in detail else "")])
+
+
+def _register(opened, ref, points, transform, reference) -> tuple:
+    """The building-frame pose of a session, its frame's name, the method and its details."""
+    from h4lo import frame as fr
+    from h4lo.geometry import compose
+    from h4lo.session import Session
+
     name = reference or f"building:{opened.manifest.get('name')}"
     detail: dict = {}
     if transform is not None:
@@ -43,8 +57,4 @@ def frame(session, ref, points, transform, reference, json_mode):
                                           "to": str(ref)}
         if m.score < 1.2 * m.runner_up:
             detail["warning"] = "ambiguous match (runner-up rotation nearly as good)"
-    fr.set_frame(opened, pose, name, method, detail)
-    out = {"x": float(pose[0]), "y": float(pose[1]), "yaw_deg": float(pose[2] * 180 / 3.141592653589793),
-           "reference": name, "method": method, **detail}
-    emit(out, json_mode, [f"{session}: frame {name!r} by {method}: x {out['x']:.3f} m, y {out['y']:.3f} m, "
-                           f"yaw {out['yaw_deg']:.2f} deg" + (f" ({detail['warning']})" if "warning" in detail else "")])
+    return pose, name, method, detail

@@ -3,12 +3,15 @@ from __future__ import annotations
 
 import json
 import time
+from contextlib import ExitStack
 from pathlib import Path
 
 import click
 
 from h4lo.cli_output import emit
 from h4lo.errors import H4loError
+from h4lo.files import atomic_write
+from h4lo.manifest import inside_path
 
 
 def _sets(values: tuple[str, ...]) -> dict[str, dict[str, str]]:
@@ -26,9 +29,8 @@ def _write_dir(out: Path, files: dict, provenance: dict) -> None:
     if out.exists() and any(out.iterdir()) and not (out / "model.json").is_file():
         raise H4loError(f"{out}: exists, is not empty and is not a model; refusing to overwrite it")
     out.mkdir(parents=True, exist_ok=True)
-    for rel, content in files.items():
-        (out / rel).write_bytes(content.encode() if isinstance(content, str) else content)
-    (out / "provenance.json").write_text(json.dumps(provenance, indent=2, default=str) + "\n")
+    for rel, content in {**files, "provenance.json": json.dumps(provenance, indent=2, default=str) + "\n"}.items():
+        atomic_write(out / inside_path(rel, f"{out}: model file"), content)
 
 
 @click.command()
@@ -52,14 +54,17 @@ def train(sessions, states_name, fp_name, out, sets, json_mode):
     s_params = make_params(sp, parsed.get("states", {}), "--set states")
     f_params = make_params(fp, parsed.get("fingerprints", {}), "--set fingerprints")
     started = time.perf_counter()
-    results = sp.run_many(opened, s_params, no_progress)
-    if len(results) != len(opened):
-        raise H4loError(f"states plugin {states_name!r} returned {len(results)} results for {len(opened)} sessions")
-    for s, r in zip(opened, results):
-        s.write_derived("states", r, {"plugin": states_name, "parameters": params_dict(s_params),
-                                      "sessions": [str(x.path) for x in opened],
-                                      "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())})
-    model = fp.train(opened, f_params, no_progress)
+    with ExitStack() as locks:
+        for s in opened:
+            locks.enter_context(s.locked())
+        results = sp.run_many(opened, s_params, no_progress)
+        if len(results) != len(opened):
+            raise H4loError(f"states plugin {states_name!r} returned {len(results)} results for {len(opened)} sessions")
+        for s, r in zip(opened, results):
+            s.write_derived("states", r, {"plugin": states_name, "parameters": params_dict(s_params),
+                                          "sessions": [str(x.path) for x in opened],
+                                          "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())})
+        model = fp.train(opened, f_params, no_progress)
     model.files["states.json"] = (opened[0].derived_dir("states") / "states.json").read_text()
     _write_dir(out, model.files, {"plugin": fp_name, "parameters": params_dict(f_params),
                                   "states_plugin": states_name, "states_parameters": params_dict(s_params),
@@ -92,11 +97,12 @@ def localise(model_dir, session, sets, json_mode):
     params = make_params(fp, values, "--set fingerprints")
     opened = Session.open(session)
     started = time.perf_counter()
-    result = fp.localise(Path(model_dir), opened, params)
-    opened.write_derived("localisation", result, {"plugin": fp.name, "model": str(model_dir),
-                                                   "parameters": params_dict(params),
-                                                   "seconds": round(time.perf_counter() - started, 3),
-                                                   "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())})
+    with opened.locked():
+        result = fp.localise(Path(model_dir), opened, params)
+        opened.write_derived("localisation", result, {"plugin": fp.name, "model": str(model_dir),
+                                                       "parameters": params_dict(params),
+                                                       "seconds": round(time.perf_counter() - started, 3),
+                                                       "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())})
     s = result.summary
     lines = [f"localised {s['rows']} RSS samples ({s['observations']} observations) -> "
              f"{opened.derived_dir('localisation') / 'estimates.csv'}"]

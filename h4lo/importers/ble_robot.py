@@ -29,6 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from h4lo.errors import H4loError
+from h4lo.files import atomic_write
 from h4lo.geometry import Trajectory
 from h4lo.params import Params, param
 from h4lo.session import Scans, Session
@@ -213,7 +214,7 @@ class BleRobotImporter:
         """Create the session ``out`` from run ``params.run`` of the dataset at ``source``."""
         from h4lo.lever_arm import apply_lever_arm
         from h4lo.stage import StageResult
-        from h4lo.tables import read_csv_table
+        from h4lo.tables import format_csv_table, read_csv_table
 
         source = Path(source)
         files = run_files(source, params.run)
@@ -242,8 +243,7 @@ class BleRobotImporter:
         session.write_table("rss", rss, device="anchors", rate_hz=3.0, clock="session",
                             raw=[f"raw/{files['ble'].name}"], decoder="ble-robot", units="dBm")
         layout = read_csv_table(source / "layout.csv", required=("x", "y"))
-        (session.path / "streams" / "layout.csv").write_text(
-            "x,y\n" + "".join(f"{a!r},{b!r}\n" for a, b in zip(layout["x"].tolist(), layout["y"].tolist())))
+        atomic_write(session.resolve("streams/layout.csv"), format_csv_table({"x": layout["x"], "y": layout["y"]}))
         if "motion" in files:
             session.write_trajectory("odometry", parse_motion(files["motion"]), device="robot",
                                      clock="session", raw=[f"raw/{files['motion'].name}"], decoder="ble-robot")

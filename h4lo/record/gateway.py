@@ -1,4 +1,4 @@
-"""RSS from access-point gateways: a live TCP/UDP listener and importers of gateway logs.
+"""RSS from access-point gateways: their lines, their addresses, and importers of gateway logs.
 
 Gateways push one JSON object a line: ``{"t": ..., "ap": ..., "tag": ..., "rssi": ...}`` (plus
 ``"token"`` when the listener is bound beyond loopback; see ``listener.py``). Every accepted line
@@ -71,7 +71,7 @@ def parse_line(line: bytes) -> tuple[str, str, float] | str:
     """(ap, tag, rssi) from one gateway line, or a one-line reason why it is not valid."""
     try:
         obj = json.loads(line)
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+    except ValueError as exc:  # not UTF-8, not JSON, or a number too long to convert
         return f"malformed JSON ({exc.__class__.__name__}: {str(exc)[:60]})"
     except RecursionError:
         return "malformed JSON (nested too deeply)"

@@ -105,10 +105,10 @@ class Recorder:
             raise H4loError("nothing to record: give --lidar, --imu and/or --rss-listen")
         self.listener = self._listener() if config.rss_listen else None  # bound before the session exists
         out = Path(config.out)
-        self._lock = ExitStack()
+        self._session_lock = ExitStack()
         try:
             self.session = Session.create(out, config.name or out.name, devices=self._devices(), notes="recorded by h4lo record")
-            self._lock.enter_context(self.session.locked())  # held until stop()
+            self._session_lock.enter_context(self.session.locked())  # held until stop()
         except BaseException:
             if self.listener is not None:
                 self.listener.close()
@@ -230,7 +230,7 @@ class Recorder:
         for log in self.logs.values():
             log.close()
         self.events.close()
-        with self._lock:  # released after the streams are decoded
+        with self._session_lock:  # released after the streams are decoded
             return rebuild_streams(Session.open(self.session.path))
 
     # -- the LiDAR -------------------------------------------------------------------------------

@@ -221,7 +221,7 @@ class ReportContext:
         def load() -> dict[str, np.ndarray]:
             out = {}
             for name, entry in self.session.streams().items():
-                path = self.target / entry["file"]
+                path = self.session.stream_path(name)
                 if name == "drops" or not path.is_file():
                     continue
                 if entry["kind"] == "scans":

@@ -7,7 +7,8 @@ from pathlib import Path
 import numpy as np
 
 from h4lo.errors import H4loError
-from h4lo.session import Session, atomic_write
+from h4lo.files import atomic_write
+from h4lo.session import Session
 from h4lo.simulate.simulated import SimulatedWalk, simulate_walk, validate_arguments
 from h4lo.tables import format_csv_table
 

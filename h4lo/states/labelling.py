@@ -56,7 +56,7 @@ def layout_polygon(session) -> np.ndarray:
     from h4lo.geometry import transform_points
     from h4lo.tables import read_csv_table
 
-    path = session.path / "streams" / "layout.csv"
+    path = session.resolve("streams/layout.csv")
     if not path.is_file():
         raise H4loError(f"{path}: no layout polygon; 'fill' needs streams/layout.csv (x, y)")
     t = read_csv_table(path, required=("x", "y"))

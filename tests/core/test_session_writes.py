@@ -39,7 +39,7 @@ def held(walked):
 
 @pytest.mark.parametrize("command", [
     ["run", "{s}"], ["poses", "{s}", "--plugin", "reference"], ["check", "--repair", "{s}"],
-    ["import-rss", "{s}", "{log}", "--format", "csv"], ["report", "{s}"],
+    ["import-rss", "{s}", "{log}", "--format", "csv"], ["report", "{s}"], ["frame", "{s}", "--transform", "1,2,30"],
 ])
 def test_every_command_that_writes_a_session_refuses_while_it_is_busy(held, tmp_path, command):
     log = tmp_path / "gw.csv"

@@ -31,7 +31,7 @@ def test_carmen_skips_a_damaged_line_and_drops_repeated_times(clf_slice: Path, t
     damaged = tmp_path / "damaged.clf"
     damaged.write_text("".join(lines[:53] + [lines[52]] + ["FLASER 361 1.0 2.0 garbage\n"] + lines[53:]))
     session = CarmenImporter().import_session(damaged, tmp_path / "d", CarmenParams())
-    assert len(session.read_scans()) == N_SCANS
+    assert len(session.read_scans()) == sum(line.startswith("FLASER") for line in lines)
     notes = session.manifest["notes"]
     assert "skipped 1 malformed line(s) (first at line 55)" in notes and "1 scans with non-increasing timestamps dropped" in notes
 

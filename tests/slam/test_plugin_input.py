@@ -10,6 +10,7 @@ from h4lo.errors import H4loError
 from h4lo.params import make_params
 from h4lo.session import Scans, Session
 from h4lo.slam.plugin import GridSlam, grid_bytes, largest_scan_area
+from h4lo.stage import no_progress
 
 
 def room_session(tmp_path, n=30):
@@ -39,11 +40,11 @@ def test_imu_rows_without_orientation_are_left_out(tmp_path):
     lines[5] = lines[5].split(",")[0] + "," * (len(lines[0].split(",")) - 1) + "\n"  # a row with only t
     lines[9] = lines[9].rsplit(",", 4)[0] + ",,,,\n"  # a row without its quaternion
     s.stream_path("imu").write_text("".join(lines))
-    result = GridSlam().run(Session.open(s.path), GridSlam.Params(), None)
+    result = GridSlam().run(Session.open(s.path), GridSlam.Params(), no_progress)
     assert result.summary["imu_yaw"] and result.summary["poses"] == 30
     only_nan = s.stream_path("imu").read_text().splitlines(True)
     s.stream_path("imu").write_text(only_nan[0] + "".join(l.split(",")[0] + "," * 7 + "\n" for l in only_nan[1:]))
-    result = GridSlam().run(Session.open(s.path), GridSlam.Params(), None)
+    result = GridSlam().run(Session.open(s.path), GridSlam.Params(), no_progress)
     assert not result.summary["imu_yaw"]
 
 
@@ -64,10 +65,10 @@ def test_the_memory_bound_follows_the_data_and_the_cell_size(tmp_path):
     assert grid_bytes(area, params.resolution / 10) == pytest.approx(100 * grid_bytes(area, params.resolution))
     assert grid_bytes(area, params.resolution) < 1 << 20  # a room at 5 cm needs little
     assert largest_scan_area(scans, params.min_range, 1.0) < area  # readings beyond max_range are not mapped
-    GridSlam().run(s, make_params(GridSlam, {"resolution": "0.02"}, "--set poses"), None)  # fits: no refusal
+    GridSlam().run(s, make_params(GridSlam, {"resolution": "0.02"}, "--set poses"), no_progress)  # fits: no refusal
 
 
 def test_a_refused_run_names_what_it_needs(tmp_path):
     s = room_session(tmp_path)
     with pytest.raises(H4loError, match=r"--set poses.resolution=1e-09: .*needs at least .* memory"):
-        GridSlam().run(s, make_params(GridSlam, {"resolution": "1e-9"}, "--set poses"), None)
+        GridSlam().run(s, make_params(GridSlam, {"resolution": "1e-9"}, "--set poses"), no_progress)
