@@ -197,10 +197,10 @@ class Session:
                  *(p for p in derived.glob(".*.*") if p.is_dir() or p.is_symlink()), *derived.glob("*/.*.tmp")]
         return sorted(p for p in found if p.parent.resolve().is_relative_to(self._root))
 
-    def clear_leftovers(self, prefix: str = ".") -> list[Path]:
-        """Remove the leftovers whose names start with ``prefix``; returns what was removed."""
+    def clear_leftovers(self) -> list[Path]:
+        """Remove every leftover (see :meth:`leftovers`); returns what was removed."""
         with self.locked():
-            removed = [p for p in self.leftovers() if p.name.startswith(prefix)]
+            removed = self.leftovers()
             for path in removed:
                 if path.is_dir() and not path.is_symlink():
                     shutil.rmtree(path)
@@ -335,55 +335,13 @@ class Session:
 
     def read_provenance(self, stage: str) -> dict[str, Any]:
         """The stage's provenance record; H4loError when missing or corrupt."""
-        path = self.derived_dir(stage) / "provenance.json"
-        try:
-            record = json.loads(path.read_text())
-        except FileNotFoundError:
-            raise H4loError(f"{path}: stage {stage!r} has not been run") from None
-        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-            raise H4loError(f"{path}: corrupt provenance ({exc})") from None
-        if not isinstance(record, dict):
-            raise H4loError(f"{path}: corrupt provenance (expected a JSON object)")
-        return record
+        return read_stage_provenance(self.derived_dir(stage), stage)
 
     def write_derived(self, stage: str, result: "StageResult", provenance: Mapping[str, Any]) -> Path:
-        """Replace the stage's folder with ``result.files`` plus provenance.json, atomically.
-
-        The files are written into a fresh temporary folder beside it and fsynced, then the folder
-        is renamed into place; what an earlier, killed run of the stage left behind is removed."""
+        """Replace the stage's folder with ``result.files`` plus provenance.json, atomically, holding
+        the session's lock (see :func:`write_stage_dir`)."""
         with self.locked():
-            final = self.derived_dir(stage)
-            final.parent.mkdir(parents=True, exist_ok=True)
-            self.clear_leftovers(f".{stage}.")
-            tmp = Path(tempfile.mkdtemp(dir=final.parent, prefix=f".{stage}."))
-            old = None
-            try:
-                record = {**provenance, "stage": stage, "files": sorted(result.files), "summary": result.summary}
-                files = {**result.files, "provenance.json": json.dumps(record, indent=2, default=json_default) + "\n"}
-                folders = {tmp}
-                for rel, content in files.items():
-                    target = tmp / inside_path(rel, f"stage {stage!r} output")
-                    for parent in reversed(target.relative_to(tmp).parents[:-1]):
-                        (tmp / parent).mkdir(exist_ok=True)
-                        folders.add(tmp / parent)
-                    write_new(target, content)
-                for folder in sorted(folders, key=lambda p: -len(p.parts)):
-                    fsync_dir(folder)
-                if final.exists():
-                    old = Path(tempfile.mkdtemp(dir=final.parent, prefix=f".{stage}.old."))
-                    os.replace(final, old)
-                os.replace(tmp, final)
-                fsync_dir(final.parent)
-            except BaseException:
-                if old is not None and not final.exists():
-                    os.replace(old, final)
-                    old = None
-                shutil.rmtree(tmp, ignore_errors=True)
-                raise
-            finally:
-                if old is not None:
-                    shutil.rmtree(old, ignore_errors=True)
-        return final
+            return write_stage_dir(self.derived_dir(stage), stage, result, provenance)
 
     def poses(self) -> Trajectory:
         """The poses stage's trajectory (derived/poses/trajectory.tum)."""
@@ -408,6 +366,64 @@ class Session:
     def access_points(self) -> dict[str, dict[str, Any]]:
         """Known access point positions by id (may be empty)."""
         return self.manifest.get("access_points", {})
+
+
+def read_stage_provenance(folder: Path, stage: str) -> dict[str, Any]:
+    """``provenance.json`` of a stage's folder; H4loError when missing or corrupt."""
+    path = Path(folder) / "provenance.json"
+    try:
+        record = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise H4loError(f"{path}: stage {stage!r} has not been run") from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise H4loError(f"{path}: corrupt provenance ({exc})") from None
+    if not isinstance(record, dict):
+        raise H4loError(f"{path}: corrupt provenance (expected a JSON object)")
+    return record
+
+
+def write_stage_dir(final: Path, stage: str, result: "StageResult", provenance: Mapping[str, Any]) -> Path:
+    """Replace the folder ``final`` with ``result.files`` plus provenance.json, atomically (a
+    session's ``derived/<stage>/``, or a model folder); the caller holds the folder's lock.
+
+    Every file is created exclusively (``O_EXCL``) in a fresh temporary folder beside ``final`` and
+    fsynced with its folders, then the folder is renamed into place. What a killed earlier write of
+    the same folder left beside it (``.<name>.XXXX/``) is removed first; a file name that would
+    leave the folder (absolute, ``..``) is refused."""
+    final = Path(final)
+    final.parent.mkdir(parents=True, exist_ok=True)
+    for leftover in final.parent.glob(f".{final.name}.*"):
+        if leftover.is_dir() and not leftover.is_symlink():
+            shutil.rmtree(leftover)
+    tmp = Path(tempfile.mkdtemp(dir=final.parent, prefix=f".{final.name}."))
+    old = None
+    try:
+        record = {**provenance, "stage": stage, "files": sorted(result.files), "summary": result.summary}
+        files = {**result.files, "provenance.json": json.dumps(record, indent=2, default=json_default) + "\n"}
+        folders = {tmp}
+        for rel, content in files.items():
+            target = tmp / inside_path(rel, f"{final}: output of stage {stage!r}")
+            for parent in reversed(target.relative_to(tmp).parents[:-1]):
+                (tmp / parent).mkdir(exist_ok=True)
+                folders.add(tmp / parent)
+            write_new(target, content)
+        for folder in sorted(folders, key=lambda p: -len(p.parts)):
+            fsync_dir(folder)
+        if final.exists():
+            old = Path(tempfile.mkdtemp(dir=final.parent, prefix=f".{final.name}.old."))
+            os.replace(final, old)
+        os.replace(tmp, final)
+        fsync_dir(final.parent)
+    except BaseException:
+        if old is not None and not final.exists():
+            os.replace(old, final)
+            old = None
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    finally:
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)
+    return final
 
 
 def _toml_clean(value: Any) -> Any:
