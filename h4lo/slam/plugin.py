@@ -5,7 +5,6 @@ optimisation (``h4lo.slam.backend``); writes ``trajectory.tum``, ``map.pgm``/``m
 from __future__ import annotations
 
 import json
-import os
 import time
 from dataclasses import dataclass, fields
 
@@ -19,6 +18,7 @@ from h4lo.session import Scans, Session
 from h4lo.slam.backend import BackendParams, close_loops_and_optimise
 from h4lo.slam.local import LocalParams, run_local_slam
 from h4lo.slam.mapping import map_files
+from h4lo.slam.memory import check_grid_memory
 
 
 @dataclass
@@ -101,68 +101,6 @@ def imu_yaw_at(imu: dict[str, np.ndarray], t: np.ndarray) -> np.ndarray | None:
     return np.interp(t, imu["t"][ok], np.unwrap(quaternion_to_yaw(q[ok])))
 
 
-GRID_BYTES_PER_CELL = 9  # a probability grid keeps float32 log-odds, float32 probability and a bool per cell
-
-
-def largest_scan_area(scans: Scans, min_range: float, max_range: float) -> float:
-    """The largest area (m²) the returns of one scan enclose: the triangles between the sensor and
-    each pair of returns adjacent in angle (at most 180° apart), which lie inside any rectangle that
-    holds the sensor and the returns, whatever its orientation."""
-    r = scans.range.astype(np.float64)
-    ok = np.isfinite(r) & (r >= max(min_range, 1e-6)) & (r <= max_range)
-    if not ok.any():
-        return 0.0
-    scan_of = np.repeat(np.arange(len(scans)), np.diff(scans.offsets))[ok]
-    a = scans.angle.astype(np.float64)[ok]
-    order = np.lexsort((a, scan_of))
-    a, r, scan_of = a[order], r[ok][order], scan_of[order]
-    first = np.flatnonzero(np.diff(np.concatenate([[-1], scan_of])))
-    last = np.append(first[1:], len(r)) - 1
-    nxt = np.arange(1, len(r) + 1)
-    nxt[last] = first  # each scan's polygon closes back on its first return
-    step = a[nxt] - a
-    step[last] += 2 * np.pi
-    wedge = np.where((step >= 0) & (step <= np.pi), 0.5 * r * r[nxt] * np.sin(np.clip(step, 0, np.pi)), 0.0)
-    return float(np.bincount(scan_of, weights=wedge).max())
-
-
-def grid_bytes(area: float, resolution: float) -> float:
-    """Memory of grid cells of ``resolution`` covering ``area`` m²."""
-    return area / resolution ** 2 * GRID_BYTES_PER_CELL
-
-
-def available_memory() -> float:
-    """Bytes of memory available to this process now (MemAvailable on Linux)."""
-    try:
-        with open("/proc/meminfo") as handle:
-            for line in handle:
-                if line.startswith("MemAvailable:"):
-                    return float(line.split()[1]) * 1024
-    except OSError:
-        pass
-    return float(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES"))
-
-
-def check_grid_memory(scans: Scans, params: "GridSlamParams") -> None:
-    """Refuse, in one line, a submap or map cell size whose grid cannot fit in the memory
-    available: every grid holds at least one whole scan (see :func:`largest_scan_area`)."""
-    area, available = largest_scan_area(scans, params.min_range, params.max_range), available_memory()
-    for name in ("resolution", "map_resolution"):
-        needed = grid_bytes(area, getattr(params, name))
-        if needed > available:
-            raise H4loError(f"--set poses.{name}={getattr(params, name):g}: a grid of this session's scans at this cell "
-                            f"size needs at least {_bytes(needed)} of memory, more than the {_bytes(available)} "
-                            f"available; use a coarser {name}")
-
-
-def _bytes(n: float) -> str:
-    for unit in ("B", "KiB", "MiB", "GiB", "TiB", "PiB"):
-        if n < 1024 or unit == "PiB":
-            return f"{n:.3g} {unit}"
-        n /= 1024
-    return f"{n:.3g} PiB"
-
-
 def _interp_poses(t: np.ndarray, traj: Trajectory) -> np.ndarray:
     yaw = np.unwrap(traj.poses[:, 2])
     return np.column_stack([np.interp(t, traj.t, traj.poses[:, 0]), np.interp(t, traj.t, traj.poses[:, 1]),
@@ -201,7 +139,8 @@ class GridSlam:
         imu_yaw = None
         if params.use_imu_yaw and session.has_stream("imu"):
             imu_yaw = imu_yaw_at(session.read_table("imu"), t)
-        check_grid_memory(scans, params)
+        check_grid_memory(scans, {"resolution": params.resolution, "map_resolution": params.map_resolution},
+                          params.min_range, params.max_range)
         n = len(t)
         local_params = LocalParams(
             resolution=params.resolution, submap_scans=params.submap_scans, voxel=params.voxel,

@@ -9,7 +9,8 @@ from h4lo.cli import main
 from h4lo.errors import H4loError
 from h4lo.params import make_params
 from h4lo.session import Scans, Session
-from h4lo.slam.plugin import GridSlam, grid_bytes, largest_scan_area
+from h4lo.slam.memory import grid_bytes, largest_scan_area
+from h4lo.slam.plugin import GridSlam
 from h4lo.stage import no_progress
 
 
