@@ -5,6 +5,7 @@ import os
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 from click.testing import CliRunner
 
@@ -25,13 +26,16 @@ with Session.open(sys.argv[1]).locked():
 """
 
 
-@pytest.fixture
-def held(walked):
-    """The walked session with its lock held by another process."""
-    proc = subprocess.Popen([sys.executable, "-c", HOLD, str(walked.path)], stdout=subprocess.PIPE, text=True)
+@pytest.fixture(scope="module")
+def held(tmp_path_factory):
+    """A small session whose lock another process holds (for the whole module: nothing may change it)."""
+    session = Session.create(tmp_path_factory.mktemp("held") / "s", "s")
+    session.write_table("rss", {"t": np.arange(3.0), "ap": np.array(["a", "b", "c"]), "tag": np.array(["t"] * 3),
+                                "rssi": np.full(3, -60.0)})
+    proc = subprocess.Popen([sys.executable, "-c", HOLD, str(session.path)], stdout=subprocess.PIPE, text=True)
     try:
         assert proc.stdout.readline().strip() == "locked"
-        yield walked
+        yield session
     finally:
         proc.kill()
         proc.wait()
