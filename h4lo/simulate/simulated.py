@@ -75,6 +75,22 @@ def validate_arguments(seed: int, floors: int, minutes: float, access_points: in
         raise H4loError(f"--access-points: expected a whole number from 6 to 12, got {access_points!r}")
 
 
+def _streams(seed: int, floors: int) -> list[np.random.Generator]:
+    """The independent random streams of a walk: building, radio, walk, LiDAR, IMU, RSS, wrist."""
+    return [np.random.default_rng(s) for s in np.random.SeedSequence([int(seed), int(floors)]).spawn(7)]
+
+
+def simulate_motion(seed: int = 0, floors: int = 1, minutes: float = 2.0,
+                    lift: bool = False) -> tuple[Building, WalkTruth, dict[str, np.ndarray]]:
+    """The building, the walk and the helmet IMU of ``simulate_walk`` with the same arguments
+    (identical arrays), without the LiDAR and the radio (which take most of the time)."""
+    validate_arguments(seed, floors, minutes, 8)
+    rngs = _streams(seed, floors)
+    building = make_building(rngs[0], floors, lift=lift)
+    walk = simulate_truth(building, rngs[2], float(minutes) * 60.0)
+    return building, walk, simulate_imu(walk, rngs[4])
+
+
 def simulate_walk(seed: int = 0, floors: int = 1, minutes: float = 2.0, access_points: int = 8,
                   lift: bool = False) -> SimulatedWalk:
     """Simulate a building (from ``seed`` and ``floors``; with ``lift``, a lift shaft too) and a
@@ -85,8 +101,7 @@ def simulate_walk(seed: int = 0, floors: int = 1, minutes: float = 2.0, access_p
     ``access_points``, so walks of different lengths share them.
     """
     validate_arguments(seed, floors, minutes, access_points)
-    streams = np.random.SeedSequence([int(seed), int(floors)]).spawn(7)
-    rngs = [np.random.default_rng(s) for s in streams]
+    rngs = _streams(seed, floors)
     building = make_building(rngs[0], floors, lift=lift)
     aps = place_access_points(building, np.random.default_rng(
         np.random.SeedSequence([int(seed), int(floors), int(access_points)])), access_points)

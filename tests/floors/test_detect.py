@@ -8,17 +8,7 @@ import pytest
 from h4lo.floors import FloorParams, detect_floors
 from h4lo.floors.detect import AMBIGUOUS, Climb, assign_floors, storey_height
 from h4lo.floors.vertical import GRAVITY, vertical_motion, vertical_specific_force
-from h4lo.simulate.building import make_building
-from h4lo.simulate.sensors import simulate_imu
-from h4lo.simulate.walk import simulate_truth
-
-
-def _walk(seed: int, floors: int, minutes: float, lift: bool):
-    """A walk's truth and its IMU only (no LiDAR or radio: they take the time)."""
-    rngs = [np.random.default_rng(s) for s in np.random.SeedSequence([seed, floors, 16]).spawn(3)]
-    building = make_building(rngs[0], floors, lift=lift)
-    truth = simulate_truth(building, rngs[1], minutes * 60)
-    return building, truth, simulate_imu(truth, rngs[2])
+from h4lo.simulate import simulate_motion
 
 
 def _changes(truth):
@@ -29,7 +19,7 @@ def _changes(truth):
 
 @pytest.fixture(scope="module")
 def three_floors():
-    return _walk(seed=21, floors=3, minutes=5.0, lift=True)
+    return simulate_motion(seed=21, floors=3, minutes=5.0, lift=True)
 
 
 def test_three_floor_walk_by_stairs_and_lift(three_floors):
@@ -58,8 +48,10 @@ def test_known_floors_number_the_walk_and_start_floor_shifts_it(three_floors):
     known = {-1: -3.2, 0: 0.0, 1: 3.1, 2: 6.1}
     track, _ = detect_floors(imu, FloorParams(), known)
     assert track.heights == known  # the manifest's floors, reached by the climbs
-    up, _ = detect_floors(imu, FloorParams(start_floor=-1), {})
-    assert [tr.from_floor for tr in up.transitions][:2] == [-1, 0]
+    zero, _ = detect_floors(imu, FloorParams(), {})
+    down, _ = detect_floors(imu, FloorParams(start_floor=-1), {})
+    assert [(tr.from_floor, tr.to_floor) for tr in down.transitions] == [
+        (tr.from_floor - 1, tr.to_floor - 1) for tr in zero.transitions]
     flat, _ = detect_floors(imu, FloorParams(detect=False), {0: 0.0})
     assert not flat.transitions and np.all(flat.floor_at(truth.t) == 0)
 
