@@ -1,0 +1,157 @@
+"""Multi-floor surveys on simulated walks: floors found from the IMU, poses per floor, localisation.
+
+1. Floor detector (the IMU alone, ``h4lo.floors``): on simulated two- and three-floor walks with
+   stairs and lifts, the share of poses off the stairs / out of the lift on the right floor, the
+   changes of floor found against the true ones, and the kinds. Its one rate threshold
+   (``climb_speed``) is chosen by cross-validation: on the CHOOSE seeds the value with the best hit
+   rate (the middle of the best plateau), then reported on the TEST seeds, which chose nothing.
+2. Pipeline (``--pipeline``): on four-minute two-floor and six-minute three-floor sessions (TEST
+   seeds), ``h4lo run`` with grid poses and with the true poses (``--poses reference``): the share
+   of grid poses off the stairs on the right floor, loop closures joining two floors, the
+   self-evaluated p90 localisation error of each and their ratio. The sessions start with only
+   the ground floor in their manifest, so every other floor is found.
+
+No seed here is used by the tests (they use 1-9, 21, 31, 101-102). Usage:
+``.venv/bin/python benchmarks/floors.py [--pipeline] [--walks N]``; ends with one JSON line.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from h4lo.floors import FloorParams, detect_floors
+from h4lo.simulate import simulate_motion
+
+CHOOSE = [(2000 + i, floors, lift) for i, (floors, lift) in enumerate([(2, False), (2, True), (3, True)] * 4)]
+TEST = [(1000 + i, floors, lift) for i, (floors, lift) in enumerate([(2, False), (2, True), (3, True)] * 4)]
+SPEEDS = (0.05, 0.07, 0.1, 0.14, 0.2, 0.28)
+MINUTES = {2: 4.0, 3: 6.0}
+MARGIN_S = 1.0  # a pose within this of a change of floor is on the stairs / in the lift
+
+
+def changes(truth) -> list[tuple[float, float, str, int]]:
+    """(start, end, kind, floor at the start) of the walk's true changes of floor."""
+    a = truth.actions
+    return [(float(a["t"][i]), float(a["t"][i] + a["duration"][i]), str(a["type"][i]).split("_")[0], int(a["floor"][i]))
+            for i in range(len(a["t"])) if str(a["type"][i]).startswith(("stairs", "lift"))]
+
+
+def off_changes(t: np.ndarray, true: list[tuple[float, float, str, int]]) -> np.ndarray:
+    """Times not within ``MARGIN_S`` of a true change of floor."""
+    off = np.ones(len(t), bool)
+    for start, end, *_ in true:
+        off &= (t < start - MARGIN_S) | (t > end + MARGIN_S)
+    return off
+
+
+def detector_figures(walk: tuple[int, int, bool], climb_speed: float) -> dict:
+    """The detector on one walk's IMU: hit rate off the changes, changes found, kinds right."""
+    seed, floors, lift = walk
+    building, truth, imu = simulate_motion(seed, floors, MINUTES[floors], lift)
+    track, _ = detect_floors(imu, FloorParams(climb_speed=climb_speed), {0: 0.0})
+    true = changes(truth)
+    off = off_changes(truth.t, true)
+    hit = float(np.mean(track.floor_at(truth.t[off]) == building.floor_of(truth.z[off])))
+    matched = [tr for tr in track.transitions if any(s - 3 < tr.t < e and s < tr.t_end < e + 3 for s, e, *_ in true)]
+    kinds = sum(any(s - 3 < tr.t < e and kind == tr.kind for s, e, kind, _ in true) for tr in matched)
+    return {"seed": seed, "floors": floors, "lift": lift, "hit": hit, "changes": len(true),
+            "found": len(track.transitions), "matched": len(matched), "kinds_right": int(kinds),
+            "storey_m": round(float(track.storey), 3)}
+
+
+def choose_speed(walks: list, speeds: tuple[float, ...]) -> tuple[float, dict[float, float]]:
+    """The ``climb_speed`` with the best mean hit rate over ``walks`` (the middle of the values
+    within 0.0005 of the best)."""
+    score = {v: float(np.mean([detector_figures(w, v)["hit"] for w in walks])) for v in speeds}
+    best = max(score.values())
+    plateau = [v for v in speeds if score[v] >= best - 5e-4]
+    return plateau[len(plateau) // 2], score
+
+
+def summarise(rows: list[dict]) -> dict:
+    return {"walks": len(rows), "hit_min": min(r["hit"] for r in rows), "hit_mean": float(np.mean([r["hit"] for r in rows])),
+            "changes": sum(r["changes"] for r in rows), "found": sum(r["found"] for r in rows),
+            "matched": sum(r["matched"] for r in rows), "kinds_right": sum(r["kinds_right"] for r in rows)}
+
+
+def pipeline_figures(walk: tuple[int, int, bool], root: Path) -> dict:
+    """``h4lo run`` with grid poses and with the true poses on one simulated session."""
+    from h4lo.pipeline import run_pipeline
+    from h4lo.session import Session
+    from h4lo.simulate import simulate_session
+
+    seed, floors, lift = walk
+    out = {"seed": seed, "floors": floors, "lift": lift}
+    for poses in ("grid", "reference"):
+        path = root / f"s{seed}-{poses}"
+        session = simulate_session(path, seed=seed, floors=floors, minutes=MINUTES[floors], lift=lift)
+        session.update_manifest(floors=[{"index": 0, "name": "ground", "height": 0.0}])  # the rest is found
+        started = time.perf_counter()
+        outcomes = run_pipeline(session, {"poses": poses}, {}, {}, None)
+        out[f"{poses}_seconds"] = round(time.perf_counter() - started, 1)
+        fp = next(o for o in outcomes if o.stage == "fingerprints").summary
+        out[f"{poses}_p90"] = fp.get("p90")
+        session = Session.open(path)
+        traj = session.poses()
+        truth = session.read_trajectory("ground_truth")
+        actions = session.read_table("actions")
+        true = [(float(t), float(t + d), str(k).split("_")[0], 0) for t, d, k in
+                zip(actions["t"], actions["duration"], actions["type"]) if str(k).startswith(("stairs", "lift"))]
+        off = off_changes(traj.t, true)
+        true_floor = session.floor_of(np.interp(traj.t, truth.t, truth.z))
+        out[f"{poses}_floor_hit"] = float(np.mean(session.floor_of(traj.z)[off] == true_floor[off]))
+        graph_path = session.derived_dir("poses") / "graph.json"
+        if graph_path.is_file():
+            graph = json.loads(graph_path.read_text())
+            node_floor = {n["id"]: n.get("floor", 0) for n in graph["nodes"]}
+            loops = [e for e in graph["edges"] if e["kind"] == "loop"]
+            out["loops"] = len(loops)
+            out["loops_across_floors"] = sum(node_floor[e["from"]] != node_floor[e["to"]] for e in loops)
+        out["floors_found"] = len(session.floors())
+    out["ratio"] = (out["grid_p90"] / out["reference_p90"]) if out.get("reference_p90") else None
+    return out
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--pipeline", action="store_true", help="also run the pipeline on the TEST sessions")
+    parser.add_argument("--walks", type=int, default=len(TEST), help="TEST walks of the pipeline part")
+    args = parser.parse_args()
+    started = time.perf_counter()
+    chosen, scores = choose_speed(CHOOSE, SPEEDS)
+    print("climb_speed chosen on the CHOOSE seeds: " + ", ".join(f"{v:g} m/s {100 * s:.3f} %" for v, s in scores.items())
+          + f" -> {chosen:g} (default {FloorParams().climb_speed:g})")
+    test = [detector_figures(w, chosen) for w in TEST]
+    default = [detector_figures(w, FloorParams().climb_speed) for w in TEST]
+    for r in test:
+        print(f"  seed {r['seed']} {r['floors']} floors{' + lift' if r['lift'] else ''}: {100 * r['hit']:.3f} % on the "
+              f"right floor off the changes; {r['found']} changes found ({r['matched']} of {r['changes']} true, "
+              f"{r['kinds_right']} of the right kind); storey {r['storey_m']} m")
+    result = {"detector": {"chosen_climb_speed": chosen, "choose_scores": scores, "test": summarise(test),
+                           "test_default": summarise(default)}}
+    s = result["detector"]["test"]
+    print(f"TEST seeds (left out of the choice): hit rate min {100 * s['hit_min']:.3f} %, mean {100 * s['hit_mean']:.3f} %; "
+          f"{s['matched']} of {s['changes']} changes found, {s['found'] - s['matched']} false, {s['kinds_right']} kinds right")
+    if args.pipeline:
+        rows = []
+        with tempfile.TemporaryDirectory() as tmp:
+            for walk in TEST[:args.walks]:
+                row = pipeline_figures(walk, Path(tmp))
+                rows.append(row)
+                print(f"  seed {row['seed']} {row['floors']} floors{' + lift' if row['lift'] else ''}: grid poses "
+                      f"{100 * row['grid_floor_hit']:.2f} % on the right floor, {row.get('loops')} loops "
+                      f"({row.get('loops_across_floors')} across floors), {row['floors_found']} floors; p90 grid "
+                      f"{row['grid_p90']:.2f} m, true poses {row['reference_p90']:.2f} m, ratio {row['ratio']:.2f} "
+                      f"({row['grid_seconds']} s, {row['reference_seconds']} s)")
+        result["pipeline"] = rows
+    result["seconds"] = round(time.perf_counter() - started, 1)
+    print(json.dumps(result))
+
+
+if __name__ == "__main__":
+    main()
