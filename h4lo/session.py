@@ -150,11 +150,49 @@ def validate_manifest(manifest: Mapping[str, Any], where: str) -> None:
     for index, floor in enumerate(manifest.get("floors", [])):
         if not isinstance(floor, dict) or not isinstance(floor.get("height", 0.0), (int, float)):
             raise H4loError(f"{where}: floors[{index}] needs a numeric 'height' (m)")
+        validate_plan(floor, f"{where}: floors[{index}]")
+    rooms = manifest.get("rooms", [])
+    if not isinstance(rooms, list):
+        raise H4loError(f"{where}: 'rooms' must be an array of tables ([[rooms]])")
+    for index, room in enumerate(rooms):
+        validate_room(room, f"{where}: rooms[{index}]")
     for ap, entry in manifest.get("access_points", {}).items():
         if not isinstance(entry, dict) or not all(
             isinstance(entry.get(k), (int, float)) for k in ("x", "y")
         ):
             raise H4loError(f"{where}: [access_points.{ap}] needs numeric x and y (m)")
+
+
+def _numbers(value: Any, n: int | None = None) -> bool:
+    return (isinstance(value, (list, tuple)) and (n is None or len(value) == n)
+            and all(isinstance(v, (int, float)) and not isinstance(v, bool) and np.isfinite(v) for v in value))
+
+
+def validate_plan(floor: Mapping[str, Any], where: str) -> None:
+    """A floor's optional plan entries: ``plan`` and ``geojson`` (paths inside the session) and
+    ``plan_extent`` (``[x0, y0, x1, y1]``, building-frame metres, x1 > x0, y1 > y0)."""
+    for key in ("plan", "geojson"):
+        value = floor.get(key)
+        if value is not None and (not isinstance(value, str) or not value or Path(value).is_absolute()
+                                  or ".." in Path(value).parts):
+            raise H4loError(f"{where}: {key!r} must be a relative path inside the session, got {value!r}")
+    extent = floor.get("plan_extent")
+    if extent is not None and not (_numbers(extent, 4) and extent[2] > extent[0] and extent[3] > extent[1]):
+        raise H4loError(f"{where}: 'plan_extent' must be [x0, y0, x1, y1] in metres with x1 > x0 and y1 > y0, "
+                        f"got {extent!r}")
+    if floor.get("plan") is not None and extent is None:
+        raise H4loError(f"{where}: a 'plan' needs its 'plan_extent' [x0, y0, x1, y1]")
+
+
+def validate_room(room: Any, where: str) -> None:
+    """A ``[[rooms]]`` entry: ``name`` (string), ``floor`` (int), ``polygon`` (>= 3 ``[x, y]``)."""
+    if not isinstance(room, dict) or not isinstance(room.get("name"), str):
+        raise H4loError(f"{where}: a room needs a 'name' (string)")
+    if not isinstance(room.get("floor"), int) or isinstance(room.get("floor"), bool):
+        raise H4loError(f"{where}: room {room['name']!r} needs an integer 'floor'")
+    poly = room.get("polygon")
+    if not (isinstance(poly, list) and len(poly) >= 3 and all(_numbers(p, 2) for p in poly)):
+        raise H4loError(f"{where}: room {room['name']!r} needs a 'polygon' of at least 3 [x, y] points (m)")
 
 
 class Session:
@@ -382,6 +420,10 @@ class Session:
         indices = np.array([f.get("index", i) for i, f in enumerate(floors)], dtype=int)
         z = np.atleast_1d(np.asarray(z, dtype=float))
         return indices[np.argmin(np.abs(z[:, None] - heights[None, :]), axis=1)]
+
+    def rooms(self) -> list[dict[str, Any]]:
+        """Named rooms (``name``, ``floor``, ``polygon`` in building-frame metres); may be empty."""
+        return self.manifest.get("rooms", [])
 
     def access_points(self) -> dict[str, dict[str, Any]]:
         """Known access point positions by id (may be empty)."""

@@ -1,4 +1,4 @@
-"""Localisation error statistics: mean, median, p75, p90, RMSE, max and the error CDF."""
+"""Localisation error statistics: mean, median, p75, p90, RMSE, CE95, max and the error CDF."""
 from __future__ import annotations
 
 import numpy as np
@@ -11,17 +11,17 @@ def position_errors(est_xy: np.ndarray, true_xy: np.ndarray) -> np.ndarray:
 
 def error_stats(errors: np.ndarray, cdf_points: int = 101) -> dict:
     """Statistics of the finite ``errors`` (m) as in ``evaluation.json``: ``n mean median p75 p90
-    rmse max`` and ``cdf`` = ``[[error_m, fraction], ...]`` at ``cdf_points`` evenly spaced
+    rmse ce95 max`` (CE95: the radius holding 95 % of the errors) and ``cdf`` = ``[[error_m, fraction], ...]`` at ``cdf_points`` evenly spaced
     fractions from 0 to 1."""
     e = np.asarray(errors, float)
     e = np.sort(e[np.isfinite(e)])
     if e.size == 0:
         return {"n": 0, "mean": None, "median": None, "p75": None, "p90": None, "rmse": None,
-                "max": None, "cdf": []}
+                "ce95": None, "max": None, "cdf": []}
     q = np.linspace(0.0, 1.0, cdf_points)
     return {"n": int(e.size), "mean": float(e.mean()), "median": float(np.median(e)),
             "p75": float(np.percentile(e, 75)), "p90": float(np.percentile(e, 90)),
-            "rmse": float(np.sqrt(np.mean(e ** 2))), "max": float(e[-1]),
+            "rmse": float(np.sqrt(np.mean(e ** 2))), "ce95": float(np.percentile(e, 95)), "max": float(e[-1]),
             "cdf": [[round(float(v), 4), round(float(f), 4)] for v, f in zip(np.quantile(e, q), q)]}
 
 

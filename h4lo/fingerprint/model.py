@@ -30,8 +30,10 @@ class Observations:
 
 
 def bin_observations(t: np.ndarray, ap: np.ndarray, tag: np.ndarray, rssi: np.ndarray,
-                     aps: list[str], bin_s: float) -> Observations:
-    """Group rows by tag and time bin (``floor(t / bin_s)``); average RSS per access point in dB.
+                     aps: list[str], bin_s: float, scan: np.ndarray | None = None) -> Observations:
+    """Group rows by tag and time bin (``floor(t / bin_s)``), or by tag and ``scan`` (the rows of
+    one Wi-Fi scan, whatever their measurement times) when given; average RSS per access point
+    in dB. A scan's observation time is the mean of its rows' times, a bin's is its centre.
 
     Rows of access points not in ``aps`` are ignored (their ``row_bin`` is that of their bin if
     the bin exists, else -1)."""
@@ -42,7 +44,10 @@ def bin_observations(t: np.ndarray, ap: np.ndarray, tag: np.ndarray, rssi: np.nd
     ap_index = {a: i for i, a in enumerate(aps)}
     a_idx = np.array([ap_index.get(a, -1) for a in ap], dtype=np.int64) if ap.size else np.empty(0, np.int64)
     tags, tag_idx = np.unique(tag, return_inverse=True)
-    k = np.floor(t / bin_s).astype(np.int64)
+    if scan is not None:
+        k = np.unique(np.asarray(scan, float), return_inverse=True)[1].reshape(-1).astype(np.int64)
+    else:
+        k = np.floor(t / bin_s).astype(np.int64)
     key = np.column_stack([tag_idx, k])
     uniq, row_bin = np.unique(key, axis=0, return_inverse=True) if len(key) else (np.empty((0, 2), np.int64), np.empty(0, np.int64))
     row_bin = row_bin.reshape(-1)
@@ -54,7 +59,10 @@ def bin_observations(t: np.ndarray, ap: np.ndarray, tag: np.ndarray, rssi: np.nd
     with np.errstate(invalid="ignore", divide="ignore"):
         rss = np.where(c > 0, s / np.maximum(c, 1), np.nan).reshape(n_bins, n_ap)
     # Bins are sorted by (tag, k): within a tag, by time.
-    t_bin = (uniq[:, 1] + 0.5) * bin_s if n_bins else np.empty(0)
+    if scan is not None:
+        t_bin = np.bincount(row_bin, weights=t, minlength=n_bins) / np.maximum(np.bincount(row_bin, minlength=n_bins), 1)
+    else:
+        t_bin = (uniq[:, 1] + 0.5) * bin_s if n_bins else np.empty(0)
     return Observations(t_bin, rss, tags[uniq[:, 0]] if n_bins else np.empty(0, str), row_bin)
 
 
@@ -70,6 +78,7 @@ class RadioMap:
     std: np.ndarray
     n: np.ndarray
     occupancy: np.ndarray     # (S,) training observations per state
+    p_heard: np.ndarray | None = None   # (S, A) probability that an observation at the state hears the AP
 
     @property
     def n_states(self) -> int:
@@ -114,7 +123,7 @@ def path_loss_prior(centres: np.ndarray, ap_pos: np.ndarray, mean: np.ndarray,
 def train_radio_map(rss: np.ndarray, state: np.ndarray, centres: np.ndarray, floor: np.ndarray,
                     adjacency: np.ndarray, aps: list[str], std_floor: float,
                     shrinkage: float, ap_pos: np.ndarray | None = None,
-                    smooth_m: float = 0.0, trend_var: float = 1.0) -> RadioMap:
+                    smooth_m: float = 0.0, trend_var: float = 1.0, pool_m: float = 0.0) -> RadioMap:
     """Gaussian per state and access point from observations ``rss (B, A)`` labelled ``state``.
 
     Each state's mean and variance are shrunk towards a prior with the weight of ``shrinkage``
@@ -141,6 +150,10 @@ def train_radio_map(rss: np.ndarray, state: np.ndarray, centres: np.ndarray, flo
     np.add.at(n, s, heard.astype(float))
     np.add.at(sx, s, xv)
     np.add.at(sxx, s, xv * xv)
+    occ = np.bincount(s, minlength=S).astype(float)
+    if pool_m > 0:
+        K = pooling_kernel(np.asarray(centres, float), np.asarray(floor), pool_m)
+        n, sx, sxx, occ = K @ n, K @ sx, K @ sxx, K @ occ
     with np.errstate(invalid="ignore", divide="ignore"):
         m = sx / n
         v = np.maximum(sxx / n - m * m, 0.0)
@@ -174,9 +187,45 @@ def train_radio_map(rss: np.ndarray, state: np.ndarray, centres: np.ndarray, flo
     mean = (n * m0 + k * prior_m) / np.maximum(n + k, 1e-12)
     var = (n * v0 + k * prior_v) / np.maximum(n + k, 1e-12)
     std = np.maximum(np.sqrt(var), std_floor)
-    occ = np.bincount(s, minlength=S).astype(float)
     return RadioMap(list(aps), np.asarray(centres, float), np.asarray(floor, np.int64),
-                    np.asarray(adjacency, np.int64).reshape(-1, 2), mean, std, n, occ)
+                    np.asarray(adjacency, np.int64).reshape(-1, 2), mean, std, n, occ,
+                    detection_probability(n, occ, np.asarray(floor), W, k))
+
+
+def pooling_kernel(centres: np.ndarray, floor: np.ndarray, length_m: float):
+    """Sparse ``(S, S)`` weights ``exp(-d^2 / (2 length_m^2))`` between states of one floor within
+    3 ``length_m`` (1 on the diagonal): a state's statistics pool the observations around it."""
+    from scipy.sparse import coo_matrix
+    from scipy.spatial import cKDTree
+
+    tree = cKDTree(np.column_stack([centres, np.asarray(floor, float) * 1e6]))
+    D = tree.sparse_distance_matrix(tree, 3.0 * length_m, output_type="coo_matrix")
+    S = len(centres)
+    rows, cols, d = np.r_[D.row, np.arange(S)], np.r_[D.col, np.arange(S)], np.r_[D.data, np.zeros(S)]
+    keep = (rows != cols) | (d == 0)
+    K = coo_matrix((np.exp(-0.5 * (d[keep] / length_m) ** 2), (rows[keep], cols[keep])), shape=(S, S)).tocsr()
+    K.sum_duplicates()
+    K.data[K.indices == np.repeat(np.arange(S), np.diff(K.indptr))] = 1.0
+    return K
+
+
+def detection_probability(heard: np.ndarray, scans: np.ndarray, floor: np.ndarray, W,
+                          shrinkage: float) -> np.ndarray:
+    """Probability ``(S, A)`` that an observation at a state hears each access point.
+
+    A hierarchy of rates, each shrunk towards the next with the weight of ``shrinkage``
+    observations: the state's own ``heard / scans``, its adjacent states' pooled rate, the rate
+    over its floor, and 1/2 (Jeffreys: ``(h + 1/2) / (N + 1)``, so never 0 or 1). A state nobody
+    observed gets its neighbours' rate, or its floor's."""
+    k = max(float(shrinkage), 1e-6)
+    p_floor = np.empty_like(heard)
+    for f in np.unique(floor):
+        on = floor == f
+        p_floor[on] = (heard[on].sum(axis=0) + 0.5) / (scans[on].sum() + 1.0)
+    nb_h = W @ heard
+    nb_N = np.asarray(W @ scans).reshape(-1, 1)
+    p0 = (nb_h + k * p_floor) / (nb_N + k)
+    return (heard + k * p0) / (scans[:, None] + k)
 
 
 def smooth_prior(centres: np.ndarray, floor: np.ndarray, m: np.ndarray, n: np.ndarray,
@@ -201,6 +250,9 @@ def smooth_prior(centres: np.ndarray, floor: np.ndarray, m: np.ndarray, n: np.nd
     return prior_m, trend_v * (k0 / (kn + k0))
 
 
+CHUNK = 4096   # observations per block of the emission products (bounds the temporaries)
+
+
 def mahalanobis2(obs: np.ndarray, rm: RadioMap) -> tuple[np.ndarray, np.ndarray]:
     """Sum over heard access points of ((o - mean) / std)^2 for every observation and state
     ``(B, S)``, and the number of heard access points ``(B,)``. Missing entries contribute nothing."""
@@ -211,22 +263,49 @@ def mahalanobis2(obs: np.ndarray, rm: RadioMap) -> tuple[np.ndarray, np.ndarray]
     return np.maximum(d2, 0.0), M.sum(axis=1)
 
 
-def emission_loglik(obs: np.ndarray, rm: RadioMap) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Gaussian log-likelihood ``(B, S)`` of each observation under each state, with missing access
-    points marginalised out (they contribute no factor). Also returns the Mahalanobis term and the
-    count of heard access points, for the explained-data check."""
-    d2, n_heard = mahalanobis2(obs, rm)
-    M = np.isfinite(obs).astype(float)
-    log_norm = M @ np.log(2.0 * np.pi * rm.std ** 2).T
-    return -0.5 * (d2 + log_norm), d2, n_heard
+def emission_loglik(obs: np.ndarray, rm: RadioMap, missing: str = "detect",
+                    chunk: int = CHUNK) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Log-likelihood ``(B, S)`` of each observation under each state, the smallest mean squared
+    z over the heard access points ``(B,)`` (for the explained-data check) and the count of heard
+    access points ``(B,)``.
+
+    A heard access point contributes its Gaussian density. ``missing = "ignore"`` marginalises a
+    missing one out (no factor); ``"detect"`` also scores whether each access point was heard:
+    ``p_heard`` for a heard one, ``1 - p_heard`` for a missing one (an access point that a state
+    always hears but the observation lacks is evidence against that state). Computed in blocks
+    of ``chunk`` observations as matrix products over the access points."""
+    B, S = len(obs), rm.n_states
+    iv = 1.0 / rm.std ** 2
+    quad = np.hstack([iv, -2.0 * rm.mean * iv]).T                 # (2A, S) for [o^2, o]
+    other = np.log(2.0 * np.pi * rm.std ** 2)                      # per heard AP, besides the z^2
+    base = np.zeros(S)
+    if missing == "detect" and rm.p_heard is not None:
+        p = np.clip(rm.p_heard, 1e-9, 1.0 - 1e-9)
+        other = other - 2.0 * (np.log(p) - np.log1p(-p))
+        base = np.log1p(-p).sum(axis=1)
+    heard_terms = np.vstack([rm.mean ** 2 * iv, other]).T          # (A, 2S) for the heard mask
+    ll = np.empty((B, S))
+    best = np.full(B, np.inf)
+    n_heard = np.empty(B, np.int64)
+    for lo in range(0, B, chunk):
+        x = obs[lo:lo + chunk]
+        M = np.isfinite(x)
+        o = np.where(M, x, 0.0)
+        h = M.astype(float) @ heard_terms
+        d2 = np.maximum(np.hstack([o * o, o]) @ quad + h[:, :S], 0.0)
+        nh = M.sum(axis=1)
+        if S:
+            best[lo:lo + chunk] = d2.min(axis=1) / np.maximum(nh, 1)
+        n_heard[lo:lo + chunk] = nh
+        ll[lo:lo + chunk] = base[None, :] - 0.5 * (d2 + h[:, S:])
+    return ll, best, n_heard
 
 
-def explained(d2: np.ndarray, n_heard: np.ndarray, z_max: float) -> np.ndarray:
+def explained(best_z2: np.ndarray, n_heard: np.ndarray, z_max: float) -> np.ndarray:
     """An observation is explained when some state is within RMS ``z_max`` standard deviations
-    over its heard access points (and at least one known access point was heard)."""
-    with np.errstate(invalid="ignore", divide="ignore"):
-        best = d2.min(axis=1) / np.maximum(n_heard, 1) if d2.shape[1] else np.full(len(d2), np.inf)
-    return (n_heard > 0) & (best <= z_max ** 2)
+    over its heard access points (``best_z2``: the smallest mean squared z over the states), and
+    at least one known access point was heard."""
+    return (n_heard > 0) & (best_z2 <= z_max ** 2)
 
 
 # ----------------------------------------------------------------------------- files
@@ -244,8 +323,9 @@ def model_files(rm: RadioMap, meta: dict) -> dict[str, bytes | str]:
     """``model.json`` (metadata, plugin, parameters, access points, frame) + ``model.npz`` arrays
     + ``radio_map.csv``."""
     buf = io.BytesIO()
+    extra = {} if rm.p_heard is None else {"p_heard": rm.p_heard}
     np.savez_compressed(buf, centres=rm.centres, floor=rm.floor, adjacency=rm.adjacency,
-                        mean=rm.mean, std=rm.std, n=rm.n, occupancy=rm.occupancy)
+                        mean=rm.mean, std=rm.std, n=rm.n, occupancy=rm.occupancy, **extra)
     doc = {"format": "h4lo-fingerprint-model", "version": 1, "aps": rm.aps,
            "n_states": rm.n_states, **meta}
     return {"model.json": json.dumps(doc, indent=1, default=_json_default), "model.npz": buf.getvalue(),
@@ -268,11 +348,13 @@ def load_model(model_dir: Path) -> tuple[RadioMap, dict]:
         with np.load(npath) as z:
             arr = {k: z[k] for k in z.files}
         rm = RadioMap(list(meta["aps"]), arr["centres"], arr["floor"], arr["adjacency"],
-                      arr["mean"], arr["std"], arr["n"], arr["occupancy"])
+                      arr["mean"], arr["std"], arr["n"], arr["occupancy"], arr.get("p_heard"))
     except (OSError, KeyError, ValueError, EOFError) as e:
         raise H4loError(f"{npath}: damaged model arrays ({e})") from None
-    if rm.mean.shape != (rm.n_states, len(rm.aps)):
-        raise H4loError(f"{npath}: mean has shape {rm.mean.shape}, expected ({rm.n_states}, {len(rm.aps)})")
+    for name in ("mean", "std", "n") + (("p_heard",) if rm.p_heard is not None else ()):
+        if getattr(rm, name).shape != (rm.n_states, len(rm.aps)):
+            raise H4loError(f"{npath}: {name} has shape {getattr(rm, name).shape}, expected "
+                            f"({rm.n_states}, {len(rm.aps)})")
     return rm, meta
 
 
