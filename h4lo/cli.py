@@ -26,6 +26,7 @@ COMMANDS: dict[str, tuple[str, str, str]] = {
     "frame": ("h4lo.fingerprint.cli", "frame", "Put a session into the building frame."),
     "eval": ("h4lo.cli", "eval_group", "Measure errors: relations, ATE, localisation."),
     "report": ("h4lo.report.cli", "report", "Render the HTML report of a session or model."),
+    "export": ("h4lo.export.cli", "export", "Write a session or model in an exchange format."),
 }
 
 EVAL_COMMANDS: dict[str, tuple[str, str, str]] = {

@@ -60,7 +60,8 @@ def bin_observations(t: np.ndarray, ap: np.ndarray, tag: np.ndarray, rssi: np.nd
         rss = np.where(c > 0, s / np.maximum(c, 1), np.nan).reshape(n_bins, n_ap)
     # Bins are sorted by (tag, k): within a tag, by time.
     if scan is not None:
-        t_bin = np.bincount(row_bin, weights=t, minlength=n_bins) / np.maximum(np.bincount(row_bin, minlength=n_bins), 1)
+        t0 = t.min() if len(t) else 0.0     # averaged about t0, so equal times give that time exactly
+        t_bin = t0 + np.bincount(row_bin, weights=t - t0, minlength=n_bins) / np.maximum(np.bincount(row_bin, minlength=n_bins), 1)
     else:
         t_bin = (uniq[:, 1] + 0.5) * bin_s if n_bins else np.empty(0)
     return Observations(t_bin, rss, tags[uniq[:, 0]] if n_bins else np.empty(0, str), row_bin)

@@ -223,7 +223,7 @@ def interpolated_poses(wp: Trajectory, step: float = POSE_STEP) -> Trajectory:
     t = np.union1d(np.arange(wp.t[0], wp.t[-1], step), wp.t)
     x, y = (np.interp(t, wp.t, wp.poses[:, k]) for k in (0, 1))
     seg = np.clip(np.searchsorted(wp.t, t, side="right") - 1, 0, len(wp) - 1)
-    return Trajectory(t, np.column_stack([x, y, wp.poses[seg, 2]]), np.full(len(t), wp.z[0]))
+    return Trajectory(t, np.column_stack([x, y, wp.poses[seg, 2]]), wp.z[seg])
 
 
 def lonlat_to_plan(coords: np.ndarray, bbox: tuple[float, float, float, float],
@@ -286,6 +286,29 @@ def plan_extent(info: Path) -> tuple[float, float, float, float]:
     if not (w > 0 and h > 0):
         raise H4loError(f"{info}: map_info width and height must be positive, got {w} x {h}")
     return (0.0, 0.0, w, h)
+
+
+def write_positions(session: Session, pos: np.ndarray, frame: str, raw: str, importer: str,
+                    floor_height: float, how: str = "") -> None:
+    """Surveyed positions ``(N, 4)`` ``t x y floor`` (building frame) into a session: the
+    ``ground_truth`` stream, ``checkpoints.csv`` and, with two or more, the poses stage (the
+    positions linearly interpolated in time, marked ``imported_by``)."""
+    pos = pos[np.argsort(pos[:, 0], kind="stable")]
+    pos = pos[np.r_[True, np.diff(pos[:, 0]) > 0]]
+    truth = waypoint_trajectory(pos[:, :3], 0.0)
+    truth.z = pos[:, 3] * floor_height
+    session.write_trajectory("ground_truth", truth, reference=True, clock="session", raw=[raw], decoder=importer,
+                             frame=frame)
+    (session.path / "checkpoints.csv").write_text(
+        "t,x,y,floor\n" + "".join(f"{t!r},{x!r},{y!r},{int(f)}\n" for t, x, y, f in pos.tolist()))
+    if len(pos) < 2:
+        return
+    poses = interpolated_poses(truth)
+    session.write_derived("poses", StageResult(files={"trajectory.tum": format_tum(poses)},
+                                               summary={"poses": len(poses), "positions": len(pos)}),
+                          provenance={"plugin": f"{importer}-import", "imported_by": importer,
+                                      "method": how or "surveyed positions linearly interpolated in time "
+                                                       f"every {POSE_STEP} s", "file": Path(raw).name})
 
 
 class IndoorCompetitionImporter:
@@ -354,19 +377,8 @@ class IndoorCompetitionImporter:
             session.write_table("imu", imu, device="phone", clock="session", raw=[raw], decoder=NAME,
                                 units={"mx": "uT", "my": "uT", "mz": "uT"})
         wp = np.array(trace.rows["TYPE_WAYPOINT"], float).reshape(-1, 3)
-        wp = wp[np.r_[True, np.diff(wp[:, 0]) > 0]] if len(wp) else wp
-        if len(wp) >= 1:
-            truth = waypoint_trajectory(wp, z)
-            session.write_trajectory("ground_truth", truth, reference=True, clock="session", raw=[raw],
-                                     decoder=NAME, frame=f"{NAME}:{site}")
-            (session.path / "checkpoints.csv").write_text(
-                "t,x,y,floor\n" + "".join(f"{t!r},{x!r},{y!r},{index}\n" for t, x, y in wp.tolist()))
-        if len(wp) >= 2:
-            poses = interpolated_poses(truth)
-            session.write_derived("poses", StageResult(files={"trajectory.tum": format_tum(poses)},
-                                                       summary={"poses": len(poses), "waypoints": len(wp)}),
-                                  provenance={"plugin": f"{NAME}-import", "imported_by": NAME,
-                                              "method": f"TYPE_WAYPOINT positions linearly interpolated in time "
-                                                        f"every {POSE_STEP} s (as the competition labels its data)",
-                                              "file": source.name})
+        if len(wp):
+            write_positions(session, np.column_stack([wp, np.full(len(wp), index)]), f"{NAME}:{site}", raw, NAME,
+                            FLOOR_HEIGHT, f"TYPE_WAYPOINT positions linearly interpolated in time every {POSE_STEP} s "
+                                          f"(as the competition labels its data)")
         return Session.open(session.path)
