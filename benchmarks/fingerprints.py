@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from h4lo.evaluate.localisation import error_stats, segment_distance
-from h4lo.fingerprint.data import (ap_positions, bin_states, ground_truth_at, labels_with_rx, read_labels,
+from h4lo.fingerprint.data import (ap_positions, bin_states, ground_truth_at, labels_with_stream_columns, read_labels,
                                    read_states, receiver_channels, session_rss, steps)
 from h4lo.fingerprint.hmm import HmmFingerprints
 from h4lo.fingerprint.knn import KnnFingerprints
@@ -83,7 +83,7 @@ class Bench:
                 s.write_derived("states", res, {"plugin": "buffer", "benchmark": True})
             self.labelled = key
             if key not in self.label_cache:
-                self.label_cache[key] = (read_states(sessions[0]), [labels_with_rx(s, read_labels(s)) for s in sessions])
+                self.label_cache[key] = (read_states(sessions[0]), [labels_with_stream_columns(s, read_labels(s)) for s in sessions])
         return self.label_cache[key]
 
     def train(self, train: list[str], plugin, params, size: float, buffer: float, fill: bool) -> Path:

@@ -107,6 +107,9 @@ def localise(model_dir, session, sets, json_mode):
         lines.append(f"note: access points unknown to the model were ignored: {', '.join(s['unknown_aps'])}")
     if "mean" in s:
         lines.append(f"error vs ground truth: mean {s['mean']:.2f} m, median {s['median']:.2f} m, p90 {s['p90']:.2f} m")
+    if s.get("checkpoints_n"):
+        lines.append(f"at {s['checkpoints_n']} checkpoints: mean {s['checkpoints_mean']:.2f} m, competition score "
+                     f"{s['checkpoints_score_mean']:.2f} m, floor hit {100 * s['checkpoints_floor_hit_rate']:.0f} %")
     emit(s, json_mode, lines)
 
 

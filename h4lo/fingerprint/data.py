@@ -92,6 +92,20 @@ def ground_truth_at(session, t: np.ndarray, max_gap: float = 1.0) -> np.ndarray 
     return at[:, :2]
 
 
+def ground_truth_floor_at(session, t: np.ndarray) -> np.ndarray:
+    """The floor index of the session's ground truth at times ``t`` (the floor of the nearest
+    truth pose in time; its height gives the floor), or -1 everywhere without ground truth."""
+    if not session.has_stream("ground_truth"):
+        return np.full(len(t), -1, np.int64)
+    gt = session.read_trajectory("ground_truth")
+    if len(gt) == 0:
+        return np.full(len(t), -1, np.int64)
+    i = np.clip(np.searchsorted(gt.t, t), 1, max(len(gt) - 1, 1)) if len(gt) > 1 else np.zeros(len(t), np.int64)
+    if len(gt) > 1:
+        i = np.where(np.abs(gt.t[i] - t) < np.abs(t - gt.t[i - 1]), i, i - 1)
+    return session.floor_of(gt.z[i])
+
+
 RX_SEP = "/rx"   # a channel key "<ap>/rx<receiver>": one access point heard by one of its receivers
 
 
@@ -106,19 +120,23 @@ def receiver_channels(rows: dict, split_rx: bool) -> dict:
     return {**rows, "ap": np.char.add(np.char.add(ap, RX_SEP), rx)}
 
 
-def labels_with_rx(session, labels: dict) -> dict:
-    """The labels with the ``rx`` column of the session's RSS stream, when it has one (labels.csv
-    holds the stream's rows in the same order)."""
-    if "rx" in labels:
-        return labels
+def labels_with_stream_columns(session, labels: dict) -> dict:
+    """The labels with the ``rx`` (receiver) and ``scan`` (Wi-Fi scan) columns of the session's
+    RSS stream, when it has them (labels.csv holds the stream's rows in the same order)."""
     rss = session.read_table("rss")
-    if "rx" not in rss:
+    extra = [c for c in ("rx", "scan") if c in rss and c not in labels]
+    if not extra:
         return labels
-    if len(rss["rx"]) != len(labels["t"]) or not np.array_equal(np.asarray(rss["ap"]).astype(str),
+    if len(rss["t"]) != len(labels["t"]) or not np.array_equal(np.asarray(rss["ap"]).astype(str),
                                                                np.asarray(labels["ap"]).astype(str)):
         raise H4loError(f"{session.derived_dir('states') / 'labels.csv'}: its rows are not those of "
                         f"{session.stream_path('rss')}; label the session again")
-    return {**labels, "rx": rss["rx"]}
+    return {**labels, **{c: rss[c] for c in extra}}
+
+
+def observations(rows: dict, aps: list[str], bin_s: float):
+    """Observations of RSS rows: by ``scan`` when the rows have one, else by ``bin_s`` bins."""
+    return bin_observations(rows["t"], rows["ap"], rows["tag"], rows["rssi"], aps, bin_s, rows.get("scan"))
 
 
 def ap_positions(session, aps: list[str]) -> np.ndarray | None:
@@ -194,9 +212,9 @@ class FingerprintPlugin:
     # -- training ------------------------------------------------------------------------
     def labelled_observations(self, session, params) -> tuple[dict, Observations, np.ndarray, list[str]]:
         """The session's labels, their observations, each observation's state, the heard APs."""
-        labels = receiver_channels(labels_with_rx(session, read_labels(session)), self._split_rx(params))
+        labels = receiver_channels(labels_with_stream_columns(session, read_labels(session)), self._split_rx(params))
         aps = sorted(set(labels["ap"][labels["state"] >= 0].tolist()))
-        obs = bin_observations(labels["t"], labels["ap"], labels["tag"], labels["rssi"], aps, params.bin_s)
+        obs = observations(labels, aps, params.bin_s)
         state = bin_states(obs.row_bin, labels["state"].astype(np.int64), len(obs))
         return labels, obs, state, aps
 
@@ -228,12 +246,12 @@ class FingerprintPlugin:
             if other["frame"] != states["frame"]:
                 raise H4loError(f"{s.path}: in frame {other['frame']!r}, but {sessions[0].path} is in "
                                 f"{states['frame']!r}; register both with 'h4lo frame'")
-            labels = receiver_channels(labels_with_rx(s, read_labels(s)), self._split_rx(params))
+            labels = receiver_channels(labels_with_stream_columns(s, read_labels(s)), self._split_rx(params))
             per.append(labels)
             aps_all |= set(labels["ap"][labels["state"] >= 0].tolist())
         aps = sorted(aps_all)
         for i, labels in enumerate(per):
-            obs = bin_observations(labels["t"], labels["ap"], labels["tag"], labels["rssi"], aps, params.bin_s)
+            obs = observations(labels, aps, params.bin_s)
             rss_all.append(obs.rss)
             st_all.append(bin_states(obs.row_bin, labels["state"].astype(np.int64), len(obs)))
             progress(i + 1, len(per) + 1)
@@ -259,7 +277,7 @@ class FingerprintPlugin:
             raise H4loError(f"{source}: none of its access points ({', '.join(unknown[:8])}) are in the "
                             f"model (which knows {', '.join(model_aps[:8])}); wrong model or building?")
         rss_rows = receiver_channels(rss_rows, self._split_rx(params))
-        obs = bin_observations(rss_rows["t"], rss_rows["ap"], rss_rows["tag"], rss_rows["rssi"], rm.aps, params.bin_s)
+        obs = observations(rss_rows, rm.aps, params.bin_s)
         if len(obs) == 0:
             raise H4loError(f"{source}: no RSS rows to localise")
         dt, new = steps(obs)
@@ -289,11 +307,17 @@ class FingerprintPlugin:
         summary = {"rows": int(len(rows["t"])), "observations": int(len(obs)),
                    "unexplained_fraction": round(float(1.0 - ok.mean()), 4), "unknown_aps": unknown,
                    "model": str(model_dir), "plugin": self.name}
-        if truth is not None:
+        cp_path = session.path / "checkpoints.csv"
+        if truth is not None or cp_path.is_file():
             ev = evaluation(cols, {"truth": "ground_truth", "estimate": getattr(params, "estimate", "knn"),
-                                   "unexplained_fraction": summary["unexplained_fraction"]})
+                                   "unexplained_fraction": summary["unexplained_fraction"]}) if truth is not None else {}
+            if cp_path.is_file():
+                from h4lo.evaluate.scores import read_checkpoints, score_checkpoints
+                ev["checkpoints"] = score_checkpoints(cols, read_checkpoints(cp_path), session.rooms())
+                summary.update({f"checkpoints_{k}": ev["checkpoints"][k]
+                                for k in ("n", "mean", "score_mean", "floor_hit_rate")})
             files["evaluation.json"] = json.dumps(ev, indent=1)
-            summary.update({k: ev[k] for k in ("mean", "median", "p90")})
+            summary.update({k: ev[k] for k in ("mean", "median", "p90") if ev.get(k) is not None})
         return StageResult(files=files, summary=summary)
 
     # -- pipeline stage: train on this session + time-blocked self-evaluation -------------
