@@ -35,7 +35,7 @@ from h4lo.fingerprint.data import (ap_positions, bin_states, ground_truth_at, la
                                    read_states, receiver_channels, session_rss, steps)
 from h4lo.fingerprint.hmm import HmmFingerprints
 from h4lo.fingerprint.knn import KnnFingerprints
-from h4lo.fingerprint.model import bin_observations, train_radio_map
+from h4lo.fingerprint.model import bin_observations, train_radio_map, walking_speed
 from h4lo.importers.ble_robot import BleRobotImporter, BleRobotParams
 from h4lo.session import Session
 from h4lo.states import label_sessions, make_states
@@ -104,10 +104,14 @@ class Bench:
             aps = sorted(set().union(*[set(lab["ap"][lab["state"] >= 0].tolist()) for lab in labs]))
             obs = [bin_observations(lab["t"], lab["ap"], lab["tag"], lab["rssi"], aps, params.bin_s) for lab in labs]
             st = [bin_states(o.row_bin, lab["state"].astype(np.int64), len(o)) for o, lab in zip(obs, labs)]
+            speed = walking_speed(np.concatenate([lab["t"] for lab in labs]),
+                                  np.concatenate([np.column_stack([lab["x"], lab["y"]]) for lab in labs]),
+                                  np.concatenate([np.full(len(lab["t"]), str(i)) for i, lab in enumerate(labs)]))
             self.obs_cache[key] = (states, aps, np.concatenate([o.rss for o in obs]), np.concatenate(st),
-                                   ap_positions(self.sessions[train[0]], aps))
-        states, aps, rss, st, ap_pos = self.obs_cache[key]
+                                   ap_positions(self.sessions[train[0]], aps), speed)
+        states, aps, rss, st, ap_pos, speed = self.obs_cache[key]
         rm = plugin.fit(rss, st, states, aps, params, ap_pos)
+        rm.speed = speed
         tkey = (test, params.bin_s, split_rx, tuple(aps))
         if tkey not in self.test_cache:
             if test not in self.test_cache:

@@ -32,7 +32,7 @@ from h4lo.evaluate.scores import localisation_scores, read_checkpoints, estimate
 from h4lo.fingerprint.data import bin_states, session_rss, steps
 from h4lo.fingerprint.hmm import HmmFingerprints
 from h4lo.fingerprint.knn import KnnFingerprints
-from h4lo.fingerprint.model import bin_observations
+from h4lo.fingerprint.model import bin_observations, walking_speed
 from h4lo.importers.indoor_competition import IndoorCompetitionImporter, IndoorCompetitionParams
 from h4lo.session import Session
 from h4lo.states import assign, make_states, session_paths
@@ -97,14 +97,18 @@ class Traces:
             o = bin_observations(r["t"], r["ap"], r["tag"], r["rssi"], aps, 1.0, r["scan"])
             rss.append(o.rss)
             state.append(bin_states(o.row_bin, lab, len(o)))
-        out = (states, aps, np.concatenate(rss), np.concatenate(state))
+        speed = walking_speed(np.concatenate([self.rows[n]["t"] for n in train]),
+                              np.concatenate([self.paths[n].rss_xy for n in train]),
+                              np.concatenate([np.full(len(self.rows[n]["t"]), n) for n in train]))
+        out = (states, aps, np.concatenate(rss), np.concatenate(state), speed)
         self.cache = {key: out}     # one training set at a time (the loops go fold by fold)
         return out
 
     def localise(self, plugin, params, train: list[str], test: list[str], size: float) -> dict:
         """Estimates at every waypoint of the ``test`` traces, and the truth."""
-        states, aps, rss, state = self.training(train, size)
+        states, aps, rss, state, speed = self.training(train, size)
         rm = plugin.fit(rss, state, states, aps, params)
+        rm.speed = speed
         out = {k: [] for k in ("xy", "floor", "true_xy", "true_floor", "trace")}
         for n in test:
             r = self.rows[n]

@@ -5,6 +5,8 @@ from pathlib import Path
 
 import pytest
 
+from h4lo.importers.indoor_competition import IndoorCompetitionImporter, IndoorCompetitionParams
+
 REPO = Path(__file__).resolve().parents[1]
 
 
@@ -12,3 +14,20 @@ REPO = Path(__file__).resolve().parents[1]
 def repo_root() -> Path:
     """The repository's root folder."""
     return REPO
+
+
+TRACES = {"F2": "5dd36cb827889b0006b768d8", "F3": "5dd398de44333f00067aa449", "F4": "5dd3ac5f44333f00067aa66a"}
+
+
+@pytest.fixture(scope="session")
+def mall(datasets_dir):
+    return datasets_dir / "wifi-phone-site2"
+
+
+@pytest.fixture(scope="session")
+def mall_traces(mall, tmp_path_factory):
+    """``{floor name: session path}`` of one imported trace per floor (do not modify; copy first)."""
+    root = tmp_path_factory.mktemp("mall")
+    return {f: IndoorCompetitionImporter().import_session(mall / f / "path_data_files" / f"{t}.txt", root / f,
+                                                          IndoorCompetitionParams()).path
+            for f, t in TRACES.items()}

@@ -12,17 +12,19 @@ from h4lo.errors import H4loError
 FORMATS = ("uji", "ipin", "find3", "anyplace", "geojson")
 
 
-def _rooms_and_floors(source: Path, session) -> tuple[list[dict], list[dict], Path | None]:
-    """Rooms, floors and folder of the session (or, for a model, of its first training session)."""
+def _rooms_and_floors(source: Path, session) -> tuple[list[dict], list[dict], list[Path]]:
+    """Rooms, floors and folders of the session (or, for a model, of all its training sessions
+    still on disk)."""
     from h4lo.session import Session
 
-    if session is None:
+    if session is not None:
+        sessions = [session]
+    else:
         meta = json.loads((source / "model.json").read_text())
-        paths = [Path(p) for p in meta.get("sessions_paths", []) if (Path(p) / "session.toml").is_file()]
-        if not paths:
-            return [], [], None
-        session = Session.open(paths[0])
-    return session.rooms(), session.floors(), session.path
+        sessions = [Session.open(p) for p in meta.get("sessions_paths", []) if (Path(p) / "session.toml").is_file()]
+    rooms = {(r["floor"], r["name"], str(r["polygon"])): r for s in sessions for r in s.rooms()}
+    floors = {int(f.get("index", i)): f for s in sessions for i, f in enumerate(s.floors())}
+    return list(rooms.values()), [floors[k] for k in sorted(floors)], [s.path for s in sessions]
 
 
 def _states(source: Path) -> list[dict]:
@@ -72,8 +74,9 @@ def export(fmt: str, source: Path, out: Path, family: str) -> None:
         from h4lo.session import Session
 
         session = Session.open(source) if (source / "session.toml").is_file() else None
-        rooms, floors, folder = _rooms_and_floors(source, session)
-        cols = floor_collections(_states(source), rooms, floors, plan_outlines(folder, floors) if folder else {})
+        rooms, floors, folders = _rooms_and_floors(source, session)
+        outlines = {k: v for folder in folders for k, v in plan_outlines(folder, floors).items()}
+        cols = floor_collections(_states(source), rooms, floors, outlines)
         out.mkdir(parents=True, exist_ok=True)
         for f, doc in cols.items():
             (out / f"floor-{f}.geojson").write_text(json.dumps(doc))

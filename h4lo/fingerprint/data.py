@@ -14,7 +14,7 @@ from h4lo.errors import H4loError
 from h4lo.frame import building_pose, frame_id
 from h4lo.evaluate.localisation import error_stats, position_errors
 from h4lo.fingerprint.model import (TAG_HEIGHT, Observations, RadioMap, bin_observations, load_model,
-                                    model_files, train_radio_map)
+                                    model_files, train_radio_map, walking_speed)
 from h4lo.tables import format_csv_table, read_csv_table
 
 LABEL_COLUMNS = ("t", "ap", "tag", "rssi", "x", "y", "floor", "state")
@@ -259,6 +259,10 @@ class FingerprintPlugin:
         if not np.any(state >= 0):
             raise H4loError(f"{sessions[0].path}: no labelled RSS samples to train on")
         rm = self.fit(rss, state, states, aps, params, ap_positions(sessions[0], aps))
+        rm.speed = walking_speed(np.concatenate([lab["t"] for lab in per]),
+                                 np.concatenate([np.column_stack([lab["x"], lab["y"]]) for lab in per]),
+                                 np.concatenate([np.char.add(f"{i}:", np.asarray(lab["tag"]).astype(str))
+                                                 for i, lab in enumerate(per)]))
         progress(len(per) + 1, len(per) + 1)
         return StageResult(files=model_files(rm, self._meta(params, states, sessions, len(rss))),
                            summary={"states": rm.n_states, "aps": len(aps), "observations": int(np.sum(state >= 0))})
@@ -332,6 +336,7 @@ class FingerprintPlugin:
         ap_pos = ap_positions(session, aps)
         if not np.any(state >= 0):
             raise H4loError(f"{session.path}: no labelled RSS samples to train on")
+        speed = walking_speed(labels["t"], np.column_stack([labels["x"], labels["y"]]), labels["tag"])
         k = min(params.folds, max(2, len(obs) // 20))
         fold = np.minimum((np.arange(len(obs)) * k) // max(len(obs), 1), k - 1)
         x = np.full(len(obs), np.nan)
@@ -345,6 +350,7 @@ class FingerprintPlugin:
             if not train.any():
                 continue
             rm = self.fit(obs.rss[train], state[train], states, aps, params, ap_pos)
+            rm.speed = speed
             new_f = new[test].copy()
             new_f[0] = True
             e = self.infer(obs.rss[test], dt[test], new_f, rm, params)
@@ -360,6 +366,7 @@ class FingerprintPlugin:
         ev = evaluation(cols, {"truth": truth_name, "method": "time-blocked cross-validation",
                                "folds": int(k), "unexplained_fraction": round(float(1 - ok.mean()), 4)})
         rm = self.fit(obs.rss, state, states, aps, params, ap_pos)
+        rm.speed = speed
         progress(k + 1, k + 1)
         files = model_files(rm, self._meta(params, states, [session], len(obs)))
         files["estimates.csv"] = format_csv_table(cols)

@@ -34,7 +34,8 @@ class HmmParams(Params):
     shrinkage: float = param(3.0, "weight (in samples) of the neighbour prior on each state's mean/var", ge=0)
     motion: str = param("speed", "transitions: speed (Gaussian reach speed x elapsed time over the floor's "
                         "states) or adjacent (stay, else move to an adjacent state)", choices=("speed", "adjacent"))
-    speed: float = param(1.5, "motion=speed: walking speed (m/s); the reach after dt s has std speed x dt", gt=0)
+    speed: float = param(0.0, "motion=speed: walking speed (m/s; 0 = the training positions' 90th percentile); "
+                         "the reach after dt s has std sqrt((speed x dt)^2 + spacing^2)", ge=0)
     stay: float = param(0.5, "motion=adjacent: probability of staying in a state over one bin", ge=0, lt=1)
     missing: str = param("detect", "a missing AP: detect (scored by each state's probability of hearing it) "
                          "or ignore (marginalised out)", choices=("detect", "ignore"))
@@ -191,6 +192,7 @@ def jump_probability(dt: np.ndarray, new_sequence: np.ndarray, jump: float, bin_
     return np.where(new_sequence, 1.0, 1.0 - (1.0 - jump) ** steps)
 
 
+FALLBACK_SPEED = 1.0   # m/s, a walker's, when a model knows no speed of its own
 SIGMA_RATIO = 1.2   # reach classes: the std of the reach rounded to powers of 1.2 from 0.1 m
 TRUNCATE = 3.0      # a reach kernel's support, in standard deviations (beyond it < 1.2 % of the peak)
 
@@ -270,11 +272,25 @@ class SpeedTransitions:
         return max(cands)[1]
 
 
+def state_spacing(rm: RadioMap) -> float:
+    """The median distance from a state to its nearest state on the same floor (m)."""
+    from scipy.spatial import cKDTree
+
+    if rm.n_states < 2:
+        return 0.1
+    xyz = np.column_stack([rm.centres, rm.floor * 1e6])
+    d = cKDTree(xyz).query(xyz, k=2)[0][:, 1]
+    d = d[d < 1e5]
+    return float(np.median(d)) if len(d) else 0.1
+
+
 def speed_transitions(rm: RadioMap, dt: np.ndarray, new_sequence: np.ndarray, speed: float, jump: float,
                       bin_s: float) -> SpeedTransitions:
     """Transitions from the elapsed time ``dt`` (T,) and the walking ``speed`` (m/s): the reach's
-    std ``speed x dt`` is rounded to a class (powers of ``SIGMA_RATIO``), one kernel per class used."""
-    sigma = np.maximum(speed * np.maximum(np.asarray(dt, float), 0.0), 0.1)
+    std ``sqrt((speed x dt)^2 + spacing^2)`` (the distance walked, and where in its state the walker
+    was: a state's width) is rounded to a class (powers of ``SIGMA_RATIO``), one kernel per class."""
+    walked = speed * np.maximum(np.asarray(dt, float), 0.0)
+    sigma = np.maximum(np.hypot(walked, state_spacing(rm)), 0.1)
     cls = np.round(np.log(sigma / 0.1) / np.log(SIGMA_RATIO)).astype(np.int64)
     used, k = np.unique(cls, return_inverse=True)
     kernels = [reach_kernel(rm, 0.1 * SIGMA_RATIO ** c) for c in used]
@@ -369,7 +385,8 @@ class HmmFingerprints(FingerprintPlugin):
         # An observation without any known access point carries no information.
         ll[n_heard == 0] = 0.0
         if params.motion == "speed":
-            tr = speed_transitions(rm, dt, new_seq, params.speed, params.jump, params.bin_s)
+            speed = params.speed or (rm.speed if np.isfinite(rm.speed) else FALLBACK_SPEED)
+            tr = speed_transitions(rm, dt, new_seq, speed, params.jump, params.bin_s)
         else:
             tr = transitions(rm, dt, new_seq, params.stay, params.jump, params.bin_s)
         if params.engine == "hmmlearn":

@@ -80,10 +80,31 @@ class RadioMap:
     n: np.ndarray
     occupancy: np.ndarray     # (S,) training observations per state
     p_heard: np.ndarray | None = None   # (S, A) probability that an observation at the state hears the AP
+    speed: float = float("nan")         # m/s: how fast the surveyor moved (see walking_speed)
 
     @property
     def n_states(self) -> int:
         return len(self.centres)
+
+
+def walking_speed(t: np.ndarray, xy: np.ndarray, tag: np.ndarray, window_s: float = 1.0,
+                  quantile: float = 90.0) -> float:
+    """How fast the labelled positions move: the ``quantile`` of the speeds between consecutive
+    ``window_s`` windows of each tag (mean position per window), in m/s; NaN when unknown."""
+    t, xy, tag = np.asarray(t, float), np.asarray(xy, float).reshape(-1, 2), np.asarray(tag).astype(str)
+    ok = np.isfinite(xy).all(axis=1) & np.isfinite(t)
+    if ok.sum() < 2:
+        return float("nan")
+    _, tag_i = np.unique(tag[ok], return_inverse=True)
+    key = np.column_stack([tag_i.reshape(-1), np.floor(t[ok] / window_s).astype(np.int64)])
+    uniq, inv = np.unique(key, axis=0, return_inverse=True)
+    inv = inv.reshape(-1)
+    cnt = np.bincount(inv)
+    mx, my = (np.bincount(inv, weights=xy[ok, k]) / cnt for k in (0, 1))
+    same = uniq[1:, 0] == uniq[:-1, 0]
+    gap = (uniq[1:, 1] - uniq[:-1, 1]) * window_s
+    v = np.hypot(np.diff(mx), np.diff(my))[same] / gap[same]
+    return float(np.percentile(v, quantile)) if len(v) else float("nan")
 
 
 def neighbour_matrix(n_states: int, adjacency: np.ndarray):
@@ -324,7 +345,7 @@ def model_files(rm: RadioMap, meta: dict) -> dict[str, bytes | str]:
     """``model.json`` (metadata, plugin, parameters, access points, frame) + ``model.npz`` arrays
     + ``radio_map.csv``."""
     buf = io.BytesIO()
-    extra = {} if rm.p_heard is None else {"p_heard": rm.p_heard}
+    extra = ({} if rm.p_heard is None else {"p_heard": rm.p_heard}) | {"speed": np.array(rm.speed)}
     np.savez_compressed(buf, centres=rm.centres, floor=rm.floor, adjacency=rm.adjacency,
                         mean=rm.mean, std=rm.std, n=rm.n, occupancy=rm.occupancy, **extra)
     doc = {"format": "h4lo-fingerprint-model", "version": 1, "aps": rm.aps,
@@ -349,7 +370,8 @@ def load_model(model_dir: Path) -> tuple[RadioMap, dict]:
         with np.load(npath) as z:
             arr = {k: z[k] for k in z.files}
         rm = RadioMap(list(meta["aps"]), arr["centres"], arr["floor"], arr["adjacency"],
-                      arr["mean"], arr["std"], arr["n"], arr["occupancy"], arr.get("p_heard"))
+                      arr["mean"], arr["std"], arr["n"], arr["occupancy"], arr.get("p_heard"),
+                      float(arr.get("speed", np.nan)))
     except (OSError, KeyError, ValueError, EOFError) as e:
         raise H4loError(f"{npath}: damaged model arrays ({e})") from None
     for name in ("mean", "std", "n") + (("p_heard",) if rm.p_heard is not None else ()):

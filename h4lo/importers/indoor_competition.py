@@ -83,8 +83,10 @@ def parse_trace(path: Path) -> Trace:
     with open(path, "rb") as fh:
         for number, raw in enumerate(fh, start=1):
             try:
+                if not raw.endswith(b"\n") and raw.strip():
+                    raise ValueError("a last line cut short (the recording stopped mid-line)")
                 line = raw.decode("utf-8").rstrip("\r\n")
-            except UnicodeDecodeError:
+            except (UnicodeDecodeError, ValueError):
                 trace.malformed.append(number)
                 continue
             if not line.strip():

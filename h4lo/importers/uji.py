@@ -106,7 +106,8 @@ class UjiImporter:
         cols = {"t": t[r], "ap": ap_names[a], "tag": tag[r], "rssi": rss[r, a],
                 "kind": np.array(["wifi" if BSSID.fullmatch(n.lower()) else ("ibeacon" if n.count(":") == 2 else "ble")
                                   for n in ap_names[a]]), "scan": t[r]}
-        floors = sorted({int(f) for f in meta[:, 2] if np.isfinite(f)}) or [0]
+        placed = np.isfinite(meta[:, [0, 1, 2]]).all(axis=1)
+        floors = sorted({int(f) for f in meta[placed, 2]}) or [0]
         b = int(params.building if params.building >= 0 else np.nan_to_num(meta[0, 3]))
         reference = params.frame or f"uji:{source.stem}:{b}"
         session = Session.create(out, source.stem, clock="epoch",

@@ -1,0 +1,119 @@
+"""Several floors: speed transitions against dense matrices and brute force, links between floors,
+jumps bound to a floor, the missing-AP detection likelihood, and a model trained across floors."""
+import itertools
+import json
+import shutil
+
+import numpy as np
+from click.testing import CliRunner
+
+from h4lo.cli import main
+from h4lo.fingerprint.hmm import HmmFingerprints, HmmParams, forward_backward, reach_kernel, speed_transitions, viterbi
+from h4lo.fingerprint.model import RadioMap, emission_loglik, walking_speed
+from h4lo.session import Session
+
+
+def two_floors(cross: bool = True) -> RadioMap:
+    """Three states on floor 0 in a row, two on floor 1 above states 1 and 2 (linked to state 2
+    when ``cross``: stairs), two access points."""
+    centres = np.array([[0.0, 0.0], [2.0, 0.0], [4.0, 0.0], [2.0, 0.0], [4.0, 0.0]])
+    adjacency = np.array([[0, 1], [1, 2], [3, 4]] + ([[2, 4]] if cross else []))
+    mean = np.array([[-50.0, -80.0], [-60.0, -70.0], [-70.0, -60.0], [-62.0, -75.0], [-72.0, -55.0]])
+    return RadioMap(["a", "b"], centres, np.array([0, 0, 0, 1, 1]), adjacency, mean, np.full((5, 2), 5.0),
+                    np.full((5, 2), 4.0), np.array([3.0, 1.0, 2.0, 2.0, 1.0]))
+
+
+def dense_forward_backward(ll, tr):
+    T, S = ll.shape
+    b = np.exp(ll)
+    alpha = np.empty((T, S))
+    alpha[0] = tr.prior * b[0]
+    for t in range(1, T):
+        alpha[t] = (alpha[t - 1] @ tr.dense(t)) * b[t]
+    beta = np.ones((T, S))
+    for t in range(T - 1, 0, -1):
+        beta[t - 1] = tr.dense(t) @ (b[t] * beta[t])
+    post = alpha * beta
+    return post / post.sum(axis=1, keepdims=True), np.log(alpha[-1].sum())
+
+
+def test_reach_kernel_links_floors_only_where_the_adjacency_does():
+    rm = two_floors()
+    K = reach_kernel(rm, 1.5).toarray()
+    np.testing.assert_allclose(K.sum(axis=1), 1.0)
+    cross = rm.floor[:, None] != rm.floor[None, :]
+    assert set(zip(*np.nonzero(cross & (K > 0)))) == {(2, 4), (4, 2)}
+    assert K[0, 1] > K[0, 2] > 0          # nearer is likelier
+    assert not (cross & (reach_kernel(two_floors(cross=False), 1.5).toarray() > 0)).any()
+
+
+def test_speed_transitions_match_dense_matrices_and_brute_force():
+    rm = two_floors()
+    obs = np.array([[-52.0, -79.0], [-61.0, np.nan], [-70.0, -58.0], [np.nan, -56.0]])
+    dt = np.array([0.0, 1.0, 3.0, 0.5])
+    new = np.array([True, False, False, False])
+    ll, _, _ = emission_loglik(obs, rm)
+    tr = speed_transitions(rm, dt, new, 1.2, 0.05, 0.5)
+    for t in range(1, 4):
+        np.testing.assert_allclose(tr.dense(t).sum(axis=1), 1.0)
+    post, logp = forward_backward(ll, tr)
+    dpost, dlogp = dense_forward_backward(ll, tr)
+    np.testing.assert_allclose(post, dpost, atol=1e-12)
+    assert abs(logp - dlogp) < 1e-9
+    with np.errstate(divide="ignore"):
+        best = max(itertools.product(range(5), repeat=4), key=lambda p: np.log(tr.prior[p[0]]) + ll[0, p[0]] + sum(
+            np.log(tr.dense(t)[p[t - 1], p[t]]) + ll[t, p[t]] for t in range(1, 4)))
+    np.testing.assert_array_equal(viterbi(ll, tr), best)
+
+
+def test_jumps_stay_on_the_floor_so_all_observations_decide_it():
+    rm = two_floors(cross=False)
+    rng = np.random.default_rng(3)
+    truth = np.array([3, 3, 4, 4, 4, 3])
+    obs = rng.normal(rm.mean[truth], 5.0)
+    obs[1] = rm.mean[1]          # one observation that alone points at floor 0
+    dt = np.r_[0.0, np.full(5, 2.0)]
+    new = np.r_[True, np.zeros(5, bool)]
+    est = HmmFingerprints().infer(obs, dt, new, rm, HmmParams(speed=1.0, jump=0.2))
+    assert est["floor"].tolist() == [1] * 6
+    ll, _, _ = emission_loglik(obs, rm)
+    post, _ = forward_backward(ll, speed_transitions(rm, dt, new, 1.0, 0.2, 1 / 3))
+    np.testing.assert_allclose(post[:, 3:].sum(axis=1), post[0, 3:].sum())   # one floor mass along the sequence
+    assert np.argmax(ll[1]) in (0, 1, 2)
+
+
+def test_detection_likelihood_counts_what_was_not_heard():
+    rm = two_floors()
+    rm.mean[:] = [-60.0, -70.0]
+    rm.p_heard = np.array([[0.9, 0.95]] * 3 + [[0.9, 0.02]] * 2)
+    obs = np.array([[-60.0, np.nan]])
+    ignore, _, _ = emission_loglik(obs, rm, "ignore")
+    detect, _, _ = emission_loglik(obs, rm, "detect")
+    np.testing.assert_allclose(ignore[0], ignore[0, 0])          # b left out: every state alike
+    assert detect[0, 3] - detect[0, 0] > np.log(0.98 / 0.05) - 1e-9   # b missing: the floor where b is rare
+
+
+def test_walking_speed_from_labelled_positions():
+    t = np.arange(0.0, 60.0, 0.25)
+    xy = np.column_stack([1.2 * t, np.zeros_like(t)])
+    assert abs(walking_speed(t, xy, np.full(len(t), "a")) - 1.2) < 1e-9
+    assert np.isnan(walking_speed(t[:1], xy[:1], np.array(["a"])))
+
+
+def test_train_across_floors_estimates_the_floor(mall_traces, tmp_path):
+    runs = {f: tmp_path / f for f in mall_traces}
+    for f, p in mall_traces.items():
+        shutil.copytree(p, runs[f])
+    out = CliRunner().invoke(main, ["train", *map(str, runs.values()), "--states", "grid", "--set", "states.size=3",
+                                    "--out", str(tmp_path / "m"), "--json"])
+    assert out.exit_code == 0, out.output
+    for f, floor in (("F2", 1), ("F4", 3)):
+        out = CliRunner().invoke(main, ["localise", str(tmp_path / "m"), str(runs[f])])
+        assert out.exit_code == 0, out.output
+        est = (runs[f] / "derived" / "localisation" / "estimates.csv").read_text().splitlines()
+        floors = {int(r.split(",")[3]) for r in est[1:] if r.split(",")[1]}
+        assert floors == {floor}
+        out = CliRunner().invoke(main, ["eval", "localisation", str(runs[f])])
+        assert out.exit_code == 0 and "floor hit 100.0 %" in out.output, out.output
+    states = Session.open(runs["F2"]).derived_dir("states") / "states.json"
+    assert {s["floor"] for s in json.loads(states.read_text())["states"]} == {1, 2, 3}
