@@ -37,9 +37,10 @@ from h4lo.importers.indoor_competition import IndoorCompetitionImporter, IndoorC
 from h4lo.session import Session
 from h4lo.states import assign, make_states, session_paths
 
-HMM_GRID = [dict(speed=v, std_floor=f) for v in (1.0, 1.5) for f in (3.0, 5.0)]
-KNN_GRID = [dict(k=k, missing=m) for k in (3, 5, 9) for m in ("ignore", "floor")]
+HMM_GRID = [dict(motion=m) for m in ("adjacent", "speed")]
+KNN_GRID = [dict(k=k) for k in (3, 9)]
 SIZES = (2.0, 3.0)            # grid state sides (m), chosen with the plugin's parameters
+INNER_FOLDS = 3               # leave-traces-out groups of the inner parameter choice
 
 
 class Traces:
@@ -168,7 +169,7 @@ def leave_traces_out(b: Traces, folds: int, quick: bool) -> dict:
             if quick:
                 chosen = {"size": SIZES[0]}
             else:
-                chosen, _ = choose(b, train, plugin, grid, folds - 1)
+                chosen, _ = choose(b, train, plugin, grid, INNER_FOLDS)
             kw = {k: v for k, v in chosen.items() if k != "size"}
             res = b.localise(plugin, plugin.Params(**kw), train, g, chosen["size"])
             pooled[name].append(res)
@@ -198,8 +199,8 @@ def _rounded(d):
 def speed(n_obs: int = 100_000, n_states: int = 1000, n_aps: int = 500) -> dict:
     """Synthetic: a walk over a 40 x 25 grid of 2 m states, log-distance RSS from ``n_aps`` access
     points, each observation hearing only the access points within range (about 10 %), a scan
-    every 2 s; radio map, emissions with the missing-AP likelihood, forward-backward (speed
-    transitions) and posterior mean."""
+    every 2 s; radio map, emissions (both missing-AP models), the default HMM's forward-backward
+    and posterior mean."""
     from h4lo.fingerprint.model import emission_loglik, train_radio_map
     from h4lo.states import StateSet, adjacency
 
@@ -218,10 +219,12 @@ def speed(n_obs: int = 100_000, n_states: int = 1000, n_aps: int = 500) -> dict:
     t_fit = time.perf_counter() - started
     hmm = HmmFingerprints()
     params = hmm.Params()
-    t0 = time.perf_counter()
-    ll, best, n_heard = emission_loglik(rss, rm, params.missing)
-    t_em = time.perf_counter() - t0
-    del ll
+    t_em = {}
+    for missing in ("ignore", "detect"):
+        t0 = time.perf_counter()
+        ll, best, n_heard = emission_loglik(rss, rm, missing)
+        t_em[missing] = round(time.perf_counter() - t0, 2)
+        del ll
     t0 = time.perf_counter()
     dt = np.r_[0.0, np.full(n_obs - 1, 2.0)]
     new = np.r_[True, np.zeros(n_obs - 1, bool)]
@@ -229,10 +232,11 @@ def speed(n_obs: int = 100_000, n_states: int = 1000, n_aps: int = 500) -> dict:
     t_inf = time.perf_counter() - t0
     err = np.linalg.norm(np.column_stack([est["x"], est["y"]]) - centres[state], axis=1)
     out = {"observations": n_obs, "states": n_states, "aps": n_aps, "heard_fraction": round(float(np.isfinite(rss).mean()), 3),
-           "fit_s": round(t_fit, 2), "emissions_s": round(t_em, 2), "localise_s": round(t_inf, 2),
+           "fit_s": round(t_fit, 2), "emissions_s": t_em, "localise_s": round(t_inf, 2), "params": "defaults",
            "train_and_localise_s": round(t_fit + t_inf, 2), "mean_error_m": round(float(err.mean()), 3)}
     print(f"  speed: {n_obs} observations x {n_states} states x {n_aps} APs ({100 * out['heard_fraction']:.0f} % heard): "
-          f"radio map {t_fit:.1f} s, emissions alone {t_em:.1f} s, HMM localisation {t_inf:.1f} s "
+          f"radio map {t_fit:.1f} s, emissions alone {t_em['ignore']:.1f} s (missing=detect {t_em['detect']:.1f} s), "
+          f"HMM localisation with the defaults {t_inf:.1f} s "
           f"(train + localise {t_fit + t_inf:.1f} s)", flush=True)
     return out
 

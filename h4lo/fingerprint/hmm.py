@@ -32,8 +32,9 @@ class HmmParams(Params):
     split_rx: bool = param(True, "each receiver of an access point (rss column rx) is its own channel")
     std_floor: float = param(5.0, "smallest RSS standard deviation per state and AP (dB)", gt=0)
     shrinkage: float = param(3.0, "weight (in samples) of the neighbour prior on each state's mean/var", ge=0)
-    motion: str = param("speed", "transitions: speed (Gaussian reach speed x elapsed time over the floor's "
-                        "states) or adjacent (stay, else move to an adjacent state)", choices=("speed", "adjacent"))
+    motion: str = param("adjacent", "transitions: adjacent (stay, else move to an adjacent state) or speed "
+                        "(Gaussian reach from walking speed x elapsed time over the floor's states)",
+                        choices=("adjacent", "speed"))
     speed: float = param(0.0, "motion=speed: walking speed (m/s; 0 = the training positions' 90th percentile); "
                          "the reach after dt s has std sqrt((speed x dt)^2 + spacing^2)", ge=0)
     stay: float = param(0.5, "motion=adjacent: probability of staying in a state over one bin", ge=0, lt=1)

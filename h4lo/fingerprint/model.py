@@ -275,16 +275,6 @@ def smooth_prior(centres: np.ndarray, floor: np.ndarray, m: np.ndarray, n: np.nd
 CHUNK = 4096   # observations per block of the emission products (bounds the temporaries)
 
 
-def mahalanobis2(obs: np.ndarray, rm: RadioMap) -> tuple[np.ndarray, np.ndarray]:
-    """Sum over heard access points of ((o - mean) / std)^2 for every observation and state
-    ``(B, S)``, and the number of heard access points ``(B,)``. Missing entries contribute nothing."""
-    M = np.isfinite(obs)
-    o = np.where(M, obs, 0.0)
-    iv = 1.0 / rm.std ** 2
-    d2 = (o * o) @ iv.T - 2.0 * o @ (rm.mean * iv).T + M.astype(float) @ (rm.mean ** 2 * iv).T
-    return np.maximum(d2, 0.0), M.sum(axis=1)
-
-
 def emission_loglik(obs: np.ndarray, rm: RadioMap, missing: str = "detect",
                     chunk: int = CHUNK) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Log-likelihood ``(B, S)`` of each observation under each state, the smallest mean squared

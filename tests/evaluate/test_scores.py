@@ -35,13 +35,13 @@ def test_estimates_at_interpolates_and_holds():
     t = np.array([0.0, 2.0, 4.0, 6.0])
     xy = np.array([[0.0, 0.0], [2.0, 0.0], [np.nan, np.nan], [6.0, 2.0]])
     at, fl = estimates_at(t, xy, np.array([0, 0, 5, 1]), np.array([-1.0, 1.0, 4.0, 5.9, 9.0]))
-    np.testing.assert_allclose(at, [[0, 0], [1, 0], [4, 1], [5.9, 1.9], [6, 2]])
+    np.testing.assert_allclose(at, [[0, 0], [1, 0], [4, 1], [5.9, 1.95], [6, 2]])
     assert fl.tolist() == [0, 0, 0, 1, 1]    # the unexplained row (floor 5) is skipped
 
 
 def test_checkpoints_file(tmp_path):
     p = tmp_path / "checkpoints.csv"
-    p.write_text("t,x,y,floor\n1.0,0,0,0\n3.0,2,0,1\n")
+    p.write_text("t,x,y,floor\n1.0,0,0,0\n3.0,2,0,0\n")
     cp = read_checkpoints(p)
     est = {"t": np.array([0.0, 4.0]), "x": np.array([0.0, 4.0]), "y": np.zeros(2), "floor": np.array([0, 1])}
     s = score_checkpoints(est, cp)

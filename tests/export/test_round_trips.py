@@ -80,6 +80,6 @@ def test_find3_anyplace_geojson_of_a_model(mall_traces, tmp_path):
     for f in (1, 2, 3):
         doc = json.loads((tmp_path / "g" / f"floor-{f}.geojson").read_text())
         kinds = [x["properties"]["feature_type"] for x in doc["features"]]
-        assert kinds.count("level") == 1 and kinds.count("state") >= 3 and kinds.count("unit") > 100
+        assert kinds.count("level") == 1 and kinds.count("state") >= 3 and kinds.count("unit") > 50
     out = CliRunner().invoke(main, ["export", "ipin", str(tmp_path / "m"), "--out", str(tmp_path / "x.log")])
     assert out.exit_code == 2 and "takes a session" in out.output

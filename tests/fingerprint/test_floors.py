@@ -74,7 +74,7 @@ def test_jumps_stay_on_the_floor_so_all_observations_decide_it():
     obs[1] = rm.mean[1]          # one observation that alone points at floor 0
     dt = np.r_[0.0, np.full(5, 2.0)]
     new = np.r_[True, np.zeros(5, bool)]
-    est = HmmFingerprints().infer(obs, dt, new, rm, HmmParams(speed=1.0, jump=0.2))
+    est = HmmFingerprints().infer(obs, dt, new, rm, HmmParams(motion="speed", speed=1.0, jump=0.2))
     assert est["floor"].tolist() == [1] * 6
     ll, _, _ = emission_loglik(obs, rm)
     post, _ = forward_backward(ll, speed_transitions(rm, dt, new, 1.0, 0.2, 1 / 3))
