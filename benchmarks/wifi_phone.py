@@ -29,13 +29,17 @@ from pathlib import Path
 import numpy as np
 
 from h4lo.evaluate.scores import localisation_scores, read_checkpoints, estimates_at
-from h4lo.fingerprint.data import bin_states, session_rss, steps
+from h4lo.fingerprint.data import bin_states, steps
 from h4lo.fingerprint.hmm import HmmFingerprints
 from h4lo.fingerprint.knn import KnnFingerprints
 from h4lo.fingerprint.model import bin_observations, walking_speed
 from h4lo.importers.indoor_competition import IndoorCompetitionImporter, IndoorCompetitionParams
 from h4lo.session import Session
-from h4lo.states import assign, make_states, session_paths
+from h4lo.rss import read_rss
+from h4lo.states.discretise import assign, make_states
+from h4lo.states.files import States
+from h4lo.states.grid import grid_cutting
+from h4lo.states.labelling import session_paths
 
 HMM_GRID = [dict(motion=m) for m in ("adjacent", "speed")]
 KNN_GRID = [dict(k=k) for k in (3, 9)]
@@ -55,7 +59,7 @@ class Traces:
                 IndoorCompetitionImporter().import_session(trace, out, IndoorCompetitionParams())
             self.names.append(name)
             self.sessions[name] = s
-        self.rows = {n: session_rss(s) for n, s in self.sessions.items()}
+        self.rows = {n: read_rss(s)[0] for n, s in self.sessions.items()}
         self.paths = {n: session_paths(s, (0.0, 0.0), 1.0) for n, s in self.sessions.items()}
         self.waypoints = {n: read_checkpoints(s.path / "checkpoints.csv") for n, s in self.sessions.items()}
         self.floor = {n: int(s.floors()[0]["index"]) for n, s in self.sessions.items()}
@@ -83,8 +87,10 @@ class Traces:
         sep = np.full((1, 2), np.nan)
         xy = np.concatenate([np.concatenate([self.paths[n].path_xy, sep]) for n in train])
         fl = np.concatenate([np.r_[self.paths[n].path_floor, -1] for n in train])
-        st, _ = make_states(xy, fl, "grid", size)
-        states = {"centres": st.centres, "floor": st.floor, "adjacency": st.adjacency, "size": size, "frame": ""}
+        st, _ = make_states(xy, fl, grid_cutting(size))
+        S = len(st)
+        states = States(np.arange(S), st.centres[:, 0], st.centres[:, 1], np.full(S, size), st.floor,
+                        np.zeros(S, np.int64), np.zeros(S, np.int64), st.adjacency, 0, "")
         labs = []
         for n in train:
             p = self.paths[n]
@@ -202,7 +208,7 @@ def speed(n_obs: int = 100_000, n_states: int = 1000, n_aps: int = 500) -> dict:
     every 2 s; radio map, emissions (both missing-AP models), the default HMM's forward-backward
     and posterior mean."""
     from h4lo.fingerprint.model import emission_loglik, train_radio_map
-    from h4lo.states import StateSet, adjacency
+    from h4lo.states.discretise import StateSet, adjacency
 
     rng = np.random.default_rng(0)
     gx, gy = np.meshgrid(np.arange(40) * 2.0 + 1, np.arange(n_states // 40) * 2.0 + 1)

@@ -27,6 +27,7 @@ import tomli_w
 
 from h4lo.errors import H4loError
 from h4lo.geometry import Trajectory, read_tum, write_tum
+from h4lo.jsonfiles import json_default
 from h4lo.tables import Table, format_csv_table, read_csv_table
 
 if TYPE_CHECKING:
@@ -368,38 +369,11 @@ class Session:
 
     def read_provenance(self, stage: str) -> dict[str, Any]:
         """The stage's provenance record; H4loError when missing or corrupt."""
-        path = self.derived_dir(stage) / "provenance.json"
-        try:
-            return json.loads(path.read_text())
-        except FileNotFoundError:
-            raise H4loError(f"{path}: stage {stage!r} has not been run") from None
-        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-            raise H4loError(f"{path}: corrupt provenance ({exc})") from None
+        return read_stage_provenance(self.derived_dir(stage), stage)
 
     def write_derived(self, stage: str, result: "StageResult", provenance: Mapping[str, Any]) -> Path:
         """Replace the stage's folder with ``result.files`` plus provenance.json, atomically."""
-        final = self.derived_dir(stage)
-        final.parent.mkdir(parents=True, exist_ok=True)
-        tmp = Path(tempfile.mkdtemp(dir=final.parent, prefix=f".{stage}."))
-        try:
-            for rel, content in result.files.items():
-                target = tmp / rel
-                target.parent.mkdir(parents=True, exist_ok=True)
-                target.write_bytes(content.encode() if isinstance(content, str) else content)
-            record = {**provenance, "stage": stage, "files": sorted(result.files), "summary": result.summary}
-            (tmp / "provenance.json").write_text(json.dumps(record, indent=2, default=_json_default) + "\n")
-            old = None
-            if final.exists():
-                old = final.with_name(f".{stage}.old")
-                shutil.rmtree(old, ignore_errors=True)
-                os.replace(final, old)
-            os.replace(tmp, final)
-            if old is not None:
-                shutil.rmtree(old, ignore_errors=True)
-        except BaseException:
-            shutil.rmtree(tmp, ignore_errors=True)
-            raise
-        return final
+        return write_stage_dir(self.derived_dir(stage), stage, result, provenance)
 
     def poses(self) -> Trajectory:
         """The poses stage's trajectory (derived/poses/trajectory.tum)."""
@@ -430,14 +404,42 @@ class Session:
         return self.manifest.get("access_points", {})
 
 
-def _json_default(value: Any) -> Any:
-    if isinstance(value, np.generic):
-        return value.item()
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    if isinstance(value, Path):
-        return str(value)
-    raise TypeError(f"not JSON serialisable: {type(value).__name__}")
+def read_stage_provenance(folder: Path, stage: str) -> dict[str, Any]:
+    """``provenance.json`` of a stage's folder; H4loError when missing or corrupt."""
+    path = Path(folder) / "provenance.json"
+    try:
+        return json.loads(path.read_text())
+    except FileNotFoundError:
+        raise H4loError(f"{path}: stage {stage!r} has not been run") from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise H4loError(f"{path}: corrupt provenance ({exc})") from None
+
+
+def write_stage_dir(final: Path, stage: str, result: "StageResult", provenance: Mapping[str, Any]) -> Path:
+    """Replace the folder ``final`` with ``result.files`` plus provenance.json, atomically (a
+    session's ``derived/<stage>/``, or a model folder)."""
+    final = Path(final)
+    final.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(dir=final.parent, prefix=f".{final.name}."))
+    try:
+        for rel, content in result.files.items():
+            target = tmp / rel
+            target.parent.mkdir(parents=True, exist_ok=True)
+            target.write_bytes(content.encode() if isinstance(content, str) else content)
+        record = {**provenance, "stage": stage, "files": sorted(result.files), "summary": result.summary}
+        (tmp / "provenance.json").write_text(json.dumps(record, indent=2, default=json_default) + "\n")
+        old = None
+        if final.exists():
+            old = final.with_name(f".{final.name}.old")
+            shutil.rmtree(old, ignore_errors=True)
+            os.replace(final, old)
+        os.replace(tmp, final)
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return final
 
 
 def _toml_clean(value: Any) -> Any:

@@ -42,7 +42,7 @@ def _ipin(source: Path, session, fp) -> str:
     positions) as POSI lines."""
     from h4lo.evaluate.scores import read_checkpoints
     from h4lo.export.ipin import write_ipin
-    from h4lo.fingerprint.data import session_rss
+    from h4lo.rss import read_rss
 
     if session is None:
         raise H4loError(f"{source}: a model has no log to write; the ipin format takes a session")
@@ -52,7 +52,7 @@ def _ipin(source: Path, session, fp) -> str:
     else:
         ok = np.isfinite(fp.xy).all(axis=1)
         positions = {"t": fp.t[ok], "x": fp.xy[ok, 0], "y": fp.xy[ok, 1], "floor": fp.floor[ok]}
-    return write_ipin(session_rss(session), positions)
+    return write_ipin(read_rss(session)[0], positions)
 
 
 @click.command("export")

@@ -29,13 +29,12 @@ class Fingerprints:
 def session_fingerprints(session) -> Fingerprints:
     """One fingerprint per scan (rows sharing ``scan``) or per ``BIN_S`` bin, positioned by the
     session's poses (building frame) when it has them, or by its checkpoint at the same time."""
-    from h4lo.align import interpolate_poses
-    from h4lo.fingerprint.data import session_rss
+    from h4lo.geometry import interpolate_poses
+    from h4lo.rss import read_rss
     from h4lo.fingerprint.model import bin_observations
-    from h4lo.frame import building_pose
-    from h4lo.geometry import compose
+    from h4lo.frame import to_building
 
-    rows = session_rss(session)
+    rows = read_rss(session)[0]
     aps = sorted(set(np.asarray(rows["ap"]).astype(str).tolist()))
     obs = bin_observations(rows["t"], rows["ap"], rows["tag"], rows["rssi"], aps, BIN_S, rows.get("scan"))
     kinds = dict(zip(np.asarray(rows["ap"]).astype(str), np.asarray(rows.get("kind", np.full(len(rows["t"]), "ble"))).astype(str)))
@@ -43,7 +42,7 @@ def session_fingerprints(session) -> Fingerprints:
     floor = np.full(len(obs), -1, np.int64)
     if session.has_derived("poses"):
         traj = session.poses()
-        poses = compose(np.broadcast_to(building_pose(session), traj.poses.shape), traj.poses)
+        poses = to_building(session, traj.poses)
         at, ok = interpolate_poses(traj.t, poses, obs.t, 1.0)
         xy[ok] = at[ok, :2]
         floor[ok] = session.floor_of(np.interp(obs.t[ok], traj.t, traj.z)) if ok.any() else []

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from h4lo.fingerprint.data import FingerprintPlugin
+from h4lo.fingerprint.base import FingerprintPlugin
 from h4lo.params import Params, param
 from h4lo.fingerprint.model import CHUNK, RadioMap, emission_loglik, explained
 
@@ -58,11 +58,9 @@ def knn_distances(obs: np.ndarray, rm: RadioMap, missing: str = "ignore",
     return out
 
 
-class KnnFingerprints(FingerprintPlugin):
+class KnnFingerprints(FingerprintPlugin, name="knn"):
     """Fingerprints plugin ``knn``."""
 
-    name = "knn"
-    api_version = 1
     Params = KnnParams
 
     def infer(self, rss: np.ndarray, dt, new_seq, rm: RadioMap, params: KnnParams) -> dict:

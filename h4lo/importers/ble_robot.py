@@ -30,6 +30,8 @@ import numpy as np
 
 from h4lo.errors import H4loError
 from h4lo.geometry import Trajectory
+from h4lo import provenance
+from h4lo.importers.base import SessionImporter
 from h4lo.params import Params, param
 from h4lo.session import Scans, Session
 
@@ -202,20 +204,17 @@ def parse_authors_poses(path: Path) -> Trajectory:
                       np.zeros(int(keep.sum())))
 
 
-class BleRobotImporter:
+class BleRobotImporter(SessionImporter, name="ble-robot", source_kind="folder", source_name="ble-rss-robot dataset"):
     """Import one run of the BLE-RSS robot dataset (../shared/datasets/ble-rss-robot)."""
 
-    name = "ble-robot"
-    api_version = 1
     Params = BleRobotParams
 
-    def import_session(self, source: Path, out: Path, params: BleRobotParams) -> Session:
-        """Create the session ``out`` from run ``params.run`` of the dataset at ``source``."""
-        from h4lo.align import apply_lever_arm
+    def write(self, source: Path, out: Path, params: BleRobotParams) -> Session:
+        """The session ``out`` from run ``params.run`` of the dataset at ``source``."""
+        from h4lo.lever_arm import apply_lever_arm
         from h4lo.stage import StageResult
         from h4lo.tables import read_csv_table
 
-        source = Path(source)
         files = run_files(source, params.run)
         anchors = read_csv_table(source / "anchors.csv", required=("id", "x", "y", "z"))
         rss, counts = parse_ble(files["ble"])
@@ -259,7 +258,6 @@ class BleRobotImporter:
             from h4lo.geometry import format_tum
             session.write_derived("poses", StageResult(files={"trajectory.tum": format_tum(traj)},
                                                        summary={"poses": len(traj), "source": "authors' LiDAR SLAM"}),
-                                  provenance={"plugin": "ble-robot-import", "imported_by": "ble-robot", "dataset": "ble-rss-robot",
-                                              "run": params.run, "file": files["df"].name,
-                                              "transform": "p = R(179 deg) p_slam + (0.4608, 6.3429)"})
-        return Session.open(session.path)
+                                  provenance.imported(self.name, params, dataset="ble-rss-robot", file=files["df"].name,
+                                                      transform="p = R(179 deg) p_slam + (0.4608, 6.3429)"))
+        return session

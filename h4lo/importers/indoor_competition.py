@@ -34,8 +34,10 @@ from pathlib import Path
 
 import numpy as np
 
+from h4lo import provenance
 from h4lo.errors import H4loError
 from h4lo.geometry import Trajectory, format_tum
+from h4lo.importers.base import SessionImporter
 from h4lo.params import Params
 from h4lo.session import Session
 from h4lo.stage import StageResult
@@ -290,7 +292,7 @@ def plan_extent(info: Path) -> tuple[float, float, float, float]:
     return (0.0, 0.0, w, h)
 
 
-def write_positions(session: Session, pos: np.ndarray, frame: str, raw: str, importer: str,
+def write_positions(session: Session, pos: np.ndarray, frame: str, raw: str, importer: str, params,
                     floor_height: float, how: str = "") -> None:
     """Surveyed positions ``(N, 4)`` ``t x y floor`` (building frame) into a session: the
     ``ground_truth`` stream, ``checkpoints.csv`` and, with two or more, the poses stage (the
@@ -308,23 +310,18 @@ def write_positions(session: Session, pos: np.ndarray, frame: str, raw: str, imp
     poses = interpolated_poses(truth)
     session.write_derived("poses", StageResult(files={"trajectory.tum": format_tum(poses)},
                                                summary={"poses": len(poses), "positions": len(pos)}),
-                          provenance={"plugin": f"{importer}-import", "imported_by": importer,
-                                      "method": how or "surveyed positions linearly interpolated in time "
-                                                       f"every {POSE_STEP} s", "file": Path(raw).name})
+                          provenance=provenance.imported(importer, params, file=Path(raw).name,
+                                                         method=how or "surveyed positions linearly interpolated "
+                                                                       f"in time every {POSE_STEP} s"))
 
 
-class IndoorCompetitionImporter:
+class IndoorCompetitionImporter(SessionImporter, name=NAME, source_name="competition trace"):
     """Import one Indoor Location Competition 2.0 phone trace (path_data_files/*.txt) as a session."""
 
-    name = NAME
-    api_version = 1
     Params = IndoorCompetitionParams
 
-    def import_session(self, source: Path, out: Path, params: IndoorCompetitionParams) -> Session:
+    def write(self, source: Path, out: Path, params: IndoorCompetitionParams) -> Session:
         """Create the session ``out`` from the trace file ``source`` (and its floor's plan files)."""
-        source = Path(source)
-        if not source.is_file():
-            raise H4loError(f"{source}: expected a trace file (path_data_files/*.txt)")
         trace = parse_trace(source)
         site, fname = trace.header.get("SiteID"), trace.header.get("FloorName")
         if not site or not fname:
@@ -381,6 +378,6 @@ class IndoorCompetitionImporter:
         wp = np.array(trace.rows["TYPE_WAYPOINT"], float).reshape(-1, 3)
         if len(wp):
             write_positions(session, np.column_stack([wp, np.full(len(wp), index)]), f"{NAME}:{site}", raw, NAME,
-                            FLOOR_HEIGHT, f"TYPE_WAYPOINT positions linearly interpolated in time every {POSE_STEP} s "
+                            params, FLOOR_HEIGHT, f"TYPE_WAYPOINT positions linearly interpolated in time every {POSE_STEP} s "
                                           f"(as the competition labels its data)")
-        return Session.open(session.path)
+        return session

@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from h4lo.errors import H4loError
+from h4lo.importers.base import SessionImporter
 from h4lo.params import Params, param
 from h4lo.session import Session
 
@@ -65,20 +66,15 @@ def parse_ipin(path: Path) -> tuple[dict, list, Counter, list[int]]:
     return cols, sorted(posi), other, bad
 
 
-class IpinImporter:
+class IpinImporter(SessionImporter, name="ipin", source_name="IPIN logfile"):
     """Import an IPIN competition logfile (WIFI / BLE4 / POSI lines) as a session."""
 
-    name = "ipin"
-    api_version = 1
     Params = IpinParams
 
-    def import_session(self, source: Path, out: Path, params: IpinParams) -> Session:
-        """Create the session ``out`` from the logfile ``source``."""
+    def write(self, source: Path, out: Path, params: IpinParams) -> Session:
+        """Create the session ``out`` from ``source``."""
         from h4lo.importers.indoor_competition import write_positions
 
-        source = Path(source)
-        if not source.is_file():
-            raise H4loError(f"{source}: expected an IPIN logfile")
         rss, posi, other, bad = parse_ipin(source)
         if len(rss["t"]) == 0:
             raise H4loError(f"{source}: no WIFI or BLE4 line with a number where one belongs; not an IPIN logfile?")
@@ -96,5 +92,5 @@ class IpinImporter:
                                 import_counts={"malformed_lines": len(bad), "rss_rows": len(rss["t"]), "posi": len(posi)})
         session.write_table("rss", rss, device="phone", clock="session", raw=[raw], decoder=self.name)
         if posi:
-            write_positions(session, np.array(posi, float), reference, raw, self.name, FLOOR_HEIGHT)
-        return Session.open(session.path)
+            write_positions(session, np.array(posi, float), reference, raw, self.name, params, FLOOR_HEIGHT)
+        return session

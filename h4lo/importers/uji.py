@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from h4lo.errors import H4loError
+from h4lo.importers.base import SessionImporter
 from h4lo.params import Params, param
 from h4lo.session import Session
 
@@ -76,20 +77,15 @@ def read_uji(path: Path, building: int) -> tuple[list[str], np.ndarray, np.ndarr
     return [header[i] for i in ap_cols], rss, meta, bad
 
 
-class UjiImporter:
+class UjiImporter(SessionImporter, name="uji", source_name="UJIIndoorLoc CSV"):
     """Import a UJIIndoorLoc-style fingerprint CSV as a session."""
 
-    name = "uji"
-    api_version = 1
     Params = UjiParams
 
-    def import_session(self, source: Path, out: Path, params: UjiParams) -> Session:
-        """Create the session ``out`` from the CSV ``source``."""
+    def write(self, source: Path, out: Path, params: UjiParams) -> Session:
+        """Create the session ``out`` from ``source``."""
         from h4lo.importers.indoor_competition import write_positions
 
-        source = Path(source)
-        if not source.is_file():
-            raise H4loError(f"{source}: expected a UJIIndoorLoc-style CSV file")
         aps, rss, meta, bad = read_uji(source, params.building)
         r, a = np.nonzero(np.isfinite(rss))
         if len(r) == 0:
@@ -123,6 +119,6 @@ class UjiImporter:
         pos = meta[:, [8, 0, 1, 2]]
         pos = pos[np.isfinite(pos).all(axis=1)]
         if len(pos):
-            write_positions(session, pos, reference, raw, self.name, FLOOR_HEIGHT,
+            write_positions(session, pos, reference, raw, self.name, params, FLOOR_HEIGHT,
                             "the rows' positions linearly interpolated in time (a row's own time gives its own position)")
-        return Session.open(session.path)
+        return session
