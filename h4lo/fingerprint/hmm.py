@@ -39,8 +39,8 @@ class HmmParams(Params):
     speed: float = param(0.0, "motion=speed: walking speed (m/s; 0 = the training positions' 90th percentile); "
                          "the reach after dt s has std sqrt((speed x dt)^2 + spacing^2)", ge=0)
     stay: float = param(0.5, "motion=adjacent: probability of staying in a state over one bin", ge=0, lt=1)
-    missing: str = param("detect", "a missing AP: detect (scored by each state's probability of hearing it) "
-                         "or ignore (marginalised out)", choices=("detect", "ignore"))
+    missing: str = param("ignore", "a missing AP: ignore (marginalised out) or detect (scored by each state's "
+                         "probability of hearing it)", choices=("ignore", "detect"))
     jump: float = param(0.002, "probability of a jump anywhere (occupancy prior) over one bin", gt=0, lt=1)
     pool_m: float = param(0.0, "each state pools the training observations around it with Gaussian weights of "
                           "this length (m; 0 = its own only)", ge=0)

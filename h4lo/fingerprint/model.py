@@ -276,7 +276,7 @@ def smooth_prior(centres: np.ndarray, floor: np.ndarray, m: np.ndarray, n: np.nd
 CHUNK = 4096   # observations per block of the emission products (bounds the temporaries)
 
 
-def emission_loglik(obs: np.ndarray, rm: RadioMap, missing: str = "detect",
+def emission_loglik(obs: np.ndarray, rm: RadioMap, missing: str = "ignore",
                     chunk: int = CHUNK) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Log-likelihood ``(B, S)`` of each observation under each state, the smallest mean squared
     z over the heard access points ``(B,)`` (for the explained-data check) and the count of heard
