@@ -59,6 +59,8 @@ class Traces:
                 IndoorCompetitionImporter().import_session(trace, out, IndoorCompetitionParams())
             self.names.append(name)
             self.sessions[name] = s
+        if not self.names:
+            raise SystemExit(f"{dataset}: no traces (F*/path_data_files/*.txt); give the wifi-phone-site2 folder")
         self.rows = {n: read_rss(s)[0] for n, s in self.sessions.items()}
         self.paths = {n: session_paths(s, (0.0, 0.0), 1.0) for n, s in self.sessions.items()}
         self.waypoints = {n: read_checkpoints(s.path / "checkpoints.csv") for n, s in self.sessions.items()}
