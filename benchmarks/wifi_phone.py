@@ -206,7 +206,7 @@ def _rounded(d):
 
 def speed(n_obs: int = 100_000, n_states: int = 1000, n_aps: int = 500) -> dict:
     """Synthetic: a walk over a 40 x 25 grid of 2 m states, log-distance RSS from ``n_aps`` access
-    points, each observation hearing only the access points within range (about 10 %), a scan
+    points, readings below -90 dBm dropped (about 97 % of the entries heard here), a scan
     every 2 s; radio map, emissions (both missing-AP models), the default HMM's forward-backward
     and posterior mean."""
     from h4lo.fingerprint.model import emission_loglik, train_radio_map
