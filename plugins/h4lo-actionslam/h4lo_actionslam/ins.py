@@ -1,17 +1,59 @@
-"""Strapdown INS with a 9-state error-state Kalman filter aided by zero-velocity updates (ZUPT).
+"""Strapdown INS with a 15-state error-state Kalman filter: ZUPT, ZARU and heuristic drift elimination.
 
-Navigation frame: x, y horizontal, z up; gravity (0, 0, -g). The IMU measures specific force
-(m/s²) and angular rate (rad/s) in its body frame. Error state δx = (δp, δv, δθ) with
-x_true = x_est + δx and C_true = (I + [δθ]×) C_est (attitude error in the navigation frame).
+Navigation frame: x, y horizontal, z up; gravity (0, 0, −g) with g the magnitude of the specific
+force measured at the first rest. The IMU measures specific force (m/s²) and angular rate (rad/s) in
+its body frame. Error state (δp, δv, δθ, δb_a, δb_g); the compiled per-sample loop is
+:func:`.eskf.run_filter`.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
-from .zupt import GRAVITY
+from . import eskf
+
+
+@dataclass(frozen=True)
+class HdeParams:
+    """Heuristic drift elimination: walking straight, the foot points along a dominant direction."""
+
+    directions: int = field(default=4, metadata={"help": "dominant directions of the building (4: every 90°); 0 = off"})
+    gate_deg: float = field(default=15.0, metadata={"help": "a stance yaw this close to a dominant direction is pulled to it, deg"})
+    sigma_deg: float = field(default=5.0, metadata={"help": "noise of that yaw pseudo-measurement, deg"})
+    straight_deg: float = field(default=10.0, metadata={"help": "... only when the foot turned less than this since the previous stance, deg"})
+    min_step: float = field(default=0.3, metadata={"help": "stances after a step shorter than this (m) are not walking"})
+    learn_steps: int = field(default=5, metadata={"help": "the directions are those of the first this many straight stances"})
+
+    def __post_init__(self):
+        if self.directions < 0 or self.learn_steps < 1:
+            raise ValueError(f"expected hde.directions >= 0 and hde.learn_steps >= 1, got {self.directions}, "
+                             f"{self.learn_steps}")
+        for name in ("gate_deg", "sigma_deg", "straight_deg", "min_step"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"expected hde.{name} > 0, got {getattr(self, name)!r}")
+
+
+@dataclass(frozen=True)
+class InsParams:
+    """Noise model of the error-state Kalman filter."""
+
+    sigma_acc: float = field(default=0.035, metadata={"help": "accelerometer noise density (velocity random walk), m/s per √s"})
+    sigma_gyro_deg: float = field(default=0.035, metadata={"help": "gyroscope noise density (angle random walk), deg per √s"})
+    acc_bias_walk: float = field(default=1e-4, metadata={"help": "accelerometer bias random walk, m/s² per √s"})
+    gyro_bias_walk_deg: float = field(default=1e-4, metadata={"help": "gyroscope bias random walk, deg/s per √s"})
+    acc_bias0: float = field(default=0.05, metadata={"help": "initial accelerometer bias σ, m/s²"})
+    gyro_bias0_deg: float = field(default=0.1, metadata={"help": "initial gyroscope bias σ, deg/s"})
+    sigma_zupt: float = field(default=0.01, metadata={"help": "zero-velocity pseudo-measurement noise, m/s"})
+    zaru: bool = field(default=True, metadata={"help": "zero angular rate at rest (noise: the gyroscope's, measured at rest)"})
+    hde: HdeParams = field(default_factory=HdeParams, metadata={"help": "heuristic drift elimination"})
+
+    def __post_init__(self):
+        for name in ("sigma_acc", "sigma_gyro_deg", "acc_bias_walk", "gyro_bias_walk_deg", "acc_bias0",
+                     "gyro_bias0_deg", "sigma_zupt"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"expected {name} > 0, got {getattr(self, name)!r}")
 
 
 @dataclass
@@ -22,7 +64,11 @@ class InsResult:
     position: np.ndarray  # (N, 3) m
     velocity: np.ndarray  # (N, 3) m/s
     yaw: np.ndarray       # (N,) rad, heading of the body x axis
-    zv: np.ndarray        # (N,) bool, zero-velocity flags used
+    zv: np.ndarray        # (N,) bool, zero-velocity (ZUPT) samples
+    stance: np.ndarray    # (N,) bool, stance phases (one per step)
+    bias: np.ndarray      # (N, 6) accelerometer (m/s²) and gyroscope (rad/s) bias estimates
+    hde_updates: int = 0  # stances at which the heading was pulled to a dominant direction
+    hde_offset: float = float("nan")  # rad, the dominant direction learned (INS frame), nan if none
 
 
 def initial_attitude(acc_mean: np.ndarray, yaw: float = 0.0) -> np.ndarray:
@@ -45,89 +91,31 @@ def euler_to_matrix(roll, pitch, yaw) -> np.ndarray:
     return np.stack([np.stack(r, axis=-1) for r in rows], axis=-2)
 
 
-def rotation_increments(gyro: np.ndarray, dt: np.ndarray) -> np.ndarray:
-    """Rodrigues rotation matrices exp([ω dt]×) for every sample, (N, 3, 3)."""
-    phi = gyro * dt[:, None]
-    angle = np.linalg.norm(phi, axis=1)
-    small = angle < 1e-12
-    safe = np.where(small, 1.0, angle)
-    k = phi / safe[:, None]
-    K = skew(k)
-    s = np.where(small, 0.0, np.sin(angle))[:, None, None]
-    c = np.where(small, 0.0, 1.0 - np.cos(angle))[:, None, None]
-    return np.eye(3)[None] + s * K + c * (K @ K)
+def run_ins(t: np.ndarray, acc: np.ndarray, gyro: np.ndarray, zv: np.ndarray, stance: np.ndarray | None = None,
+            rest: np.ndarray | None = None, rest_noise: float = 0.0, params: InsParams = InsParams(),
+            init_samples: int = 20) -> InsResult:
+    """Integrate the IMU with a ZUPT at every ``zv`` sample, a ZARU (noise ``rest_noise``, rad/s) at
+    every ``rest`` sample (default none) and HDE at the end of every ``stance`` phase (default: the
+    runs of ``zv``).
 
-
-def skew(v: np.ndarray) -> np.ndarray:
-    """Skew-symmetric matrices [v]× for (..., 3) vectors."""
-    v = np.asarray(v, float)
-    out = np.zeros(v.shape[:-1] + (3, 3))
-    out[..., 0, 1], out[..., 0, 2] = -v[..., 2], v[..., 1]
-    out[..., 1, 0], out[..., 1, 2] = v[..., 2], -v[..., 0]
-    out[..., 2, 0], out[..., 2, 1] = -v[..., 1], v[..., 0]
-    return out
-
-
-def run_ins(t: np.ndarray, acc: np.ndarray, gyro: np.ndarray, zv: np.ndarray, *,
-            sigma_acc: float = 0.5, sigma_gyro: float = 0.5 * np.pi / 180,
-            sigma_zupt: float = 0.01, init_samples: int = 20, g: float = GRAVITY) -> InsResult:
-    """Integrate the IMU and correct it with a ZUPT at every sample flagged in ``zv``.
-
-    ``sigma_acc`` / ``sigma_gyro`` are the filter's process noise (m/s², rad/s), ``sigma_zupt`` the
-    pseudo-measurement noise of the zero velocity (m/s). The first ``init_samples`` must be at rest
-    (callers start at a stance): they fix roll and pitch; yaw starts at 0.
+    The first ``init_samples`` must be at rest (callers start at a stance): their mean specific force
+    fixes roll, pitch and the magnitude of gravity; yaw starts at 0 along the sensor's x axis.
     """
-    t = np.asarray(t, float)
-    acc = np.asarray(acc, float)
-    gyro = np.asarray(gyro, float)
-    n = len(t)
-    dt = np.diff(t, prepend=t[0])
-    if n > 1:
-        dt[0] = dt[1]
-    d_rot = rotation_increments(gyro, dt)
-    C = initial_attitude(acc[: max(1, init_samples)].mean(axis=0))
-    p = np.zeros(3)
-    v = np.zeros(3)
-    gvec = np.array([0.0, 0.0, -g])
-    P = np.diag([1e-8] * 3 + [1e-6] * 3 + [np.radians(0.1) ** 2] * 3)
-    Rz = sigma_zupt**2 * np.eye(3)
-    eye9 = np.eye(9)
-    F = np.eye(9)
-    Q = np.zeros((9, 9))
-    pos = np.empty((n, 3))
-    vel = np.empty((n, 3))
-    yaw = np.empty(n)
-    zv = np.asarray(zv, bool)
-    for i in range(n):
-        h = dt[i]
-        C = C @ d_rot[i]
-        f_n = C @ acc[i]
-        a = f_n + gvec
-        p = p + v * h + 0.5 * a * h * h
-        v = v + a * h
-        # F = [[I, I h, 0], [0, I, -[f_n]× h], [0, 0, I]]
-        F[0:3, 3:6] = np.eye(3) * h
-        F[3:6, 6:9] = -skew(f_n) * h
-        q_a = (sigma_acc * h) ** 2
-        q_g = (sigma_gyro * h) ** 2
-        Q[3, 3] = Q[4, 4] = Q[5, 5] = q_a
-        Q[6, 6] = Q[7, 7] = Q[8, 8] = q_g
-        P = F @ P @ F.T + Q
-        if zv[i]:
-            # H = [0 I 0]: S = P_vv + R, K = P[:, v] S^-1
-            S = P[3:6, 3:6] + Rz
-            K = np.linalg.solve(S, P[3:6, :]).T
-            dx = K @ (-v)
-            p = p + dx[0:3]
-            v = v + dx[3:6]
-            th = dx[6:9]
-            C = (np.eye(3) + skew(th)) @ C
-            u, _, vt = np.linalg.svd(C)  # re-orthonormalise
-            C = u @ vt
-            IKH = eye9.copy()
-            IKH[:, 3:6] -= K
-            P = IKH @ P @ IKH.T + K @ Rz @ K.T
-        pos[i] = p
-        vel[i] = v
-        yaw[i] = np.arctan2(C[1, 0], C[0, 0])
-    return InsResult(t=t, position=pos, velocity=vel, yaw=yaw, zv=zv)
+    t = np.ascontiguousarray(t, float)
+    acc = np.ascontiguousarray(acc, float)
+    gyro = np.ascontiguousarray(gyro, float)
+    zv = np.ascontiguousarray(zv, bool)
+    stance = zv if stance is None else np.ascontiguousarray(stance, bool)
+    use_rest = rest is not None and params.zaru and rest_noise > 0
+    rest = np.ascontiguousarray(rest, bool) if use_rest else np.zeros(len(t), bool)
+    first = acc[: max(1, init_samples)].mean(axis=0)
+    noise = np.array([params.sigma_acc, np.radians(params.sigma_gyro_deg), params.acc_bias_walk,
+                      np.radians(params.gyro_bias_walk_deg), params.acc_bias0, np.radians(params.gyro_bias0_deg),
+                      params.sigma_zupt, rest_noise if use_rest else 0.0])
+    h = params.hde
+    hde = np.array([h.directions, np.radians(h.gate_deg), np.radians(h.sigma_deg), np.radians(h.straight_deg),
+                    h.min_step, h.learn_steps], float)
+    pos, vel, yaw, bias, n_hde, offset = eskf.run_filter(t, acc, gyro, zv, stance, rest, initial_attitude(first),
+                                                         float(np.linalg.norm(first)), noise, hde)
+    return InsResult(t=t, position=pos, velocity=vel, yaw=yaw, zv=zv, stance=stance, bias=bias, hde_updates=int(n_hde),
+                     hde_offset=float(offset))

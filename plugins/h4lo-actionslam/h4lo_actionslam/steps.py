@@ -16,7 +16,7 @@ from .zupt import runs
 class Steps:
     """The step sequence (one row per stance phase; row 0 is the first stance, with zero motion).
 
-    ``position`` is the INS position at the end of each stance (the foot at rest); the motion
+    ``position`` is the INS position at the last zero-velocity sample of each stance; the motion
     fields of row i describe the swing from stance i-1 to stance i.
     """
 
@@ -35,15 +35,16 @@ class Steps:
         return len(self.t)
 
 
-def extract_steps(ins: InsResult, min_stance_samples: int = 3) -> Steps:
-    """Cut the INS output into steps at its stance phases (runs of zero-velocity flags)."""
-    starts, ends = runs(ins.zv)
-    keep = (ends - starts) >= min_stance_samples
-    starts, ends = starts[keep], ends[keep]
+def extract_steps(ins: InsResult) -> Steps:
+    """Cut the INS output into steps at its stance phases; a step's pose is that of the last
+    zero-velocity sample of its stance (the foot at rest), or of the stance's end if it has none."""
+    starts, ends = runs(ins.stance)
     if len(starts) == 0:
         empty = np.zeros(0)
         return Steps(empty, starts, ends, np.zeros((0, 3)), empty, empty, empty, empty, empty, empty)
-    last = ends - 1
+    still = np.where(ins.zv & ins.stance, np.arange(len(ins.t)), -1)
+    last = np.maximum.reduceat(still, starts)  # the last ZUPT sample of each stance, -1 if none
+    last = np.where(last >= starts, last, ends - 1)
     pos = ins.position[last]
     t_end = ins.t[last]
     d = np.diff(pos, axis=0, prepend=pos[:1])

@@ -1,9 +1,26 @@
-"""Zero-velocity (stance) detection for a foot-mounted IMU: SHOE/GLRT and ARED, fixed or adaptive.
+"""Zero-velocity (stance) and rest detection for a foot-mounted IMU, relative to each recording's own levels.
 
-All functions take ``acc`` (N, 3) in m/s² and ``gyro`` (N, 3) in rad/s and are vectorised.
+All functions take ``acc`` (N, 3) in m/s² and ``gyro`` (N, 3) in rad/s and are vectorised. The
+detector statistic (SHOE/GLRT or ARED) spans several decades between a foot at rest and a swing; no
+threshold here is an absolute level of it (those differ between sensors, wearers and gaits):
+
+The recording's **stance floor** is the median of the statistic's minima over windows of ``span_s``
+(every such window of a walk holds a stance); the **zero-velocity level** is ``zupt_factor`` × that.
+
+1. **Stance phases** (one per step): the statistic below ``phase_fraction`` of the way, on a log
+   scale, from its local minimum to its local maximum over ``span_s`` (stance and swing of the
+   surrounding strides), and always below 10× the zero-velocity level (so standing still with no
+   swing nearby stays one stance); gaps shorter than ``min_swing_s`` are closed (a foot does not
+   swing in less).
+2. **Zero-velocity samples** (the ZUPTs) inside the stance phases: below the zero-velocity level,
+   raised where the local levels are higher (``zupt_fraction`` of the local log range, up to 10× the
+   level: running).
+3. **Rest** (ZARU): long stances where the gyroscope's windowed σ is near its noise floor.
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.ndimage import maximum_filter1d, minimum_filter1d, uniform_filter1d
@@ -38,35 +55,22 @@ def ared(gyro: np.ndarray, window: int = 3) -> np.ndarray:
     return _window_mean(np.einsum("ij,ij->i", gyro, gyro), window)
 
 
-def adaptive_threshold(stat: np.ndarray, base: float, rate_hz: float, span_s: float = 1.5,
-                       fraction: float = 0.2, low: float | None = None,
-                       high: float | None = None) -> np.ndarray:
-    """A per-sample threshold that follows the gait.
-
-    On a log scale the threshold sits ``fraction`` of the way from the local minimum (stance) to the
-    local maximum (swing) of the statistic over ``span_s`` seconds, clipped to [low, high]
-    (default base .. base·10). Faster or rougher gait raises both ends, so the threshold rises with
-    it; standing still never takes it below ``base``.
-    """
+def adaptive_threshold(stat: np.ndarray, rate_hz: float, span_s: float, fraction: float,
+                       low: float | np.ndarray, high: float | np.ndarray = np.inf) -> np.ndarray:
+    """``fraction`` of the way, on a log scale, from the local minimum to the local maximum of
+    ``stat`` over a centred window of ``span_s`` seconds, clipped to [low, high]."""
     size = max(3, int(round(span_s * rate_hz)))
-    log_stat = np.log(np.maximum(stat, 1e-12))
+    log_stat = np.log(np.maximum(stat, 1e-300))
     lo = minimum_filter1d(log_stat, size=size, mode="nearest")
     hi = maximum_filter1d(log_stat, size=size, mode="nearest")
-    thr = np.exp(lo + fraction * (hi - lo))
-    low = base if low is None else low
-    high = base * 10.0 if high is None else high
-    return np.clip(thr, low, high)
+    return np.clip(np.exp(lo + fraction * (hi - lo)), low, high)
 
 
-def detect(stat: np.ndarray, threshold: float | np.ndarray, min_samples: int = 1) -> np.ndarray:
-    """Zero-velocity flags: ``stat < threshold``, dropping stance runs shorter than ``min_samples``."""
-    zv = np.asarray(stat) < threshold
-    if min_samples <= 1:
-        return zv
-    starts, ends = runs(zv)
-    lengths = ends - starts
-    zv[zv] = np.repeat(lengths >= min_samples, lengths)  # keep only the long runs
-    return zv
+def stance_floor(stat: np.ndarray, rate_hz: float, span_s: float) -> float:
+    """The recording's typical stance level: the median of the statistic's minima over windows of
+    ``span_s`` (every window of a walk holds a stance; standing still only lowers it)."""
+    size = max(3, int(round(span_s * rate_hz)))
+    return float(np.median(minimum_filter1d(np.asarray(stat, float), size=size, mode="nearest")))
 
 
 def runs(flags: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -76,19 +80,86 @@ def runs(flags: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return np.flatnonzero(d == 1), np.flatnonzero(d == -1)
 
 
-def zero_velocity(acc: np.ndarray, gyro: np.ndarray, rate_hz: float, detector: str = "shoe",
-                  window: int = 3, threshold: float | None = None, adaptive: bool = False,
-                  sigma_a: float = 0.01, sigma_g: float = 0.1 * np.pi / 180,
-                  min_stance_s: float = 0.0, adapt_span_s: float = 1.5,
-                  adapt_fraction: float = 0.2) -> np.ndarray:
-    """Zero-velocity flags per sample with the named detector (``shoe`` or ``ared``)."""
-    if detector == "shoe":
-        stat = shoe(acc, gyro, window, sigma_a, sigma_g)
-        base = 3e7 if threshold is None else threshold
-    elif detector == "ared":
-        stat = ared(gyro, window)
-        base = 0.1 if threshold is None else threshold
-    else:
-        raise ValueError(f"expected detector 'shoe' or 'ared', got {detector!r}")
-    thr = adaptive_threshold(stat, base, rate_hz, adapt_span_s, adapt_fraction) if adaptive else base
-    return detect(stat, thr, max(1, int(round(min_stance_s * rate_hz))))
+def close_gaps(flags: np.ndarray, min_gap: int) -> np.ndarray:
+    """``flags`` with every gap shorter than ``min_gap`` samples between two runs filled."""
+    out = np.array(flags, bool)
+    starts, ends = runs(out)
+    short = (starts[1:] - ends[:-1]) < min_gap
+    for a, b in zip(ends[:-1][short], starts[1:][short]):  # one iteration per filled gap
+        out[a:b] = True
+    return out
+
+
+def moving_std(x: np.ndarray, window: int) -> np.ndarray:
+    """Per-sample standard deviation of (N, 3) ``x`` over a centred window (RMS over the axes)."""
+    mean = _window_mean(x, window)
+    var = _window_mean(x * x, window) - mean * mean
+    return np.sqrt(np.maximum(var, 0.0).mean(axis=1))
+
+
+@dataclass(frozen=True)
+class DetectorParams:
+    """Stance, zero-velocity and rest detection (all levels relative to the recording's own)."""
+
+    detector: str = field(default="shoe", metadata={"help": "statistic: shoe (GLRT) or ared (angular rate energy)"})
+    window: int = field(default=5, metadata={"help": "statistic window, samples"})
+    sigma_a: float = field(default=0.01, metadata={"help": "SHOE accelerometer weight σ_a, m/s² (only its ratio to σ_g matters)"})
+    sigma_g_deg: float = field(default=0.1, metadata={"help": "SHOE gyroscope weight σ_g, deg/s"})
+    span_s: float = field(default=1.5, metadata={"help": "local window of the stance and swing levels, s"})
+    phase_fraction: float = field(default=0.4, metadata={"help": "stance phases: below this far (log scale) from the local stance to swing level"})
+    min_swing_s: float = field(default=0.3, metadata={"help": "a gap in a stance shorter than this is no swing, s"})
+    zupt_factor: float = field(default=1.5, metadata={"help": "zero velocity: below this × the recording's stance floor"})
+    zupt_fraction: float = field(default=0.1, metadata={"help": "... or this far (log scale) from the local stance to swing level, if higher"})
+    rest_min_s: float = field(default=1.0, metadata={"help": "rest (zero angular rate): stances at least this long, s"})
+    rest_factor: float = field(default=2.0, metadata={"help": "... where the gyroscope's σ is below this × its noise floor"})
+
+    def __post_init__(self):
+        if self.detector not in ("shoe", "ared"):
+            raise ValueError(f"expected detector 'shoe' or 'ared', got {self.detector!r}")
+        if self.window < 1:
+            raise ValueError(f"expected window >= 1 sample, got {self.window}")
+        for name in ("phase_fraction", "zupt_fraction"):
+            if not 0 < getattr(self, name) < 1:
+                raise ValueError(f"expected 0 < {name} < 1, got {getattr(self, name)!r}")
+        for name in ("sigma_a", "sigma_g_deg", "span_s", "zupt_factor", "rest_min_s", "rest_factor"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"expected {name} > 0, got {getattr(self, name)!r}")
+        if self.min_swing_s < 0:
+            raise ValueError(f"expected min_swing_s >= 0, got {self.min_swing_s!r}")
+
+
+def statistic(acc: np.ndarray, gyro: np.ndarray, params: DetectorParams = DetectorParams()) -> np.ndarray:
+    """The detector statistic of ``params`` per sample (lower = stiller)."""
+    if params.detector == "shoe":
+        return shoe(acc, gyro, params.window, params.sigma_a, np.radians(params.sigma_g_deg))
+    return ared(gyro, params.window)
+
+
+def detect(acc: np.ndarray, gyro: np.ndarray, rate_hz: float,
+           params: DetectorParams = DetectorParams()) -> tuple[np.ndarray, np.ndarray]:
+    """Zero-velocity flags and stance phases of a recording (see the module docstring, 1 and 2)."""
+    p = params
+    stat = statistic(acc, gyro, p)
+    level = p.zupt_factor * stance_floor(stat, rate_hz, p.span_s)
+    phase_thr = adaptive_threshold(stat, rate_hz, p.span_s, p.phase_fraction, 10.0 * level)
+    stance = close_gaps(stat < phase_thr, int(round(p.min_swing_s * rate_hz)))
+    zupt_thr = adaptive_threshold(stat, rate_hz, p.span_s, p.zupt_fraction, level, 10.0 * level)
+    return stance & (stat < zupt_thr), stance
+
+
+def rest_flags(gyro: np.ndarray, stance: np.ndarray, rate_hz: float, min_s: float = 1.0, factor: float = 2.0,
+               window_s: float = 0.5) -> tuple[np.ndarray, float]:
+    """Samples at rest and the gyroscope's noise σ (rad/s) there.
+
+    The noise σ is the lowest windowed standard deviation of the angular rate in the recording (its
+    0.5th percentile over ``window_s``): the sensor's own noise floor, from the data. A sample is at
+    rest inside a stance phase of at least ``min_s`` whose windowed σ is below ``factor`` × that floor.
+    """
+    sd = moving_std(np.asarray(gyro, float), max(3, int(round(window_s * rate_hz))))
+    noise = float(np.percentile(sd, 0.5))
+    starts, ends = runs(stance)
+    long_runs = (ends - starts) >= min_s * rate_hz
+    rest = np.zeros(len(sd), bool)
+    for a, b in zip(starts[long_runs], ends[long_runs]):  # one iteration per long stance
+        rest[a:b] = True
+    return rest & (sd < factor * noise), noise
