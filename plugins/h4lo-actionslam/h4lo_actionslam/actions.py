@@ -10,6 +10,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from h4lo.params import Params, param
+
 from .steps import Steps
 from .zupt import runs
 
@@ -17,18 +19,18 @@ ACTION_TYPES = ("still", "sit", "stair_low", "stair_high")
 
 
 @dataclass(frozen=True)
-class ActionParams:
+class ActionParams(Params):
     """Thresholds of the action recognition (see docs/actionslam.md)."""
 
-    still_min_s: float = 2.0        # a stance at least this long (gait interrupted) = standing still
-    sit_angle_deg: float = 60.0     # thigh inclination from vertical above which the wearer sits
-    sit_min_s: float = 2.0          # ... for at least this long
-    stair_window_s: float = 3.0     # ΔT: sliding window over which the altitude variance is taken
-    stair_var_m2: float = 0.04      # h0: altitude variance (m²) above which the wearer is on stairs
-    stair_min_s: float = 2.0        # τ0: ... for at least this long
-    stair_end_tol_m: float = 0.15   # a flight's end is the last/first step within this of its end height
-    stair_min_rise_m: float = 0.8   # a flight climbs or descends at least this much
-    stair_max_step_m: float = 1.0   # ... with a median horizontal stride no longer than this
+    still_min_s: float = param(2.0, "standing still: a stance at least this long (the gait interrupted), s", gt=0)
+    sit_angle_deg: float = param(60.0, "sitting: thigh inclination from vertical above this, deg", gt=0)
+    sit_min_s: float = param(2.0, "... for at least this long, s", gt=0)
+    stair_window_s: float = param(3.0, "ΔT: window of the altitude variance, s", gt=0)
+    stair_var_m2: float = param(0.04, "h0: altitude variance above which the wearer is on stairs, m²", gt=0)
+    stair_min_s: float = param(2.0, "τ0: ... for at least this long, s", gt=0)
+    stair_end_tol_m: float = param(0.15, "a flight's end is the last/first step within this of its end height, m", gt=0)
+    stair_min_rise_m: float = param(0.8, "a flight climbs or descends at least this, m", gt=0)
+    stair_max_step_m: float = param(1.0, "... with a median horizontal stride no longer than this, m", gt=0)
 
 
 def altitude_variance(t: np.ndarray, z: np.ndarray, window_s: float) -> np.ndarray:

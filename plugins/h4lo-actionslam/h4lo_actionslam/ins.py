@@ -8,52 +8,41 @@ its body frame. Error state (δp, δv, δθ, δb_a, δb_g); the compiled per-sam
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
+
+from h4lo.params import Params, group, param
 
 from . import eskf
 
 
 @dataclass(frozen=True)
-class HdeParams:
+class HdeParams(Params):
     """Heuristic drift elimination: walking straight, the foot points along a dominant direction."""
 
-    directions: int = field(default=4, metadata={"help": "dominant directions of the building (4: every 90°); 0 = off"})
-    gate_deg: float = field(default=15.0, metadata={"help": "a stance yaw this close to a dominant direction is pulled to it, deg"})
-    sigma_deg: float = field(default=5.0, metadata={"help": "noise of that yaw pseudo-measurement, deg"})
-    straight_deg: float = field(default=10.0, metadata={"help": "... only when the foot turned less than this since the previous stance, deg"})
-    min_step: float = field(default=0.3, metadata={"help": "stances after a step shorter than this (m) are not walking"})
-    learn_steps: int = field(default=5, metadata={"help": "the directions are those of the first this many straight stances"})
-
-    def __post_init__(self):
-        if self.directions < 0 or self.learn_steps < 1:
-            raise ValueError(f"expected hde.directions >= 0 and hde.learn_steps >= 1, got {self.directions}, "
-                             f"{self.learn_steps}")
-        for name in ("gate_deg", "sigma_deg", "straight_deg", "min_step"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"expected hde.{name} > 0, got {getattr(self, name)!r}")
+    directions: int = param(4, "dominant directions of the building (4: every 90°); 0 = off", ge=0)
+    gate_deg: float = param(15.0, "a stance yaw this close to a dominant direction is pulled to it, deg", gt=0)
+    sigma_deg: float = param(3.0, "noise of that yaw pseudo-measurement, deg", gt=0)
+    straight_deg: float = param(180.0, "... only when the foot turned less than this since the previous stance, deg",
+                                gt=0)
+    min_step: float = param(0.3, "stances after a step shorter than this (m) are not walking", gt=0)
+    learn_steps: int = param(5, "the directions are those of the first this many straight stances", ge=1)
 
 
 @dataclass(frozen=True)
-class InsParams:
+class InsParams(Params):
     """Noise model of the error-state Kalman filter."""
 
-    sigma_acc: float = field(default=0.035, metadata={"help": "accelerometer noise density (velocity random walk), m/s per √s"})
-    sigma_gyro_deg: float = field(default=0.035, metadata={"help": "gyroscope noise density (angle random walk), deg per √s"})
-    acc_bias_walk: float = field(default=1e-4, metadata={"help": "accelerometer bias random walk, m/s² per √s"})
-    gyro_bias_walk_deg: float = field(default=1e-4, metadata={"help": "gyroscope bias random walk, deg/s per √s"})
-    acc_bias0: float = field(default=0.05, metadata={"help": "initial accelerometer bias σ, m/s²"})
-    gyro_bias0_deg: float = field(default=0.1, metadata={"help": "initial gyroscope bias σ, deg/s"})
-    sigma_zupt: float = field(default=0.01, metadata={"help": "zero-velocity pseudo-measurement noise, m/s"})
-    zaru: bool = field(default=True, metadata={"help": "zero angular rate at rest (noise: the gyroscope's, measured at rest)"})
-    hde: HdeParams = field(default_factory=HdeParams, metadata={"help": "heuristic drift elimination"})
-
-    def __post_init__(self):
-        for name in ("sigma_acc", "sigma_gyro_deg", "acc_bias_walk", "gyro_bias_walk_deg", "acc_bias0",
-                     "gyro_bias0_deg", "sigma_zupt"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"expected {name} > 0, got {getattr(self, name)!r}")
+    sigma_acc: float = param(0.035, "accelerometer noise density (velocity random walk), m/s per √s", gt=0)
+    sigma_gyro_deg: float = param(0.035, "gyroscope noise density (angle random walk), deg per √s", gt=0)
+    acc_bias_walk: float = param(1e-4, "accelerometer bias random walk, m/s² per √s", gt=0)
+    gyro_bias_walk_deg: float = param(1e-4, "gyroscope bias random walk, deg/s per √s", gt=0)
+    acc_bias0: float = param(0.05, "initial accelerometer bias σ, m/s²", gt=0)
+    gyro_bias0_deg: float = param(0.1, "initial gyroscope bias σ, deg/s", gt=0)
+    sigma_zupt: float = param(0.01, "zero-velocity pseudo-measurement noise, m/s", gt=0)
+    zaru: bool = param(True, "zero angular rate at rest (noise: the gyroscope's own, measured at rest)")
+    hde: HdeParams = group(HdeParams, "heuristic drift elimination")
 
 
 @dataclass

@@ -3,117 +3,48 @@
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 
 import numpy as np
 
 from h4lo.errors import H4loError
-from h4lo.params import param
+from h4lo.params import Params, group, param
 from h4lo.geometry import Trajectory, format_tum, wrap_angle
 from h4lo.stage import StageResult
 from h4lo.session import Session
 from h4lo.tables import format_csv_table
 
 from .actions import ACTION_TYPES, ActionParams, recognise
-from .ins import run_ins
+from .deadreckoning import dead_reckon
+from .ins import InsParams
 from .rbpf import FilterParams, ParticleFilter
 from .steps import Steps, extract_steps
 from .units import check_acc, check_gyro
-from .zupt import runs, zero_velocity
+from .zupt import DetectorParams
 
 
-@dataclass
-class ZuptParams:
+@dataclass(frozen=True)
+class ZuptParams(Params):
     """Parameters of the ``zupt`` plugin (and the dead-reckoning part of ``actionslam``)."""
 
-    stream: str = "foot_imu"
-    detector: str = param("shoe", "shoe (GLRT) or ared")
-    window: int = param(5, "detector window, samples")
-    shoe_threshold: float = param(5e4, "SHOE GLRT threshold γ (statistic in units of the noise variances)")
-    ared_threshold: float = param(0.1, "ARED threshold on the mean |ω|² ((rad/s)²)")
-    adaptive: bool = param(True, "threshold follows the gait (see docs)")
-    adapt_span_s: float = param(1.5, "... over this window, s")
-    adapt_fraction: float = param(0.2, "... this far (log scale) from the local stance to swing level")
-    sigma_a: float = param(0.01, "detector accelerometer noise, m/s²")
-    sigma_g_deg: float = param(0.1, "detector gyroscope noise, deg/s")
-    sigma_acc: float = param(0.5, "filter accelerometer noise, m/s²")
-    sigma_gyro_deg: float = param(0.5, "filter gyroscope noise, deg/s")
-    sigma_zupt: float = param(0.01, "zero-velocity pseudo-measurement noise, m/s")
-    max_gap_s: float = param(0.1, "a longer gap between IMU samples is an error")
-    x0: float = param(0.0, "pose of the first stance in the output frame (m, m, deg)")
-    y0: float = 0.0
-    yaw0_deg: float = 0.0
+    stream: str = param("foot_imu", "the foot IMU table (t ax ay az gx gy gz, m/s² and rad/s)")
+    detector: DetectorParams = group(DetectorParams, "stance, zero-velocity and rest detection")
+    ins: InsParams = group(InsParams, "error-state Kalman filter and heuristic drift elimination")
+    max_gap_s: float = param(0.1, "a longer gap between IMU samples is an error, s", gt=0)
+    x0: float = param(0.0, "x of the first stance in the output frame, m")
+    y0: float = param(0.0, "y of the first stance in the output frame, m")
+    yaw0_deg: float = param(0.0, "heading of the sensor's x axis at the first stance in the output frame, deg")
     start_floor: int = param(0, "floor index of the start")
-    floor_height: float = param(3.0, "m, height of one floor (floors follow from stair landmarks)")
-
-    def __post_init__(self):
-        if self.detector not in ("shoe", "ared"):
-            raise ValueError(f"expected detector 'shoe' or 'ared', got {self.detector!r}")
-        if self.window < 1:
-            raise ValueError(f"expected window >= 1 sample, got {self.window}")
-        if not 0 < self.adapt_fraction < 1:
-            raise ValueError(f"expected 0 < adapt_fraction < 1, got {self.adapt_fraction!r}")
-        for name in ("shoe_threshold", "ared_threshold", "adapt_span_s", "sigma_a", "sigma_g_deg", "sigma_acc",
-                     "sigma_gyro_deg", "sigma_zupt", "max_gap_s", "floor_height"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"expected {name} > 0, got {getattr(self, name)!r}")
+    floor_height: float = param(3.0, "height of one floor, m (floors follow from stair landmarks)", gt=0)
 
 
-@dataclass
+@dataclass(frozen=True)
 class ActionSlamParams(ZuptParams):
     """Parameters of ``actionslam``: dead reckoning, action recognition and the particle filter."""
 
-    still_min_s: float = ActionParams.still_min_s
-    sit_angle_deg: float = ActionParams.sit_angle_deg
-    sit_min_s: float = ActionParams.sit_min_s
-    stair_window_s: float = ActionParams.stair_window_s
-    stair_var_m2: float = ActionParams.stair_var_m2
-    stair_min_s: float = ActionParams.stair_min_s
-    stair_end_tol_m: float = ActionParams.stair_end_tol_m
-    stair_min_rise_m: float = ActionParams.stair_min_rise_m
-    stair_max_step_m: float = ActionParams.stair_max_step_m
+    actions: ActionParams = group(ActionParams, "action recognition on the stance phases")
     thigh_stream: str = param("thigh_imu", "optional thigh accelerometer (t ax ay az) for sitting")
-    particles: int = FilterParams.particles
-    min_particles: int = FilterParams.min_particles
-    heading_sigma0_deg: float = FilterParams.heading_sigma0_deg
-    heading_k_deg: float = FilterParams.heading_k_deg
-    pos_sigma0: float = FilterParams.pos_sigma0
-    pos_k: float = FilterParams.pos_k
-    z_sigma0: float = FilterParams.z_sigma0
-    z_k: float = FilterParams.z_k
-    obs_sigma: float = FilterParams.obs_sigma
-    landmark_sigma0: float = FilterParams.landmark_sigma0
-    new_landmark_p0: float = FilterParams.new_landmark_p0
-    z_gate: float = FilterParams.z_gate
-    merge_gate: float = FilterParams.merge_gate
-    merge_max_axis: float = FilterParams.merge_max_axis
-    neff_ratio: float = FilterParams.neff_ratio
-    kld_epsilon: float = FilterParams.kld_epsilon
-    kld_delta: float = FilterParams.kld_delta
-    bin_xy: float = FilterParams.bin_xy
-    bin_heading_deg: float = FilterParams.bin_heading_deg
-    output: str = FilterParams.output
-    seed: int = FilterParams.seed
-
-    def __post_init__(self):
-        super().__post_init__()
-        if self.output not in ("best", "mean"):
-            raise ValueError(f"expected output 'best' or 'mean', got {self.output!r}")
-        if not 1 <= self.min_particles <= self.particles:
-            raise ValueError(f"expected 1 <= min_particles <= particles, got {self.min_particles}, {self.particles}")
-        if not (0 < self.kld_epsilon < 1 and 0 < self.kld_delta < 1):
-            raise ValueError("expected 0 < kld_epsilon < 1 and 0 < kld_delta < 1")
-        if not 0 < self.neff_ratio <= 1:
-            raise ValueError(f"expected 0 < neff_ratio <= 1, got {self.neff_ratio}")
-        for name in ("still_min_s", "sit_min_s", "stair_window_s", "stair_var_m2", "stair_min_s", "stair_min_rise_m", "stair_max_step_m",
-                     "obs_sigma", "landmark_sigma0", "new_landmark_p0", "z_gate", "merge_gate",
-                     "merge_max_axis", "bin_xy", "bin_heading_deg"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"expected {name} > 0, got {getattr(self, name)!r}")
-
-    def sub(self, cls):
-        """The fields of ``cls`` (ActionParams or FilterParams) taken from these parameters."""
-        return cls(**{f.name: getattr(self, f.name) for f in fields(cls)})
+    filter: FilterParams = group(FilterParams, "Rao-Blackwellised particle filter with KLD-resampling")
 
 
 # -- shared pieces -------------------------------------------------------------------------------
@@ -145,27 +76,10 @@ def read_imu(session: Session, params: ZuptParams) -> tuple[np.ndarray, np.ndarr
 
 
 def dead_reckoning(session: Session, params: ZuptParams) -> tuple[Steps, dict]:
-    """Zero-velocity detection, the ZUPT-aided INS and the step sequence of the session."""
+    """Stance and rest detection, the INS and the step sequence of the session's foot IMU."""
     t, acc, gyro, info = read_imu(session, params)
-    rate = 1.0 / float(np.median(np.diff(t)))
-    threshold = params.shoe_threshold if params.detector == "shoe" else params.ared_threshold
-    zv = zero_velocity(acc, gyro, rate, params.detector, params.window, threshold, params.adaptive,
-                       params.sigma_a, np.radians(params.sigma_g_deg), adapt_span_s=params.adapt_span_s,
-                       adapt_fraction=params.adapt_fraction)
-    starts, ends = runs(zv)
-    if len(starts) == 0:
-        raise H4loError(f"{session.path}: stream {params.stream!r} never stands still; expected a foot "
-                        "IMU that rests between steps")
-    a = int(starts[0])  # the INS starts at the first stance: its roll and pitch come from gravity there
-    ins = run_ins(t[a:], acc[a:], gyro[a:], zv[a:], sigma_acc=params.sigma_acc,
-                  sigma_gyro=np.radians(params.sigma_gyro_deg), sigma_zupt=params.sigma_zupt,
-                  init_samples=int(min(20, ends[0] - a)))
-    steps = extract_steps(ins)
-    if len(steps) < 2:
-        raise H4loError(f"{session.path}: stream {params.stream!r} has {len(steps)} stance phase(s); "
-                        "expected a walk (is the IMU on the foot?)")
-    info.update(rate_hz=round(rate, 3), zero_velocity_fraction=round(float(zv.mean()), 4))
-    return steps, info
+    track = dead_reckon(t, acc, gyro, params.detector, params.ins, f"{session.path}: stream {params.stream!r}")
+    return track.steps, {**info, **track.info}
 
 
 def to_output_frame(params: ZuptParams, xyz: np.ndarray, yaw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -234,8 +148,8 @@ class ActionSlam:
         steps, info = dead_reckoning(session, params)
         total = len(steps) + 1
         progress(1, total)
-        labels = recognise(steps, params.sub(ActionParams), thigh_inclination(session, params, steps))
-        result = ParticleFilter(params.sub(FilterParams)).run(steps, labels, lambda d, _: progress(1 + d, total))
+        labels = recognise(steps, params.actions, thigh_inclination(session, params, steps))
+        result = ParticleFilter(params.filter).run(steps, labels, lambda d, _: progress(1 + d, total))
         zupt_xyz, zupt_yaw = to_output_frame(params, steps.position, steps.heading)
         start = result.poses[0, :3]
         xyz, yaw = to_output_frame(params, result.poses[:, :3] - start, result.poses[:, 3])

@@ -11,36 +11,42 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from h4lo.params import Params, param
+
 from .actions import ACTION_TYPES
 from .kld import kld_resample, kwak_compensate
 from .steps import Steps
 
 
 @dataclass(frozen=True)
-class FilterParams:
+class FilterParams(Params):
     """Parameters of the particle filter (see docs/actionslam.md for meanings)."""
 
-    particles: int = 1000
-    min_particles: int = 100
-    heading_sigma0_deg: float = 0.1
-    heading_k_deg: float = 0.3        # deg per sqrt(s) of stance interval
-    pos_sigma0: float = 0.01          # m
-    pos_k: float = 0.02               # m per s^1.5
-    z_sigma0: float = 0.005           # m
-    z_k: float = 0.01                 # m per s^1.5
-    obs_sigma: float = 0.2            # m, spatial spread of an action around its landmark
-    landmark_sigma0: float = 0.2      # m, initial landmark ellipse (1 σ)
-    new_landmark_p0: float = 0.02     # likelihood (1/m²) of a new landmark
-    z_gate: float = 1.0               # m, landmarks further in altitude are never matched
-    merge_gate: float = 2.0           # Mahalanobis distance under which same-type ellipses merge
-    merge_max_axis: float = 0.8       # m, ... if the merged semi-major axis stays below this
-    neff_ratio: float = 0.5           # resample when N_eff < neff_ratio · P
-    kld_epsilon: float = 0.05
-    kld_delta: float = 0.01
-    bin_xy: float = 0.15              # m
-    bin_heading_deg: float = 15.0
-    output: str = "best"              # "best" particle's path or weighted "mean"
-    seed: int = 0
+    particles: int = param(1000, "particle count (the KLD maximum)", ge=1)
+    min_particles: int = param(100, "KLD minimum particle count", ge=1)
+    heading_sigma0_deg: float = param(0.1, "heading noise σ0 per step, deg", ge=0)
+    heading_k_deg: float = param(0.3, "heading noise k, deg per √s of stance interval", ge=0)
+    pos_sigma0: float = param(0.01, "x, y noise σ0 per step, m", ge=0)
+    pos_k: float = param(0.02, "x, y noise k, m per s^1.5", ge=0)
+    z_sigma0: float = param(0.005, "height noise σ0 per step, m", ge=0)
+    z_k: float = param(0.01, "height noise k, m per s^1.5", ge=0)
+    obs_sigma: float = param(0.2, "spatial spread of an action around its landmark, m", gt=0)
+    landmark_sigma0: float = param(0.2, "a new landmark's ellipse (1 σ), m", gt=0)
+    new_landmark_p0: float = param(0.02, "likelihood of a new landmark, 1/m²", gt=0)
+    z_gate: float = param(1.0, "landmarks further in altitude are never matched, m", gt=0)
+    merge_gate: float = param(2.0, "Mahalanobis distance under which same-type ellipses merge", gt=0)
+    merge_max_axis: float = param(0.8, "... if the merged semi-major axis (2 σ) stays below this, m", gt=0)
+    neff_ratio: float = param(0.5, "resample when N_eff < neff_ratio · particles", gt=0, le=1)
+    kld_epsilon: float = param(0.05, "KLD bound ε", gt=0, lt=1)
+    kld_delta: float = param(0.01, "KLD bound δ", gt=0, lt=1)
+    bin_xy: float = param(0.15, "KLD bin side in x and y, m", gt=0)
+    bin_heading_deg: float = param(15.0, "KLD bin in heading, deg", gt=0)
+    output: str = param("best", "the best particle's path or the weighted mean", choices=("best", "mean"))
+    seed: int = param(0, "random seed (runs are reproducible)")
+
+    def check(self) -> None:
+        if self.min_particles > self.particles:
+            raise ValueError(f"expected min_particles <= particles, got {self.min_particles}, {self.particles}")
 
 
 @dataclass

@@ -4,26 +4,31 @@ All functions take ``acc`` (N, 3) in m/s² and ``gyro`` (N, 3) in rad/s and are 
 detector statistic (SHOE/GLRT or ARED) spans several decades between a foot at rest and a swing; no
 threshold here is an absolute level of it (those differ between sensors, wearers and gaits):
 
-The recording's **stance floor** is the median of the statistic's minima over windows of ``span_s``
-(every such window of a walk holds a stance); the **zero-velocity level** is ``zupt_factor`` × that.
+The recording's **stance floor** is the median of the statistic's minima over the windows of
+``span_s`` that hold a swing (each also holds a stance; a swing is above Otsu's split of the log
+statistic, so standing still does not lower the floor); the **zero-velocity level** is
+``zupt_factor`` × that floor.
 
 1. **Stance phases** (one per step): the statistic below ``phase_fraction`` of the way, on a log
    scale, from its local minimum to its local maximum over ``span_s`` (stance and swing of the
-   surrounding strides), and always below 10× the zero-velocity level (so standing still with no
-   swing nearby stays one stance); gaps shorter than ``min_swing_s`` are closed (a foot does not
+   surrounding strides), and always below the zero-velocity level (so standing still with no swing
+   nearby stays one stance); gaps shorter than ``min_swing_s`` are closed (a foot does not
    swing in less).
 2. **Zero-velocity samples** (the ZUPTs) inside the stance phases: below the zero-velocity level,
    raised where the local levels are higher (``zupt_fraction`` of the local log range, up to 10× the
    level: running).
-3. **Rest** (ZARU): long stances where the gyroscope's windowed σ is near its noise floor.
+3. **Rest** (ZARU, and ZUPT too): long stances where the gyroscope's windowed σ is near its noise
+   floor (standing still: the statistic's own noise would leave gaps in the ZUPTs).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 from scipy.ndimage import maximum_filter1d, minimum_filter1d, uniform_filter1d
+
+from h4lo.params import Params, param
 
 GRAVITY = 9.8
 
@@ -46,13 +51,13 @@ def shoe(acc: np.ndarray, gyro: np.ndarray, window: int = 3, sigma_a: float = 0.
     # 1/W Σ ||a_j − g u||² = mean||a||² − 2 g |ā| + g²  (u = ā/|ā|)
     acc_term = mean_sq - 2.0 * g * np.linalg.norm(mean_a, axis=1) + g * g
     gyro_term = _window_mean(np.einsum("ij,ij->i", gyro, gyro), window)
-    return np.maximum(acc_term, 0.0) / sigma_a**2 + gyro_term / sigma_g**2
+    return np.maximum(acc_term, 0.0) / sigma_a**2 + np.maximum(gyro_term, 0.0) / sigma_g**2
 
 
 def ared(gyro: np.ndarray, window: int = 3) -> np.ndarray:
     """ARED (angular rate energy) statistic: the windowed mean of ||ω||² in (rad/s)²."""
     gyro = np.asarray(gyro, float)
-    return _window_mean(np.einsum("ij,ij->i", gyro, gyro), window)
+    return np.maximum(_window_mean(np.einsum("ij,ij->i", gyro, gyro), window), 0.0)
 
 
 def adaptive_threshold(stat: np.ndarray, rate_hz: float, span_s: float, fraction: float,
@@ -66,11 +71,27 @@ def adaptive_threshold(stat: np.ndarray, rate_hz: float, span_s: float, fraction
     return np.clip(np.exp(lo + fraction * (hi - lo)), low, high)
 
 
+def otsu_split(stat: np.ndarray, bins: int = 256) -> float:
+    """The level between the low and the high mode of ``stat`` (Otsu's threshold of its logarithm)."""
+    counts, edges = np.histogram(np.log(np.maximum(stat, 1e-300)), bins)
+    centres = 0.5 * (edges[1:] + edges[:-1])
+    w0 = np.cumsum(counts)[:-1].astype(float)
+    w1 = counts.sum() - w0
+    s0 = np.cumsum(counts * centres)[:-1]
+    m0 = s0 / np.maximum(w0, 1)
+    m1 = (np.sum(counts * centres) - s0) / np.maximum(w1, 1)
+    return float(np.exp(edges[1:-1][int(np.argmax(w0 * w1 * (m0 - m1) ** 2))]))
+
+
 def stance_floor(stat: np.ndarray, rate_hz: float, span_s: float) -> float:
-    """The recording's typical stance level: the median of the statistic's minima over windows of
-    ``span_s`` (every window of a walk holds a stance; standing still only lowers it)."""
+    """The recording's typical stance level while walking: the median of the statistic's minima over
+    the windows of ``span_s`` that hold a swing (their maximum above Otsu's split of the statistic);
+    standing still does not count, unless the recording never swings."""
     size = max(3, int(round(span_s * rate_hz)))
-    return float(np.median(minimum_filter1d(np.asarray(stat, float), size=size, mode="nearest")))
+    stat = np.asarray(stat, float)
+    lo = minimum_filter1d(stat, size=size, mode="nearest")
+    walking = maximum_filter1d(stat, size=size, mode="nearest") > otsu_split(stat)
+    return float(np.median(lo[walking] if walking.any() else lo))
 
 
 def runs(flags: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -98,34 +119,22 @@ def moving_std(x: np.ndarray, window: int) -> np.ndarray:
 
 
 @dataclass(frozen=True)
-class DetectorParams:
+class DetectorParams(Params):
     """Stance, zero-velocity and rest detection (all levels relative to the recording's own)."""
 
-    detector: str = field(default="shoe", metadata={"help": "statistic: shoe (GLRT) or ared (angular rate energy)"})
-    window: int = field(default=5, metadata={"help": "statistic window, samples"})
-    sigma_a: float = field(default=0.01, metadata={"help": "SHOE accelerometer weight σ_a, m/s² (only its ratio to σ_g matters)"})
-    sigma_g_deg: float = field(default=0.1, metadata={"help": "SHOE gyroscope weight σ_g, deg/s"})
-    span_s: float = field(default=1.5, metadata={"help": "local window of the stance and swing levels, s"})
-    phase_fraction: float = field(default=0.4, metadata={"help": "stance phases: below this far (log scale) from the local stance to swing level"})
-    min_swing_s: float = field(default=0.3, metadata={"help": "a gap in a stance shorter than this is no swing, s"})
-    zupt_factor: float = field(default=1.5, metadata={"help": "zero velocity: below this × the recording's stance floor"})
-    zupt_fraction: float = field(default=0.1, metadata={"help": "... or this far (log scale) from the local stance to swing level, if higher"})
-    rest_min_s: float = field(default=1.0, metadata={"help": "rest (zero angular rate): stances at least this long, s"})
-    rest_factor: float = field(default=2.0, metadata={"help": "... where the gyroscope's σ is below this × its noise floor"})
-
-    def __post_init__(self):
-        if self.detector not in ("shoe", "ared"):
-            raise ValueError(f"expected detector 'shoe' or 'ared', got {self.detector!r}")
-        if self.window < 1:
-            raise ValueError(f"expected window >= 1 sample, got {self.window}")
-        for name in ("phase_fraction", "zupt_fraction"):
-            if not 0 < getattr(self, name) < 1:
-                raise ValueError(f"expected 0 < {name} < 1, got {getattr(self, name)!r}")
-        for name in ("sigma_a", "sigma_g_deg", "span_s", "zupt_factor", "rest_min_s", "rest_factor"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"expected {name} > 0, got {getattr(self, name)!r}")
-        if self.min_swing_s < 0:
-            raise ValueError(f"expected min_swing_s >= 0, got {self.min_swing_s!r}")
+    detector: str = param("shoe", "statistic: shoe (GLRT) or ared (angular rate energy)", choices=("shoe", "ared"))
+    window: int = param(5, "statistic window, samples", ge=1)
+    sigma_a: float = param(0.01, "SHOE accelerometer weight σ_a, m/s² (only its ratio to σ_g matters)", gt=0)
+    sigma_g_deg: float = param(0.1, "SHOE gyroscope weight σ_g, deg/s", gt=0)
+    span_s: float = param(1.5, "local window of the stance and swing levels, s", gt=0)
+    phase_fraction: float = param(0.4, "stance phases: below this far (log scale) from the local stance to swing level",
+                                  gt=0, lt=1)
+    min_swing_s: float = param(0.3, "a gap in a stance shorter than this is no swing, s", ge=0)
+    zupt_factor: float = param(1.5, "zero velocity: below this × the recording's stance floor", gt=0)
+    zupt_fraction: float = param(0.1, "... or this far (log scale) from the local stance to swing level, if higher",
+                                 gt=0, lt=1)
+    rest_min_s: float = param(1.0, "rest (zero angular rate): stances at least this long, s", gt=0)
+    rest_factor: float = param(2.0, "... where the gyroscope's σ is below this × its noise floor", gt=0)
 
 
 def statistic(acc: np.ndarray, gyro: np.ndarray, params: DetectorParams = DetectorParams()) -> np.ndarray:
@@ -135,16 +144,26 @@ def statistic(acc: np.ndarray, gyro: np.ndarray, params: DetectorParams = Detect
     return ared(gyro, params.window)
 
 
-def detect(acc: np.ndarray, gyro: np.ndarray, rate_hz: float,
-           params: DetectorParams = DetectorParams()) -> tuple[np.ndarray, np.ndarray]:
-    """Zero-velocity flags and stance phases of a recording (see the module docstring, 1 and 2)."""
+@dataclass
+class Detection:
+    """Per-sample flags of one recording (see the module docstring)."""
+
+    zv: np.ndarray        # zero velocity (the ZUPT samples; every rest sample is one)
+    stance: np.ndarray    # stance phases, one run per step
+    rest: np.ndarray      # at rest (the ZARU samples)
+    gyro_noise: float     # the gyroscope's noise σ at rest, rad/s
+
+
+def detect(acc: np.ndarray, gyro: np.ndarray, rate_hz: float, params: DetectorParams = DetectorParams()) -> Detection:
+    """Zero velocity, stance phases and rest of a recording."""
     p = params
     stat = statistic(acc, gyro, p)
     level = p.zupt_factor * stance_floor(stat, rate_hz, p.span_s)
-    phase_thr = adaptive_threshold(stat, rate_hz, p.span_s, p.phase_fraction, 10.0 * level)
+    phase_thr = adaptive_threshold(stat, rate_hz, p.span_s, p.phase_fraction, level)
     stance = close_gaps(stat < phase_thr, int(round(p.min_swing_s * rate_hz)))
     zupt_thr = adaptive_threshold(stat, rate_hz, p.span_s, p.zupt_fraction, level, 10.0 * level)
-    return stance & (stat < zupt_thr), stance
+    rest, noise = rest_flags(gyro, stance, rate_hz, p.rest_min_s, p.rest_factor)
+    return Detection(stance & (stat <= zupt_thr) | rest, stance, rest, noise)
 
 
 def rest_flags(gyro: np.ndarray, stance: np.ndarray, rate_hz: float, min_s: float = 1.0, factor: float = 2.0,
@@ -162,4 +181,4 @@ def rest_flags(gyro: np.ndarray, stance: np.ndarray, rate_hz: float, min_s: floa
     rest = np.zeros(len(sd), bool)
     for a, b in zip(starts[long_runs], ends[long_runs]):  # one iteration per long stance
         rest[a:b] = True
-    return rest & (sd < factor * noise), noise
+    return rest & (sd <= factor * noise), noise

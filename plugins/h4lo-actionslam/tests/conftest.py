@@ -6,23 +6,22 @@ import numpy as np
 import pytest
 
 from h4lo_actionslam.actions import recognise
+from h4lo_actionslam.deadreckoning import dead_reckon
 from h4lo_actionslam.importer import FootImuImporter
-from h4lo_actionslam.ins import run_ins
-from h4lo_actionslam.steps import extract_steps
+from h4lo_actionslam.ins import HdeParams, InsParams
 from h4lo_actionslam.synth import loop_walk, synthesise
-from h4lo_actionslam.zupt import zero_velocity
 
 
 @pytest.fixture(scope="session")
 def loop():
-    """Four laps of a 10 m x 6 m rectangle with 3 s stops at two corners, gyro z bias 0.002 rad/s."""
+    """Four laps of a 10 m x 6 m rectangle with 3 s stops at two corners, gyro z bias 0.002 rad/s;
+    dead reckoning without drift control (no ZARU, no HDE), so that the path drifts."""
     t, xyz = loop_walk(laps=4, stop_corners=(1, 3))
     imu = synthesise(t, xyz, gyro_bias=(0.0, 0.0, 0.002), seed=3)
-    zv = zero_velocity(imu.acc, imu.gyro, 200.0, "shoe", 5, 5e4, adaptive=True)
-    ins = run_ins(imu.t, imu.acc, imu.gyro, zv)
-    steps = extract_steps(ins)
+    track = dead_reckon(imu.t, imu.acc, imu.gyro, ins=InsParams(zaru=False, hde=HdeParams(directions=0)))
+    steps = track.steps
     truth = np.column_stack([np.interp(steps.t, t, xyz[:, 0]), np.interp(steps.t, t, xyz[:, 1])])
-    return {"t": t, "xyz": xyz, "imu": imu, "steps": steps, "labels": recognise(steps), "truth": truth}
+    return {"t": t, "xyz": xyz, "imu": imu, "track": track, "steps": steps, "labels": recognise(steps), "truth": truth}
 
 
 @pytest.fixture(scope="session")

@@ -93,11 +93,15 @@ def test_missing_columns_are_named(hallway_session, tmp_path):
 
 def test_parameters_are_validated():
     plugin = ActionSlam()
-    assert make_params(plugin, {"particles": "500", "output": "mean"}, "--set poses").particles == 500
-    for bad in ({"output": "median"}, {"detector": "amvd"}, {"min_particles": "0"}, {"kld_epsilon": "1.5"},
-                {"stair_var_m2": "-1"}):
+    params = make_params(plugin, {"filter.particles": "500", "filter.output": "mean", "ins.hde.directions": "0"},
+                         "--set poses")
+    assert params.filter.particles == 500 and params.ins.hde.directions == 0
+    for bad in ({"filter.output": "median"}, {"detector.detector": "amvd"}, {"filter.min_particles": "0"},
+                {"filter.kld_epsilon": "1.5"}, {"actions.stair_var_m2": "-1"}, {"filter.min_particles": "2000"}):
         with pytest.raises(H4loError, match="expected"):
             make_params(plugin, bad, "--set poses")
+    with pytest.raises(H4loError, match="did you mean filter.particles"):  # the flat names of before
+        make_params(plugin, {"particles": "500"}, "--set poses")
 
 
 def test_output_frame_parameters_place_the_start(hallway_session):
