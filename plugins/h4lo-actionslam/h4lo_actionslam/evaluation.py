@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
-from .zupt import runs
+from .deadreckoning import dead_reckon
+from .ins import InsParams
+from .zupt import DetectorParams, runs
 
 
 def stride_scores(stance: np.ndarray, stride_index: np.ndarray, tolerance: int) -> dict:
@@ -50,3 +54,26 @@ def stride_errors(est: np.ndarray, truth: np.ndarray, angle: float | None = None
     distance = float(np.linalg.norm(np.diff(truth, axis=0), axis=1).sum())
     return {"mean": float(e.mean()), "final": float(e[-1]), "final_pct": float(100 * e[-1] / distance),
             "distance": distance}
+
+
+@dataclass
+class AnnotatedWalk:
+    """A recorded walk with annotated stride ends (sample indices) and, if known, their positions."""
+
+    name: str
+    t: np.ndarray
+    acc: np.ndarray
+    gyro: np.ndarray
+    strides: np.ndarray
+    truth: np.ndarray | None = None    # (S, 2) footprint of each stride, m
+
+
+def walk_errors(walk: AnnotatedWalk, detector: DetectorParams, ins: InsParams) -> dict:
+    """Dead reckoning of ``walk``: its per-stride errors (the INS position at each annotated stride
+    sample, see :func:`stride_errors`) and its stride detection counts."""
+    track = dead_reckon(walk.t, walk.acc, walk.gyro, detector, ins, walk.name)
+    counts = stride_scores(track.stance, walk.strides, tolerance=int(round(0.1 * track.info["rate_hz"])))
+    if walk.truth is None:
+        return counts
+    est = track.ins.position[np.clip(walk.strides - track.start, 0, None), :2]
+    return {**stride_errors(est, walk.truth), **counts}

@@ -22,7 +22,7 @@ class HdeParams(Params):
     """Heuristic drift elimination: walking straight, the foot points along a dominant direction."""
 
     directions: int = param(4, "dominant directions of the building (4: every 90°); 0 = off", ge=0)
-    gate_deg: float = param(15.0, "a stance yaw this close to a dominant direction is pulled to it, deg", gt=0)
+    gate_deg: float = param(10.0, "a stance yaw this close to a dominant direction is pulled to it, deg", gt=0)
     sigma_deg: float = param(3.0, "noise of that yaw pseudo-measurement, deg", gt=0)
     straight_deg: float = param(180.0, "... only when the foot turned less than this since the previous stance, deg",
                                 gt=0)
@@ -39,8 +39,8 @@ class InsParams(Params):
     acc_bias_walk: float = param(1e-4, "accelerometer bias random walk, m/s² per √s", gt=0)
     gyro_bias_walk_deg: float = param(1e-4, "gyroscope bias random walk, deg/s per √s", gt=0)
     acc_bias0: float = param(0.05, "initial accelerometer bias σ, m/s²", gt=0)
-    gyro_bias0_deg: float = param(0.1, "initial gyroscope bias σ, deg/s", gt=0)
-    sigma_zupt: float = param(0.01, "zero-velocity pseudo-measurement noise, m/s", gt=0)
+    gyro_bias0_deg: float = param(0.03, "initial gyroscope bias σ, deg/s", gt=0)
+    sigma_zupt: float = param(0.03, "zero-velocity pseudo-measurement noise, m/s", gt=0)
     zaru: bool = param(True, "zero angular rate at rest (noise: the gyroscope's own, measured at rest)")
     hde: HdeParams = group(HdeParams, "heuristic drift elimination")
 
@@ -80,19 +80,12 @@ def euler_to_matrix(roll, pitch, yaw) -> np.ndarray:
     return np.stack([np.stack(r, axis=-1) for r in rows], axis=-2)
 
 
-def run_ins(t: np.ndarray, acc: np.ndarray, gyro: np.ndarray, zv: np.ndarray, stance: np.ndarray | None = None,
-            rest: np.ndarray | None = None, rest_noise: float = 0.0, params: InsParams = InsParams(),
-            init_samples: int = 20) -> InsResult:
-    """Integrate the IMU with a ZUPT at every ``zv`` sample, a ZARU (noise ``rest_noise``, rad/s) at
-    every ``rest`` sample (default none) and HDE at the end of every ``stance`` phase (default: the
-    runs of ``zv``).
-
-    The first ``init_samples`` must be at rest (callers start at a stance): their mean specific force
-    fixes roll, pitch and the magnitude of gravity; yaw starts at 0 along the sensor's x axis.
-    """
+def filter_inputs(t: np.ndarray, acc: np.ndarray, gyro: np.ndarray, zv: np.ndarray, stance: np.ndarray | None = None,
+                  rest: np.ndarray | None = None, rest_noise: float = 0.0, params: InsParams = InsParams(),
+                  init_samples: int = 20) -> tuple:
+    """The arguments of :func:`.eskf.run_filter` for :func:`run_ins` (contiguous arrays, packed noise)."""
     t = np.ascontiguousarray(t, float)
     acc = np.ascontiguousarray(acc, float)
-    gyro = np.ascontiguousarray(gyro, float)
     zv = np.ascontiguousarray(zv, bool)
     stance = zv if stance is None else np.ascontiguousarray(stance, bool)
     use_rest = rest is not None and params.zaru and rest_noise > 0
@@ -104,7 +97,21 @@ def run_ins(t: np.ndarray, acc: np.ndarray, gyro: np.ndarray, zv: np.ndarray, st
     h = params.hde
     hde = np.array([h.directions, np.radians(h.gate_deg), np.radians(h.sigma_deg), np.radians(h.straight_deg),
                     h.min_step, h.learn_steps], float)
-    pos, vel, yaw, bias, n_hde, offset = eskf.run_filter(t, acc, gyro, zv, stance, rest, initial_attitude(first),
-                                                         float(np.linalg.norm(first)), noise, hde)
-    return InsResult(t=t, position=pos, velocity=vel, yaw=yaw, zv=zv, stance=stance, bias=bias, hde_updates=int(n_hde),
-                     hde_offset=float(offset))
+    return (t, acc, np.ascontiguousarray(gyro, float), zv, stance, rest, initial_attitude(first),
+            float(np.linalg.norm(first)), noise, hde)
+
+
+def run_ins(t: np.ndarray, acc: np.ndarray, gyro: np.ndarray, zv: np.ndarray, stance: np.ndarray | None = None,
+            rest: np.ndarray | None = None, rest_noise: float = 0.0, params: InsParams = InsParams(),
+            init_samples: int = 20) -> InsResult:
+    """Integrate the IMU with a ZUPT at every ``zv`` sample, a ZARU (noise ``rest_noise``, rad/s) at
+    every ``rest`` sample (default none) and HDE at the end of every ``stance`` phase (default: the
+    runs of ``zv``).
+
+    The first ``init_samples`` must be at rest (callers start at a stance): their mean specific force
+    fixes roll, pitch and the magnitude of gravity; yaw starts at 0 along the sensor's x axis.
+    """
+    args = filter_inputs(t, acc, gyro, zv, stance, rest, rest_noise, params, init_samples)
+    pos, vel, yaw, bias, n_hde, offset = eskf.run_filter(*args)
+    return InsResult(t=args[0], position=pos, velocity=vel, yaw=yaw, zv=args[3], stance=args[4], bias=bias,
+                     hde_updates=int(n_hde), hde_offset=float(offset))

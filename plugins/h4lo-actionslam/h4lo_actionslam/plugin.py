@@ -18,7 +18,7 @@ from .actions import ACTION_TYPES, ActionParams, recognise
 from .deadreckoning import dead_reckon
 from .ins import InsParams
 from .rbpf import FilterParams, ParticleFilter
-from .steps import Steps, extract_steps
+from .steps import Steps
 from .units import check_acc, check_gyro
 from .zupt import DetectorParams
 

@@ -17,8 +17,9 @@ statistic, so standing still does not lower the floor); the **zero-velocity leve
 2. **Zero-velocity samples** (the ZUPTs) inside the stance phases: below the zero-velocity level,
    raised where the local levels are higher (``zupt_fraction`` of the local log range, up to 10× the
    level: running).
-3. **Rest** (ZARU, and ZUPT too): long stances where the gyroscope's windowed σ is near its noise
-   floor (standing still: the statistic's own noise would leave gaps in the ZUPTs).
+3. **Rest** (ZARU, and ZUPT too): where the gyroscope's windowed σ is within ``rest_factor`` × its
+   own noise floor (the recording's quietest 0.5 %), inside stances of at least ``rest_min_s``.
+   Such quiet samples are stance too: standing still is one stance whatever the statistic's noise.
 """
 
 from __future__ import annotations
@@ -122,24 +123,24 @@ def moving_std(x: np.ndarray, window: int) -> np.ndarray:
 class DetectorParams(Params):
     """Stance, zero-velocity and rest detection (all levels relative to the recording's own)."""
 
-    detector: str = param("shoe", "statistic: shoe (GLRT) or ared (angular rate energy)", choices=("shoe", "ared"))
-    window: int = param(5, "statistic window, samples", ge=1)
+    statistic: str = param("shoe", "shoe (GLRT) or ared (angular rate energy)", choices=("shoe", "ared"))
+    window: int = param(9, "statistic window, samples", ge=1)
     sigma_a: float = param(0.01, "SHOE accelerometer weight σ_a, m/s² (only its ratio to σ_g matters)", gt=0)
     sigma_g_deg: float = param(0.1, "SHOE gyroscope weight σ_g, deg/s", gt=0)
     span_s: float = param(1.5, "local window of the stance and swing levels, s", gt=0)
     phase_fraction: float = param(0.4, "stance phases: below this far (log scale) from the local stance to swing level",
                                   gt=0, lt=1)
-    min_swing_s: float = param(0.3, "a gap in a stance shorter than this is no swing, s", ge=0)
+    min_swing_s: float = param(0.4, "a gap in a stance shorter than this is no swing, s", ge=0)
     zupt_factor: float = param(1.5, "zero velocity: below this × the recording's stance floor", gt=0)
     zupt_fraction: float = param(0.1, "... or this far (log scale) from the local stance to swing level, if higher",
                                  gt=0, lt=1)
     rest_min_s: float = param(1.0, "rest (zero angular rate): stances at least this long, s", gt=0)
-    rest_factor: float = param(2.0, "... where the gyroscope's σ is below this × its noise floor", gt=0)
+    rest_factor: float = param(1.5, "... where the gyroscope's σ is below this × its noise floor", gt=0)
 
 
 def statistic(acc: np.ndarray, gyro: np.ndarray, params: DetectorParams = DetectorParams()) -> np.ndarray:
     """The detector statistic of ``params`` per sample (lower = stiller)."""
-    if params.detector == "shoe":
+    if params.statistic == "shoe":
         return shoe(acc, gyro, params.window, params.sigma_a, np.radians(params.sigma_g_deg))
     return ared(gyro, params.window)
 
@@ -158,27 +159,30 @@ def detect(acc: np.ndarray, gyro: np.ndarray, rate_hz: float, params: DetectorPa
     """Zero velocity, stance phases and rest of a recording."""
     p = params
     stat = statistic(acc, gyro, p)
+    quiet, noise = quiet_gyro(gyro, rate_hz, p.rest_factor)
     level = p.zupt_factor * stance_floor(stat, rate_hz, p.span_s)
     phase_thr = adaptive_threshold(stat, rate_hz, p.span_s, p.phase_fraction, level)
-    stance = close_gaps(stat < phase_thr, int(round(p.min_swing_s * rate_hz)))
+    stance = close_gaps((stat < phase_thr) | quiet, int(round(p.min_swing_s * rate_hz)))
+    starts, ends = runs(stance)
+    long_runs = (ends - starts) >= p.rest_min_s * rate_hz
+    rest = quiet & _in_runs(starts[long_runs], ends[long_runs], len(stat))
     zupt_thr = adaptive_threshold(stat, rate_hz, p.span_s, p.zupt_fraction, level, 10.0 * level)
-    rest, noise = rest_flags(gyro, stance, rate_hz, p.rest_min_s, p.rest_factor)
     return Detection(stance & (stat <= zupt_thr) | rest, stance, rest, noise)
 
 
-def rest_flags(gyro: np.ndarray, stance: np.ndarray, rate_hz: float, min_s: float = 1.0, factor: float = 2.0,
-               window_s: float = 0.5) -> tuple[np.ndarray, float]:
-    """Samples at rest and the gyroscope's noise σ (rad/s) there.
+def _in_runs(starts: np.ndarray, ends: np.ndarray, n: int) -> np.ndarray:
+    """Flags of length ``n``, True inside the runs [starts, ends)."""
+    edges = np.zeros(n + 1, np.int64)
+    np.add.at(edges, starts, 1)
+    np.add.at(edges, ends, -1)
+    return np.cumsum(edges[:-1]) > 0
 
-    The noise σ is the lowest windowed standard deviation of the angular rate in the recording (its
-    0.5th percentile over ``window_s``): the sensor's own noise floor, from the data. A sample is at
-    rest inside a stance phase of at least ``min_s`` whose windowed σ is below ``factor`` × that floor.
-    """
+
+def quiet_gyro(gyro: np.ndarray, rate_hz: float, factor: float, window_s: float = 0.5) -> tuple[np.ndarray, float]:
+    """Samples whose angular rate is within ``factor`` × the gyroscope's own noise, and that noise σ.
+
+    The noise σ (rad/s) is the lowest windowed standard deviation of the angular rate in the recording
+    (its 0.5th percentile over ``window_s``): the sensor's noise floor, from the data."""
     sd = moving_std(np.asarray(gyro, float), max(3, int(round(window_s * rate_hz))))
     noise = float(np.percentile(sd, 0.5))
-    starts, ends = runs(stance)
-    long_runs = (ends - starts) >= min_s * rate_hz
-    rest = np.zeros(len(sd), bool)
-    for a, b in zip(starts[long_runs], ends[long_runs]):  # one iteration per long stance
-        rest[a:b] = True
-    return rest & (sd <= factor * noise), noise
+    return sd <= factor * noise, noise

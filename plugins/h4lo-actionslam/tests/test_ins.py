@@ -2,7 +2,7 @@ import numpy as np
 
 from h4lo_actionslam import eskf
 from h4lo_actionslam.deadreckoning import dead_reckon
-from h4lo_actionslam.ins import HdeParams, InsParams, initial_attitude, run_ins
+from h4lo_actionslam.ins import HdeParams, InsParams, filter_inputs, initial_attitude, run_ins
 from h4lo_actionslam.steps import extract_steps
 from h4lo_actionslam.synth import loop_walk, synthesise
 from h4lo_actionslam.zupt import detect
@@ -62,9 +62,10 @@ def test_one_known_stride():
 def test_walk_reproduces_the_footfalls(loop):
     steps, imu = loop["steps"], loop["imu"]
     ff = imu.footfalls - imu.footfalls[0]
+    at_step = ff[np.searchsorted(imu.stance[:, 1], steps.t - 1e-6)]  # the footfall whose stance holds the step
     # the gyro bias bends the path; the first lap (about 32 m) stays within 0.5 m
-    first = np.linalg.norm(steps.position[:, :2] - ff[: len(steps), :2], axis=1)[:25]
-    assert first.max() < 0.5
+    first = np.linalg.norm(steps.position[:, :2] - at_step[:, :2], axis=1)[steps.t < 30.0]
+    assert len(first) > 20 and first.max() < 0.5
     assert np.isclose(steps.length[1:].sum(), np.linalg.norm(np.diff(ff[:, :2], axis=0), axis=1).sum(), rtol=0.01)
 
 
@@ -83,11 +84,13 @@ def test_heuristic_drift_elimination_holds_the_heading_of_a_rectangular_walk():
 
 
 def test_the_compiled_loop_is_its_python_source():
-    t, acc, gyro = static_imu(n=600, gyro_bias=(0.0, 0.0, 0.01))
-    zv = np.zeros(len(t), bool)
-    zv[::7] = True
-    args = (t, acc, gyro, zv, zv, zv, initial_attitude(acc[:20].mean(axis=0)), 9.8,
-            np.array([0.035, 6e-4, 1e-4, 2e-6, 0.05, 2e-3, 0.01, 0.002]), np.array([4, 0.26, 0.05, 3.1, 0.0, 1.0]))
+    t, xyz = loop_walk(laps=1)
+    imu = synthesise(t, xyz, gyro_bias=(0.0, 0.0, 0.005), seed=4)
+    n = 2500  # 12.5 s, a corner with HDE updates
+    found = detect(imu.acc, imu.gyro, 200.0)
+    args = filter_inputs(imu.t[:n], imu.acc[:n], imu.gyro[:n], found.zv[:n], found.stance[:n], found.rest[:n],
+                         found.gyro_noise, InsParams(hde=HdeParams(learn_steps=2)))
     compiled, python = eskf.run_filter(*args), eskf.run_filter.py_func(*args)
+    assert compiled[4] > 0  # HDE updates happened
     for a, b in zip(compiled, python):
         assert np.allclose(a, b, equal_nan=True)

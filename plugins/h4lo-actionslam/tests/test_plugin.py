@@ -96,7 +96,7 @@ def test_parameters_are_validated():
     params = make_params(plugin, {"filter.particles": "500", "filter.output": "mean", "ins.hde.directions": "0"},
                          "--set poses")
     assert params.filter.particles == 500 and params.ins.hde.directions == 0
-    for bad in ({"filter.output": "median"}, {"detector.detector": "amvd"}, {"filter.min_particles": "0"},
+    for bad in ({"filter.output": "median"}, {"detector.statistic": "amvd"}, {"filter.min_particles": "0"},
                 {"filter.kld_epsilon": "1.5"}, {"actions.stair_var_m2": "-1"}, {"filter.min_particles": "2000"}):
         with pytest.raises(H4loError, match="expected"):
             make_params(plugin, bad, "--set poses")

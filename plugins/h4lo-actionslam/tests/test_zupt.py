@@ -2,8 +2,7 @@ import numpy as np
 import scipy.io as sio
 
 from h4lo_actionslam.evaluation import f1_score, stride_scores
-from h4lo_actionslam.zupt import (DetectorParams, adaptive_threshold, ared, close_gaps, detect, rest_flags, runs,
-                                  shoe, stance_floor)
+from h4lo_actionslam.zupt import DetectorParams, adaptive_threshold, ared, close_gaps, detect, runs, shoe, stance_floor
 
 
 def test_standing_still_is_one_stance_of_zero_velocity():
@@ -21,8 +20,8 @@ def test_the_synthetic_stances_are_found_one_phase_each(loop):
     truth = np.zeros(len(imu.t), bool)
     for a, b in imu.stance:
         truth |= (imu.t >= a - 0.005) & (imu.t <= b + 0.005)  # within a sample
-    swings = imu.stance[1:, 0] - imu.stance[:-1, 1]
-    assert len(runs(stance)[0]) == len(imu.stance) - np.sum(swings < 0.3)  # the synthetic last step is shorter
+    swings = imu.stance[1:, 0] - imu.stance[:-1, 1]  # the synthetic walker's swings after stops are shorter
+    assert len(runs(stance)[0]) == len(imu.stance) - np.sum(swings < DetectorParams().min_swing_s)
     assert (zv & ~truth).sum() == 0  # no zero velocity while the foot moves
     assert (zv & truth).sum() > 0.5 * truth.sum()
 
@@ -31,7 +30,7 @@ def test_the_detector_has_no_absolute_level(loop):
     """A rougher gait or another sensor scales the statistic: the flags follow it (ARED, which has no
     accelerometer term, scales exactly with the square of the angular rates)."""
     imu = loop["imu"]
-    params = DetectorParams(detector="ared")
+    params = DetectorParams(statistic="ared")
     one, three = detect(imu.acc, imu.gyro, 200.0, params), detect(imu.acc, 3.0 * imu.gyro, 200.0, params)
     assert np.array_equal(one.stance, three.stance) and np.array_equal(one.zv, three.zv)
     stat = shoe(imu.acc, imu.gyro, 5)
@@ -61,14 +60,16 @@ def test_short_gaps_are_closed():
 
 
 def test_rest_is_found_at_the_stops_with_the_sensors_noise(loop):
-    imu, track = loop["imu"], loop["track"]
-    rest, noise = rest_flags(imu.gyro, track.stance, 200.0)
-    assert np.isclose(noise, 0.002, rtol=0.25)  # the synthetic gyro's white noise, rad/s
+    imu = loop["imu"]
+    found = detect(imu.acc, imu.gyro, 200.0)
+    rest, stance = found.rest, found.stance
+    assert np.isclose(found.gyro_noise, 0.002, rtol=0.25)  # the synthetic gyro's white noise, rad/s
     long_stops = [(a, b) for a, b in imu.stance if b - a > 2.0]
     assert len(long_stops) == 8
     for a, b in long_stops:
         assert rest[(imu.t > a + 0.5) & (imu.t < b - 0.5)].mean() > 0.9
-    assert not rest[np.isin(np.arange(len(rest)), np.flatnonzero(track.stance), invert=True)].any()
+    assert not (rest & ~stance).any()
+    assert rest.sum() < 0.5 * stance.sum()  # the stances within the gait are no rest
 
 
 def test_every_annotated_stride_of_a_real_walk_is_found_once(datasets_dir):
