@@ -14,10 +14,12 @@
 3. Vicon trials (foot-imu/vicon): horizontal RMSE against gt after one rigid 2D fit per trial, with
    the defaults for every trial; our flags against the dataset's per-trial tuned zv_shoe_opt.
 4. x-io closed loops (foot-imu/xio, 400 Hz, another sensor): distance from the start at the end.
-5. Drift control alone and together: plain ZUPT, HDE, ActionSLAM's landmarks, both; on hallway walks
-   with 3 s standing-still events injected where the walk passes again within 0.6 m of an earlier
-   footprint (as recorded and with an added vertical gyro bias of ±0.002 rad/s), and on simulated
-   2-floor walks (h4lo.simulate, synthetic foot IMU with a 0.002 rad/s vertical gyro bias).
+5. Drift control alone and together: plain ZUPT, HDE, ActionSLAM's landmarks, both (ActionSLAM's
+   figures averaged over 5 particle-filter seeds); on hallway walks with 3 s standing-still events
+   injected where the walk passes again within 0.6 m of an earlier footprint (as recorded and with
+   an added vertical gyro bias of ±0.002 rad/s), and on simulated 2-floor walks (h4lo.simulate,
+   synthetic foot IMU with a 0.002 rad/s vertical gyro bias). Mean error (own 3-stride heading fit)
+   and ATE (rigid 2D fit of the whole path).
 6. Speed: the compiled filter loop against its own Python source; the particle filter with 1,000
    particles over a 100 m walk, pinned to one core.
 
@@ -121,7 +123,7 @@ def hallway(data: Path) -> tuple[list[dict], dict]:
         "authors_median_final_pct": round(float(np.median([r["authors_final_pct"] for r in rows])), 2),
         "chosen_on_all_equals_defaults": not changes(chosen, defaults),
         "chosen_on_all_differs": changes(chosen, defaults),
-        "selection_cpu_s": round(seconds, 1), "parameter_sets_tried": len(costs._cache) // len(walks),
+        "selection_cpu_s": round(seconds, 1), "parameter_sets_tried": costs.tried(),
     }
     return rows, summary
 
@@ -214,20 +216,29 @@ def write_walk(path: Path, t: np.ndarray, acc: np.ndarray, gyro: np.ndarray) -> 
     return Session.open(path)
 
 
-def drift_control(session: Session, t_eval: np.ndarray, truth: np.ndarray, tmp: Path) -> dict:
-    """Mean error at ``t_eval`` of plain ZUPT, HDE, landmarks and both, each path aligned on its own
-    first 3 strides; plus what ActionSLAM found."""
+def drift_control(session: Session, t_eval: np.ndarray, truth: np.ndarray, tmp: Path, seeds=range(5)) -> dict:
+    """Errors at ``t_eval`` of plain ZUPT, HDE, landmarks and both: the mean error with each path
+    aligned on its own first 3 strides, and the ATE (mean error after a rigid 2D fit of the whole
+    path); ActionSLAM's figures are the means over the particle filter's ``seeds``."""
     out = {}
     for hde in (0, 4):
         params = replace_path(DEFAULTS, "ins.hde.directions", hde)
-        res = ActionSlam().run(session, params, QUIET)
+        results = [ActionSlam().run(session, replace_path(params, "filter.seed", s), QUIET) for s in seeds]
         for label, (landmarks, directions) in DRIFT_CONTROL.items():
-            if directions == hde:
-                est = at_times(res.files["trajectory.tum" if landmarks else "zupt.tum"], t_eval, tmp / "x.tum")
-                out[f"{label}_mean_m"] = round(stride_errors(est, truth)["mean"], 3)
-        out.setdefault("still_found", res.summary["actions"]["still"])
-        out.setdefault("landmarks", res.summary["landmarks"])
+            if directions != hde:
+                continue
+            paths = [at_times(r.files["trajectory.tum" if landmarks else "zupt.tum"], t_eval, tmp / "x.tum")
+                     for r in (results if landmarks else results[:1])]
+            out[f"{label}_mean_m"] = round(float(np.mean([stride_errors(p, truth)["mean"] for p in paths])), 3)
+            out[f"{label}_ate_m"] = round(float(np.mean([ate(p, truth) for p in paths])), 3)
+        out.setdefault("still_found", results[0].summary["actions"]["still"])
+        out.setdefault("landmarks", results[0].summary["landmarks"])
     return out
+
+
+def ate(est: np.ndarray, truth: np.ndarray) -> float:
+    """Mean error after one rigid 2D fit of the whole path (as evo's ATE)."""
+    return float(np.linalg.norm(fit_2d(est, truth) - truth, axis=1).mean())
 
 
 def revisits(gcp: np.ndarray, radius: float = 1.2, min_gap: int = 8) -> list[tuple[int, int]]:
@@ -282,7 +293,8 @@ def summarise(rows: list[dict], key: str) -> dict:
     out = {}
     for variant in dict.fromkeys(r[key] for r in rows):
         sel = [r for r in rows if r[key] == variant]
-        out[variant] = {f"{k}_mean_m": round(float(np.mean([r[f"{k}_mean_m"] for r in sel])), 3) for k in DRIFT_CONTROL}
+        out[variant] = {f"{k}_{m}_m": round(float(np.mean([r[f"{k}_{m}_m"] for r in sel])), 3)
+                        for k in DRIFT_CONTROL for m in ("mean", "ate")}
     return out
 
 
@@ -402,7 +414,7 @@ def main() -> None:
         for r in out["xio"]:
             print("  ", r)
         rows, out["injected"] = injected(args.datasets, tmp)
-        print("\n5. Drift control alone and together: mean error at the strides, injected standing-still events")
+        print("\n5. Drift control alone and together: error at the strides, injected standing-still events")
         for r in rows:
             print("  ", r)
         print("summary:", out["injected"])

@@ -10,7 +10,7 @@ from h4lo.errors import H4loError
 
 from .ins import InsParams, InsResult, run_ins
 from .steps import Steps, extract_steps
-from .zupt import DetectorParams, detect, runs
+from .zupt import Detection, DetectorParams, detect, runs
 
 
 @dataclass
@@ -27,10 +27,11 @@ class Track:
 
 
 def dead_reckon(t: np.ndarray, acc: np.ndarray, gyro: np.ndarray, detector: DetectorParams = DetectorParams(),
-                ins: InsParams = InsParams(), where: str = "IMU") -> Track:
-    """Detect stances and rest, run the INS from the first stance and cut it into steps."""
+                ins: InsParams = InsParams(), where: str = "IMU", found: Detection | None = None) -> Track:
+    """Detect stances and rest (unless ``found`` holds them already), run the INS from the first
+    stance and cut it into steps."""
     rate = 1.0 / float(np.median(np.diff(t)))
-    found = detect(acc, gyro, rate, detector)
+    found = detect(acc, gyro, rate, detector) if found is None else found
     zv, stance, rest = found.zv, found.stance, found.rest
     starts, ends = runs(zv)
     if len(starts) == 0:

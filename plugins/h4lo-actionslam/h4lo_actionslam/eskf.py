@@ -68,12 +68,25 @@ def _inv3(S):
 
 @njit(cache=True)
 def exp_so3(phi):
-    """Rodrigues: the rotation matrix exp([φ]×)."""
-    angle = np.sqrt(phi[0] ** 2 + phi[1] ** 2 + phi[2] ** 2)
-    K = skew3(phi)
-    if angle < 1e-9:
-        return np.eye(3) + K
-    return np.eye(3) + (np.sin(angle) / angle) * K + ((1.0 - np.cos(angle)) / angle**2) * _mm(K, K)
+    """Rodrigues: the rotation matrix exp([φ]×), written out (no temporaries)."""
+    x, y, z = phi[0], phi[1], phi[2]
+    angle2 = x * x + y * y + z * z
+    if angle2 < 1e-18:
+        a, b = 1.0, 0.5
+    else:
+        angle = np.sqrt(angle2)
+        a, b = np.sin(angle) / angle, (1.0 - np.cos(angle)) / angle2
+    R = np.empty((3, 3))
+    R[0, 0] = 1.0 - b * (y * y + z * z)
+    R[1, 1] = 1.0 - b * (x * x + z * z)
+    R[2, 2] = 1.0 - b * (x * x + y * y)
+    R[0, 1] = b * x * y - a * z
+    R[1, 0] = b * x * y + a * z
+    R[0, 2] = b * x * z + a * y
+    R[2, 0] = b * x * z - a * y
+    R[1, 2] = b * y * z - a * x
+    R[2, 1] = b * y * z + a * x
+    return R
 
 
 @njit(cache=True)
@@ -114,12 +127,12 @@ def _symmetrise(P):
 
 
 @njit(cache=True)
-def _propagate(P, h, f_n, C, q):
+def _propagate(P, FP, h, f_n, C, q):
     """P ← F P Fᵀ + diag(q) for F = I + A·h, A's non-zero blocks: (p, v) = I, (v, θ) = −[f_n]×,
     (v, b_a) = −C, (θ, b_g) = −C (written out by block: 15 × 15 products cost more than the loop)."""
     M1 = -skew3(f_n) * h
     M2 = -C * h
-    FP = P.copy()  # F P = P + A P
+    FP[:, :] = P  # F P = P + A P (FP: scratch)
     for c in range(15):
         for r in range(3):
             FP[r, c] += h * P[3 + r, c]
@@ -183,6 +196,7 @@ def run_filter(t, acc, gyro, zv, stance, rest, C0, g, noise, hde):
         P[9 + k, 9 + k] = noise[ACC_BIAS0] ** 2
         P[12 + k, 12 + k] = noise[GYRO_BIAS0] ** 2
     P[8, 8] = 1e-12  # yaw starts at 0 by definition of the INS frame
+    FP = np.empty((15, 15))
     q = np.zeros(15)
     r_zupt = noise[SIGMA_ZUPT] ** 2
     r_zaru = noise[SIGMA_ZARU] ** 2
@@ -200,14 +214,15 @@ def run_filter(t, acc, gyro, zv, stance, rest, C0, g, noise, hde):
         w = gyro[i] - bg
         C = _mm(C, exp_so3(w * h))
         f_n = _mv(C, acc[i] - ba)
-        a = f_n + gvec
-        p = p + v * h + 0.5 * a * h * h
-        v = v + a * h
+        for k in range(3):
+            a = f_n[k] + gvec[k]
+            p[k] += v[k] * h + 0.5 * a * h * h
+            v[k] += a * h
         q[3:6] = noise[SIGMA_ACC] ** 2 * h
         q[6:9] = noise[SIGMA_GYRO] ** 2 * h
         q[9:12] = noise[ACC_BIAS_WALK] ** 2 * h
         q[12:15] = noise[GYRO_BIAS_WALK] ** 2 * h
-        _propagate(P, h, f_n, C, q)
+        _propagate(P, FP, h, f_n, C, q)
         if zv[i] or rest[i]:
             dx = np.zeros(15)
             if zv[i]:

@@ -8,7 +8,7 @@ import numpy as np
 
 from .deadreckoning import dead_reckon
 from .ins import InsParams
-from .zupt import DetectorParams, runs
+from .zupt import Detection, DetectorParams, runs
 
 
 def stride_scores(stance: np.ndarray, stride_index: np.ndarray, tolerance: int) -> dict:
@@ -68,10 +68,10 @@ class AnnotatedWalk:
     truth: np.ndarray | None = None    # (S, 2) footprint of each stride, m
 
 
-def walk_errors(walk: AnnotatedWalk, detector: DetectorParams, ins: InsParams) -> dict:
-    """Dead reckoning of ``walk``: its per-stride errors (the INS position at each annotated stride
-    sample, see :func:`stride_errors`) and its stride detection counts."""
-    track = dead_reckon(walk.t, walk.acc, walk.gyro, detector, ins, walk.name)
+def walk_errors(walk: AnnotatedWalk, detector: DetectorParams, ins: InsParams, found: Detection | None = None) -> dict:
+    """Dead reckoning of ``walk`` (with the detection ``found``, if given): its per-stride errors (the
+    INS position at each annotated stride sample, see :func:`stride_errors`) and its stride counts."""
+    track = dead_reckon(walk.t, walk.acc, walk.gyro, detector, ins, walk.name, found)
     counts = stride_scores(track.stance, walk.strides, tolerance=int(round(0.1 * track.info["rate_hz"])))
     if walk.truth is None:
         return counts

@@ -21,6 +21,7 @@ import numpy as np
 
 from .evaluation import AnnotatedWalk, f1_score, walk_errors
 from .plugin import ZuptParams
+from .zupt import Detection, detect
 
 STRIDE_GRID: dict[str, tuple] = {
     "detector.phase_fraction": (0.3, 0.4, 0.5),
@@ -32,13 +33,19 @@ GRID: dict[str, tuple] = {
     "detector.span_s": (1.0, 1.5, 2.5),
     "detector.window": (3, 5, 9),
     "detector.rest_factor": (1.5, 2.0, 3.0),
+    "detector.rest_min_s": (0.5, 1.0, 2.0),
     "ins.sigma_acc": (0.01, 0.035, 0.1),
     "ins.sigma_gyro_deg": (0.01, 0.035, 0.1),
     "ins.sigma_zupt": (0.003, 0.01, 0.03, 0.1),
+    "ins.acc_bias0": (0.01, 0.05, 0.2),
     "ins.gyro_bias0_deg": (0.03, 0.1, 0.3),
+    "ins.acc_bias_walk": (1e-5, 1e-4, 1e-3),
+    "ins.gyro_bias_walk_deg": (1e-5, 1e-4, 1e-3),
     "ins.hde.sigma_deg": (1.0, 2.0, 3.0, 5.0, 10.0),
     "ins.hde.gate_deg": (10.0, 15.0, 20.0),
     "ins.hde.straight_deg": (20.0, 45.0, 180.0),
+    "ins.hde.min_step": (0.1, 0.3, 0.6),
+    "ins.hde.learn_steps": (3, 5, 9),
 }
 
 
@@ -57,17 +64,27 @@ def replace_path(params: Any, path: str, value: Any) -> Any:
 
 
 class WalkCosts:
-    """Per-walk dead-reckoning errors, computed once per parameter set and walk."""
+    """Per-walk dead-reckoning errors, computed once per parameter set and walk (the detection once
+    per detector set and walk)."""
 
     def __init__(self, walks: list[AnnotatedWalk]):
         self.walks = {w.name: w for w in walks}
         self._cache: dict[tuple[str, str], dict] = {}
+        self._found: dict[tuple[str, str], Detection] = {}
 
     def errors(self, params: ZuptParams, name: str) -> dict:
         key = (repr(params), name)
         if key not in self._cache:
-            self._cache[key] = walk_errors(self.walks[name], params.detector, params.ins)
+            w = self.walks[name]
+            found_key = (repr(params.detector), name)
+            if found_key not in self._found:
+                self._found[found_key] = detect(w.acc, w.gyro, 1.0 / float(np.median(np.diff(w.t))), params.detector)
+            self._cache[key] = walk_errors(w, params.detector, params.ins, self._found[found_key])
         return self._cache[key]
+
+    def tried(self) -> int:
+        """How many parameter sets were scored (on any walk)."""
+        return len({key for key, _ in self._cache})
 
     def cost(self, params: ZuptParams, names: list[str]) -> float:
         """Mean over the named walks of their mean per-stride error, m."""
