@@ -9,6 +9,7 @@
    3 strides; mean, final and final as % of the distance; the authors' reconstruction (traj_wcf)
    scored the same way. Also: the set chosen on all 8 walks (it must equal the plugin defaults) and
    its in-sample figures, and the defaults with drift control switched off (ZARU, HDE).
+   ``--wide-grid`` searches the names set by design too (the defaults do not).
 2. Nontraining walks (foot-imu/nontraining, 20 walks with annotated stride ends, seen by no choice):
    stride precision, recall and F1 of the default stance phases.
 3. Vicon trials (foot-imu/vicon): horizontal RMSE against gt after one rigid 2D fit per trial, with
@@ -17,9 +18,10 @@
 5. Drift control alone and together: plain ZUPT, HDE, ActionSLAM's landmarks, both (ActionSLAM's
    figures averaged over 5 particle-filter seeds); on hallway walks with 3 s standing-still events
    injected where the walk passes again within 0.6 m of an earlier footprint (as recorded and with
-   an added vertical gyro bias of ±0.002 rad/s), and on simulated 2-floor walks (h4lo.simulate,
-   synthetic foot IMU with a 0.002 rad/s vertical gyro bias). Mean error (own 3-stride heading fit)
-   and ATE (rigid 2D fit of the whole path).
+   a vertical gyro bias of ±0.002 rad/s added after the first 10 s, so that the first rest cannot
+   learn it), and on simulated 2-floor walks (h4lo.simulate, synthetic foot IMU with a 0.002 rad/s
+   vertical gyro bias after the first 10 s). Mean error (own 3-stride heading fit) and ATE (rigid 2D
+   fit of the whole path).
 6. Speed: the compiled filter loop against its own Python source; the particle filter with 1,000
    particles over a 100 m walk, pinned to one core.
 
@@ -52,7 +54,7 @@ from h4lo_actionslam.importer import read_mat, read_recording  # noqa: E402
 from h4lo_actionslam.ins import filter_inputs, run_ins  # noqa: E402
 from h4lo_actionslam.plugin import ActionSlam, ActionSlamParams, ZuptParams  # noqa: E402
 from h4lo_actionslam.rbpf import ParticleFilter  # noqa: E402
-from h4lo_actionslam.selection import WalkCosts, changes, choose, leave_one_out, replace_path  # noqa: E402
+from h4lo_actionslam.selection import GRID, WIDE_GRID, WalkCosts, changes, choose, leave_one_out, replace_path  # noqa: E402
 from h4lo_actionslam.synth import add_foot_imu  # noqa: E402
 from h4lo_actionslam.units import to_si  # noqa: E402
 from h4lo_actionslam.zupt import detect, runs  # noqa: E402
@@ -88,12 +90,12 @@ def hallway_walks(data: Path) -> tuple[list[AnnotatedWalk], dict]:
     return walks, authors
 
 
-def hallway(data: Path) -> tuple[list[dict], dict]:
+def hallway(data: Path, grid: dict[str, tuple]) -> tuple[list[dict], dict]:
     walks, authors = hallway_walks(data)
     costs = WalkCosts(walks)
     t0 = time.process_time()
-    chosen = choose(costs, [w.name for w in walks])
-    folds = leave_one_out(costs)
+    chosen = choose(costs, [w.name for w in walks], grid)
+    folds = leave_one_out(costs, grid)
     seconds = time.process_time() - t0
     defaults = ZuptParams(detector=DEFAULTS.detector, ins=DEFAULTS.ins)
     rows = []
@@ -121,7 +123,7 @@ def hallway(data: Path) -> tuple[list[dict], dict]:
            for k in ("no_zaru", "no_hde", "neither")},
         "authors_mean_error_m": round(float(np.mean([r["authors_mean_m"] for r in rows])), 3),
         "authors_median_final_pct": round(float(np.median([r["authors_final_pct"] for r in rows])), 2),
-        "chosen_on_all_equals_defaults": not changes(chosen, defaults),
+        "grid_names": len(grid), "chosen_on_all_equals_defaults": not changes(chosen, defaults),
         "chosen_on_all_differs": changes(chosen, defaults),
         "selection_cpu_s": round(seconds, 1), "parameter_sets_tried": costs.tried(),
     }
@@ -310,8 +312,9 @@ def injected(data: Path, tmp: Path, radius: float = 0.6, bias: float = 0.002) ->
         t, acc, gyro, shift = inject_stops(rec.t, rec.acc, rec.gyro, idx, where)
         up = acc[:100].mean(axis=0)
         up = up / np.linalg.norm(up)
-        for variant, g in (("recorded", gyro), (f"gyro bias +{bias} rad/s", gyro + bias * up),
-                           (f"gyro bias -{bias} rad/s", gyro - bias * up)):
+        late = (t > t[0] + 10.0)[:, None]  # after the first rest: ZARU there cannot learn it
+        for variant, g in (("recorded", gyro), (f"gyro bias +{bias} rad/s from 10 s", gyro + late * bias * up),
+                           (f"gyro bias -{bias} rad/s from 10 s", gyro - late * bias * up)):
             s = write_walk(tmp / f"inj-{f.stem}-{len(rows)}", t, acc, g)
             rows.append({"walk": f.stem.split("_")[1], "variant": variant, "events": len(where),
                          "max_pair_distance_m": round(float(max(np.linalg.norm(gcp[i] - gcp[j]) for i, j in pairs)), 2),
@@ -326,7 +329,7 @@ def simulated(tmp: Path, seeds: list[int]) -> tuple[list[dict], dict]:
     for seed in seeds:
         path = tmp / f"sim{seed}"
         simulate_session(path, seed=seed, floors=2, minutes=4.0)
-        add_foot_imu(Session.open(path), seed=seed, gyro_bias=(0.0, 0.0, 0.002))
+        add_foot_imu(Session.open(path), seed=seed, gyro_bias=(0.0, 0.0, 0.002), bias_from_s=10.0)
         s = Session.open(path)
         gt = s.read_trajectory("ground_truth")
         steps_t = dead_reckon(*_imu(s), DEFAULTS.detector, DEFAULTS.ins).steps.t
@@ -384,11 +387,13 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--datasets", type=Path, default=REPO.parent / "shared" / "datasets")
     ap.add_argument("--quick", action="store_true", help="every 4th Vicon trial, one simulated walk")
+    ap.add_argument("--wide-grid", action="store_true",
+                    help="search the names set by design too (selection.WIDE_GRID; the defaults do not)")
     args = ap.parse_args()
     out: dict = {"benchmark": "pdr", "date": time.strftime("%Y-%m-%d", time.gmtime())}
     with tempfile.TemporaryDirectory(prefix="h4lo-pdr-") as d:
         tmp = Path(d)
-        rows, out["hallway"] = hallway(args.datasets)
+        rows, out["hallway"] = hallway(args.datasets, WIDE_GRID if args.wide_grid else GRID)
         print("1. Hallway walks, leave-one-walk-out (error at each stride vs GCP_wcf, heading on the first 3)")
         print(f"{'walk':>4} {'strides':>7} {'dist m':>7} {'LOO mean':>8} {'LOO fin %':>9} {'def mean':>8} "
               f"{'no ZARU':>7} {'no HDE':>7} {'neither':>7} {'authors':>7} {'auth %':>6}  strides  fold's set differs in")
@@ -419,7 +424,7 @@ def main() -> None:
             print("  ", r)
         print("summary:", out["injected"])
         rows, out["simulated"] = simulated(tmp, [1] if args.quick else [1, 2, 3])
-        print("   simulated 2-floor walks (synthetic foot IMU, vertical gyro bias 0.002 rad/s)")
+        print("   simulated 2-floor walks (synthetic foot IMU, vertical gyro bias 0.002 rad/s after 10 s)")
         for r in rows:
             print("  ", r)
         print("summary:", out["simulated"])

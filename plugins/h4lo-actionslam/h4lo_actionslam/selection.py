@@ -6,7 +6,7 @@ sweeps repeat until none changes) from the middle candidate of every name:
 1. :data:`STRIDE_GRID`, the stance-phase parameters, on stride detection: cost 1 − F1 of the
    annotated stride ends over the walks;
 2. :data:`GRID`, the zero-velocity, rest, filter and HDE parameters, on position: cost the mean
-   over the walks of their mean per-stride error.
+   over the walks of their mean per-stride error (:data:`WIDE_GRID` adds the names set by design).
 
 :func:`leave_one_out` chooses a set for every walk on the other walks only, so the walk's figure
 comes from parameters it did not see; :func:`choose` on all walks gives the defaults.
@@ -33,17 +33,22 @@ GRID: dict[str, tuple] = {
     "detector.span_s": (1.0, 1.5, 2.5),
     "detector.window": (3, 5, 9),
     "detector.rest_factor": (1.5, 2.0, 3.0),
-    "detector.rest_min_s": (0.5, 1.0, 2.0),
     "ins.sigma_acc": (0.01, 0.035, 0.1),
     "ins.sigma_gyro_deg": (0.01, 0.035, 0.1),
     "ins.sigma_zupt": (0.003, 0.01, 0.03, 0.1),
-    "ins.acc_bias0": (0.01, 0.05, 0.2),
     "ins.gyro_bias0_deg": (0.03, 0.1, 0.3),
-    "ins.acc_bias_walk": (1e-5, 1e-4, 1e-3),
-    "ins.gyro_bias_walk_deg": (1e-5, 1e-4, 1e-3),
     "ins.hde.sigma_deg": (1.0, 2.0, 3.0, 5.0, 10.0),
     "ins.hde.gate_deg": (10.0, 15.0, 20.0),
     "ins.hde.straight_deg": (20.0, 45.0, 180.0),
+}
+# The names set by design (their defaults in the middle): searched too, they fit the other walks
+# better and the left-out walk worse (docs/benchmarks/actionslam.md), so the defaults keep them out.
+WIDE_GRID: dict[str, tuple] = {
+    **GRID,
+    "detector.rest_min_s": (0.5, 1.0, 2.0),
+    "ins.acc_bias0": (0.01, 0.05, 0.2),
+    "ins.acc_bias_walk": (1e-5, 1e-4, 1e-3),
+    "ins.gyro_bias_walk_deg": (1e-5, 1e-4, 1e-3),
     "ins.hde.min_step": (0.1, 0.3, 0.6),
     "ins.hde.learn_steps": (3, 5, 9),
 }
@@ -117,7 +122,7 @@ def coordinate_search(cost: Callable[[Any], float], start: Any, grid: dict[str, 
 
 def start(params: ZuptParams = ZuptParams()) -> ZuptParams:
     """``params`` with every searched name at the middle of its candidates (the search's start)."""
-    for path, values in {**STRIDE_GRID, **GRID}.items():
+    for path, values in {**STRIDE_GRID, **WIDE_GRID}.items():
         params = replace_path(params, path, values[len(values) // 2])
     return params
 
@@ -138,5 +143,5 @@ def leave_one_out(costs: WalkCosts, grid: dict[str, tuple] = GRID,
 
 def changes(params: Any, reference: Any) -> dict[str, Any]:
     """The searched names whose value in ``params`` differs from ``reference``."""
-    return {path: get_path(params, path) for path in {**STRIDE_GRID, **GRID}
+    return {path: get_path(params, path) for path in {**STRIDE_GRID, **WIDE_GRID}
             if get_path(params, path) != get_path(reference, path)}

@@ -77,10 +77,11 @@ def synthesise(t: np.ndarray, xyz: np.ndarray, rate_hz: float = 200.0, stride_s:
                stance_s: float = 0.35, lift: float = 0.1, pitch_deg: float = 30.0, roll_deg: float = 5.0,
                acc_noise: float = 0.02, gyro_noise: float = 0.002,
                gyro_bias: tuple[float, float, float] = (0.0, 0.0, 0.0), stop_speed: float = 0.05,
-               stop_min_s: float = 0.5, seed: int = 0, still_s: float = 1.0) -> FootImu:
+               stop_min_s: float = 0.5, seed: int = 0, still_s: float = 1.0, bias_from_s: float = -np.inf) -> FootImu:
     """A foot IMU for a walk given as ground-truth times ``t`` (N,) and positions ``xyz`` (N, 3).
 
-    The recording starts with ``still_s`` seconds at rest before the first footfall's departure.
+    The recording starts with ``still_s`` seconds at rest before the first footfall's departure; the
+    gyro bias is there from ``bias_from_s`` (walk time) on.
     """
     t = np.asarray(t, float)
     xyz = np.asarray(xyz, float)
@@ -133,7 +134,7 @@ def synthesise(t: np.ndarray, xyz: np.ndarray, rate_hz: float = 200.0, stride_s:
                               -dq * np.sin(r0) + dy * np.cos(q0) * np.cos(r0)])
     rng = np.random.default_rng(seed)
     acc_b += rng.normal(0.0, acc_noise, acc_b.shape)
-    gyro_b += rng.normal(0.0, gyro_noise, gyro_b.shape) + np.asarray(gyro_bias, float)
+    gyro_b += rng.normal(0.0, gyro_noise, gyro_b.shape) + (times >= bias_from_s)[:, None] * np.asarray(gyro_bias, float)
     return FootImu(t=times, acc=acc_b, gyro=gyro_b, footfalls=pts, stance=np.column_stack([st_start, st_end]))
 
 
@@ -171,15 +172,16 @@ def loop_walk(width: float = 10.0, height: float = 6.0, laps: int = 3, speed: fl
 
 
 def add_foot_imu(session, seed: int = 0, gyro_bias: tuple[float, float, float] = (0.0, 0.0, 0.002),
-                 rate_hz: float = 200.0) -> FootImu:
+                 rate_hz: float = 200.0, bias_from_s: float = -np.inf) -> FootImu:
     """Write ``foot_imu`` (and ``thigh_imu`` for the sitting in its ``actions``) into a simulated
-    session, from its ``ground_truth``. Returns the synthetic foot IMU."""
+    session, from its ``ground_truth`` (gyro bias from ``bias_from_s`` on). Returns the foot IMU."""
     from h4lo.errors import H4loError
 
     if not session.has_stream("ground_truth"):
         raise H4loError(f"{session.path}: no ground_truth stream to synthesise a foot IMU from")
     gt = session.read_trajectory("ground_truth")
-    imu = synthesise(gt.t, np.column_stack([gt.xy, gt.z]), rate_hz=rate_hz, gyro_bias=gyro_bias, seed=seed)
+    imu = synthesise(gt.t, np.column_stack([gt.xy, gt.z]), rate_hz=rate_hz, gyro_bias=gyro_bias, seed=seed,
+                     bias_from_s=bias_from_s)
     session.write_table("foot_imu", {"t": imu.t, "ax": imu.acc[:, 0], "ay": imu.acc[:, 1], "az": imu.acc[:, 2],
                                      "gx": imu.gyro[:, 0], "gy": imu.gyro[:, 1], "gz": imu.gyro[:, 2]},
                         device="foot-imu-sim", rate_hz=rate_hz, clock="session", raw=[], units="m/s2, rad/s")

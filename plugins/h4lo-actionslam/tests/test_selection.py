@@ -2,7 +2,7 @@ import numpy as np
 
 from h4lo_actionslam.evaluation import AnnotatedWalk, heading_fit, stride_errors, walk_errors
 from h4lo_actionslam.plugin import ZuptParams
-from h4lo_actionslam.selection import (GRID, STRIDE_GRID, WalkCosts, changes, choose, coordinate_search, get_path,
+from h4lo_actionslam.selection import (STRIDE_GRID, WIDE_GRID, WalkCosts, changes, choose, coordinate_search, get_path,
                                        leave_one_out, replace_path, start)
 from h4lo_actionslam.synth import loop_walk, synthesise
 
@@ -15,7 +15,7 @@ def test_nested_parameters_are_replaced_by_dotted_name():
 
 def test_the_search_starts_in_the_middle_of_every_grid():
     s = start()
-    for path, values in {**STRIDE_GRID, **GRID}.items():
+    for path, values in {**STRIDE_GRID, **WIDE_GRID}.items():
         assert get_path(s, path) == values[len(values) // 2]
 
 
