@@ -46,6 +46,7 @@ import scipy.io as sio  # noqa: E402
 
 from h4lo.geometry import read_tum  # noqa: E402
 from h4lo.session import Session  # noqa: E402
+from h4lo.stage import no_progress  # noqa: E402
 from h4lo_actionslam import eskf  # noqa: E402
 from h4lo_actionslam.actions import recognise  # noqa: E402
 from h4lo_actionslam.deadreckoning import dead_reckon  # noqa: E402
@@ -61,7 +62,6 @@ from h4lo_actionslam.zupt import detect, runs  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 DEFAULTS = ActionSlamParams()
-QUIET = lambda done, total: None  # noqa: E731
 DRIFT_CONTROL = {"zupt": (False, 0), "HDE": (False, 4), "landmarks": (True, 0), "both": (True, 4)}
 
 
@@ -225,7 +225,7 @@ def drift_control(session: Session, t_eval: np.ndarray, truth: np.ndarray, tmp: 
     out = {}
     for hde in (0, 4):
         params = replace_path(DEFAULTS, "ins.hde.directions", hde)
-        results = [ActionSlam().run(session, replace_path(params, "filter.seed", s), QUIET) for s in seeds]
+        results = [ActionSlam().run(session, replace_path(params, "filter.seed", s), no_progress) for s in seeds]
         for label, (landmarks, directions) in DRIFT_CONTROL.items():
             if directions != hde:
                 continue

@@ -27,11 +27,10 @@ import pytest
 from h4lo.check import check_session
 from h4lo.errors import H4loError
 from h4lo.geometry import read_tum
-from h4lo.stage import API_VERSION, StageResult, required_methods
+from h4lo.stage import API_VERSION, StageResult, required_methods, run_plugin
 from h4lo.session import Session
-from h4lo.tables import read_csv_table
+from h4lo.states.files import read_labels, read_states
 
-LABEL_COLUMNS = ("t", "ap", "tag", "rssi", "x", "y", "floor", "state")
 EVALUATION_KEYS = ("n", "mean", "median", "p75", "p90", "rmse", "max", "cdf")
 
 
@@ -61,7 +60,7 @@ def run_stage_contract(plugin: Any, group: str, session: Session, params: Any = 
     calls: list[tuple[int, int]] = []
     chosen = params if params is not None else plugin.Params()
     record = lambda d, t: calls.append((d, t))  # noqa: E731
-    result = plugin.run_many([session], chosen, record)[0] if group == "states" else plugin.run(session, chosen, record)
+    (result,) = run_plugin(group, plugin, [session], chosen, record)
     assert tree_digest(session.path) == before, "a stage plugin must not write into the session"
     assert isinstance(result, StageResult), "run() must return a StageResult"
     for rel, content in result.files.items():
@@ -110,14 +109,12 @@ def check_states_plugin(plugin: Any, session: Session, tmp_path: Path, params: A
     """Contract of a states plugin: states.json with valid adjacency and one label per RSS sample."""
     result = run_stage_contract(plugin, "states", session, params)
     folder = _write(result, tmp_path / "states")
-    data = json.loads((folder / "states.json").read_text())
-    ids = {s["id"] for s in data["states"]}
+    states = read_states(folder / "states.json")  # H4loError names what is malformed
+    ids = set(states.id.tolist())
     assert ids, "no states"
-    for state in data["states"]:
-        assert {"id", "x", "y", "size", "floor", "n_samples"} <= set(state), state
-    for i, j in data["adjacency"]:
+    for i, j in states.adjacency.tolist():
         assert i in ids and j in ids and i != j, f"adjacency pair {(i, j)} names unknown states"
-    labels = read_csv_table(folder / "labels.csv", required=LABEL_COLUMNS, strings=("ap", "tag"))
+    labels = read_labels(folder / "labels.csv")
     assert len(labels["t"]) == len(session.read_table("rss")["t"]), "one label row per RSS sample"
     assert set(np.unique(labels["state"]).astype(int)) <= ids | {-1}
     return result

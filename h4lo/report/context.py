@@ -5,7 +5,6 @@ from __future__ import annotations
 import base64
 import io
 import itertools
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, TypeVar
 
@@ -13,36 +12,15 @@ import numpy as np
 
 from h4lo.errors import H4loError
 from h4lo.geometry import Trajectory, read_tum
-from h4lo import mapfiles
+from h4lo import jsonfiles, mapfiles
 from h4lo.report import artefacts
 from h4lo.report.section import MissingArtefact
 from h4lo.session import MANIFEST, STRING_COLUMNS, Session
+from h4lo.states.files import States, read_states
 from h4lo.tables import Table, read_csv_table
 
 T = TypeVar("T")
 MODEL_STAGES = ("poses", "states", "fingerprints")  # whose files a model dir holds directly
-
-
-@dataclass
-class States:
-    """``derived/states/states.json`` as columns plus the adjacency pairs."""
-
-    id: np.ndarray
-    x: np.ndarray
-    y: np.ndarray
-    size: np.ndarray
-    floor: np.ndarray
-    n_samples: np.ndarray
-    n_poses: np.ndarray
-    adjacency: np.ndarray  # (E, 2) state ids
-    unlabelled: int
-
-    def __len__(self) -> int:
-        return len(self.id)
-
-    def on_floor(self, floor: int) -> np.ndarray:
-        """Boolean mask of the states on ``floor``."""
-        return self.floor == floor
 
 
 class ReportContext:
@@ -174,9 +152,9 @@ class ReportContext:
         (path,) = self.need("derived/poses/graph.json")
 
         def load() -> dict:
-            doc = artefacts.read_json(path, required=("nodes", "edges"))
-            nodes = artefacts.records(path, doc, "nodes", ("id", "x", "y"))
-            edges = artefacts.records(path, doc, "edges", ("from", "to"))
+            doc = jsonfiles.read_json(path, required=("nodes", "edges"))
+            nodes = jsonfiles.records(path, doc, "nodes", ("id", "x", "y"))
+            edges = jsonfiles.records(path, doc, "edges", ("from", "to"))
             kinds = np.array([str(e.get("kind", "odometry")) for e in doc["edges"]])
             return {**doc, "node": nodes, "edge": edges, "edge_kind": kinds}
 
@@ -187,8 +165,8 @@ class ReportContext:
         (path,) = self.need("derived/poses/landmarks.json")
 
         def load() -> dict[str, np.ndarray]:
-            doc = artefacts.read_json(path, required=("landmarks",))
-            cols = artefacts.records(
+            doc = jsonfiles.read_json(path, required=("landmarks",))
+            cols = jsonfiles.records(
                 path, doc, "landmarks", ("id", "x", "y", "floor", "a", "b", "alpha")
             )
             cols["type"] = np.array([str(m.get("type", "?")) for m in doc["landmarks"]])
@@ -209,28 +187,7 @@ class ReportContext:
     def states(self) -> States:
         """``derived/states/states.json``."""
         (path,) = self.need("derived/states/states.json")
-
-        def load() -> States:
-            doc = artefacts.read_json(path, required=("states",))
-            cols = artefacts.records(
-                path, doc, "states", ("id", "x", "y", "size", "floor", "n_samples")
-            )
-            bad = ~np.isfinite(np.column_stack([cols["x"], cols["y"], cols["size"]])).all(axis=1)
-            if bad.any():
-                raise H4loError(f"{path}: states[{int(np.argmax(bad))}] expected finite x, y and size")
-            n_poses = np.array([float(s.get("n_poses", 0)) for s in doc["states"]])
-            try:
-                adjacency = np.array(doc.get("adjacency", []), dtype=float).reshape(-1, 2)
-            except ValueError:
-                raise H4loError(f"{path}: 'adjacency' expected a list of [i, j] pairs") from None
-            return States(
-                id=cols["id"].astype(int), x=cols["x"], y=cols["y"], size=cols["size"],
-                floor=cols["floor"].astype(int), n_samples=cols["n_samples"].astype(int),
-                n_poses=n_poses.astype(int), adjacency=adjacency.astype(int),
-                unlabelled=int(doc.get("unlabelled", 0)),
-            )
-
-        return self._cached("states", load)
+        return self._cached("states", lambda: read_states(path))
 
     def labels(self) -> Table:
         """``derived/states/labels.csv`` (one row per RSS sample)."""
@@ -283,7 +240,7 @@ class ReportContext:
 
     def _json(self, rel: str, required: tuple[str, ...]) -> dict:
         (path,) = self.need(rel)
-        return self._cached(rel, lambda: artefacts.read_json(path, required=required))
+        return self._cached(rel, lambda: jsonfiles.read_json(path, required=required))
 
     # -- embedding figures -------------------------------------------------------------------
     def new_id(self, stem: str) -> str:
