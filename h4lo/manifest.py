@@ -95,6 +95,31 @@ def _stream(name: str, entry: dict, manifest: Mapping[str, Any], where: str) -> 
            f"{label} uses clock {clock!r} not in [clocks]")
 
 
+def _plan(floor: Mapping[str, Any], where: str, label: str) -> None:
+    """A floor's optional plan: ``plan`` and ``geojson`` (paths inside the session) and
+    ``plan_extent`` (``[x0, y0, x1, y1]``, building-frame metres, x1 > x0, y1 > y0)."""
+    for key in ("plan", "geojson"):
+        if floor.get(key) is not None:
+            inside_path(floor[key], f"{where}: {label} '{key}'")
+    extent = floor.get("plan_extent")
+    if extent is not None:
+        _check(isinstance(extent, list) and len(extent) == 4 and all(_is_number(v) for v in extent)
+               and extent[2] > extent[0] and extent[3] > extent[1], where,
+               f"{label} 'plan_extent' must be [x0, y0, x1, y1] in metres with x1 > x0 and y1 > y0, got {extent!r}")
+    _check(floor.get("plan") is None or extent is not None, where, f"{label}: a 'plan' needs its 'plan_extent' [x0, y0, x1, y1]")
+
+
+def _room(room: Mapping[str, Any], where: str, label: str) -> None:
+    """A ``[[rooms]]`` entry: ``name`` (string), ``floor`` (int), ``polygon`` (>= 3 ``[x, y]``, m)."""
+    _check(isinstance(room.get("name"), str), where, f"{label} needs a 'name' (string)")
+    _check(isinstance(room.get("floor"), int) and not isinstance(room.get("floor"), bool), where,
+           f"{label} ({room['name']!r}) needs an integer 'floor'")
+    poly = room.get("polygon")
+    _check(isinstance(poly, list) and len(poly) >= 3 and all(
+        isinstance(p, list) and len(p) == 2 and all(_is_number(v) for v in p) for p in poly), where,
+        f"{label} ({room['name']!r}) needs a 'polygon' of at least 3 [x, y] points (m)")
+
+
 def validate_manifest(manifest: Mapping[str, Any], where: str) -> None:
     """Raise H4loError (one line, naming ``where``) unless ``manifest`` is a valid v1 manifest."""
     version = manifest.get("format_version")
@@ -116,6 +141,9 @@ def validate_manifest(manifest: Mapping[str, Any], where: str) -> None:
                f"devices[{index}] 'lever_arm' must be [x, y] in m")
     for index, floor in enumerate(_list_of_tables(manifest.get("floors", []), where, "floors")):
         _optional(floor, where, f"floors[{index}]", {"index": "int", "name": "str", "height": "number"})
+        _plan(floor, where, f"floors[{index}]")
+    for index, room in enumerate(_list_of_tables(manifest.get("rooms", []), where, "rooms")):
+        _room(room, where, f"rooms[{index}]")
     for name, clock in _tables(manifest.get("clocks", {}), where, "clocks").items():
         _optional(clock, where, f"[clocks.{name}]", {"offset_s": "number", "drift_ppm": "number", "known": "bool"})
     for ap, entry in _tables(manifest.get("access_points", {}), where, "access_points").items():
