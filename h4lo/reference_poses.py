@@ -15,7 +15,7 @@ import numpy as np
 from h4lo.geometry import interpolate_poses
 from h4lo.errors import H4loError
 from h4lo.floors.detect import track_from_heights
-from h4lo.floors.files import floor_files
+from h4lo.floors.files import session_floor_files
 from h4lo.geometry import Trajectory, format_tum, wrap_angle
 from h4lo.params import Params, param
 from h4lo.stage import API_VERSION, Progress, StageResult
@@ -65,7 +65,6 @@ class ReferencePoses:
         floors = session.floors()
         heights = {int(f.get("index", i)): float(f.get("height", 0.0)) for i, f in enumerate(floors)}
         track = track_from_heights(traj.t, traj.z, traj.poses[:, :2], heights)
-        names = {int(f.get("index", i)): str(f.get("name", "")) for i, f in enumerate(floors) if f.get("name")}
-        return StageResult({"trajectory.tum": format_tum(out), **floor_files(track, names)},
+        return StageResult({"trajectory.tum": format_tum(out), **session_floor_files(session, track)},
                            {"poses": len(out), "distance_m": round(out.distance(), 1),
                             "floor_changes": len(track.transitions)})

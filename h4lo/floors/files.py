@@ -42,6 +42,12 @@ def floor_files(track: FloorTrack, names: dict[int, str] | None = None) -> dict[
     return {CHANGES: format_csv_table(changes), FLOORS: json.dumps(doc, indent=1)}
 
 
+def session_floor_files(session, track: FloorTrack) -> dict[str, str]:
+    """:func:`floor_files` of a session's floor track, with the names its manifest gives floors."""
+    names = {int(f.get("index", i)): str(f["name"]) for i, f in enumerate(session.floors()) if f.get("name")}
+    return floor_files(track, names)
+
+
 def default_name(index: int) -> str:
     """A floor's name when nobody gave it one: ``ground``, ``floor 1``, ``basement 1``."""
     return "ground" if index == 0 else (f"floor {index}" if index > 0 else f"basement {-index}")

@@ -11,6 +11,11 @@ edges) is solved on key nodes by Gauss-Newton with a Huber loss on loop edges, e
 ``optimise_every`` nodes and at the end; loops that still disagree with the solution are pruned.
 The nodes not yet optimised follow the last optimised one rigidly, so later searches start from
 corrected poses. The occupancy map is rebuilt from the final poses.
+
+On a multi-floor walk (``floors``: the floor of every node) every submap belongs to one floor, a
+node searches only its own floor's submaps (a later visit to a floor rejoins that floor's part of
+the graph; no loop ever joins two floors), and each floor gets its own occupancy map. The motion
+edges still chain the floors through the stairs and lifts, so the floors share one frame.
 """
 
 from __future__ import annotations
@@ -108,8 +113,9 @@ class BackendResult:
 
     poses: np.ndarray
     graph: dict
-    occupancy: OccupancyMap
+    occupancy: OccupancyMap  # the first node's floor's (the only one on a one-floor walk)
     stats: dict = field(default_factory=dict)
+    floor_maps: dict[int, OccupancyMap] = field(default_factory=dict)  # floor -> its map (every floor)
 
 
 @dataclass
@@ -230,11 +236,12 @@ def optimise_pruned(
     return x, dropped
 
 
-def _submaps_from_poses(poses: np.ndarray, scans_xy: list[np.ndarray], params: BackendParams) -> list[Submap]:
+def _submaps_from_poses(poses: np.ndarray, scans_xy: list[np.ndarray], params: BackendParams,
+                        floors: np.ndarray) -> list[Submap]:
     builder = SubmapBuilder(params.resolution, params.submap_scans)
     for k, (pose, pts) in enumerate(zip(poses, scans_xy)):
         if len(pts):
-            builder.insert(k, pose, transform_points(pose, pts))
+            builder.insert(k, pose, transform_points(pose, pts), int(floors[k]))
     builder.finish_all()
     return builder.submaps
 
@@ -246,11 +253,13 @@ def close_loops_and_optimise(
     params: BackendParams | None = None,
     progress: Callable[[int, int], None] | None = None,
     submaps: list[Submap] | None = None,
+    floors: np.ndarray | None = None,
 ) -> BackendResult:
     """Close loops over front-end ``poses`` (N, 3) with their sensor-frame scans and optimise.
 
-    ``submaps`` (finished, in the frame of ``poses``) may be passed by a front end that already
-    built them; otherwise they are built here. Returns optimised poses, graph and occupancy map.
+    ``submaps`` (finished, in the frame of ``poses``, each of one floor) may be passed by a front
+    end that already built them; otherwise they are built here. ``floors`` (N,): the floor of every
+    node (None: all on one). Returns optimised poses, graph and occupancy maps.
     """
     params = params or BackendParams()
     t = np.asarray(t, float)
@@ -258,8 +267,11 @@ def close_loops_and_optimise(
     n = len(poses)
     if len(t) != n or len(scans_xy) != n:
         raise ValueError("expected t, poses and scans_xy of the same length")
+    floors = np.zeros(n, np.int64) if floors is None else np.asarray(floors, np.int64).reshape(-1)
+    if len(floors) != n:
+        raise ValueError("expected one floor per pose")
     if submaps is None:
-        submaps = _submaps_from_poses(poses, scans_xy, params) if params.close_loops else []
+        submaps = _submaps_from_poses(poses, scans_xy, params, floors) if params.close_loops else []
     finished_at = {}  # node index after which a submap is complete -> submaps
     for sub in submaps:
         finished_at.setdefault(sub.nodes[-1], []).append(sub)
@@ -278,7 +290,8 @@ def close_loops_and_optimise(
         if params.close_loops and k % params.loop_every == 0 and len(scans_xy[k]) and available:
             pts = adaptive_voxel_filter(scans_xy[k], params.loop_voxel, params.loop_max_points)
             found_here = 0
-            for sub, guess in _loop_candidates(k, available, poses, est, path, closed_until, params):
+            same_floor = [sub for sub in available if sub.floor == floors[k]]
+            for sub, guess in _loop_candidates(k, same_floor, poses, est, path, closed_until, params):
                 if params.loop_max_per_query and found_here >= params.loop_max_per_query:
                     break
                 if sub.index not in cache:
@@ -318,11 +331,13 @@ def close_loops_and_optimise(
             progress(k + 1, n)
     if loops.i:
         est = _optimise_prefix(est, poses, loops, n, params, path, final=True)
-    occupancy = build_map(est, scans_xy, params.map_resolution)
-    graph = _graph_json(t, est, odo_z, loops, len(submaps))
+    floor_maps = {int(f): build_map(est[floors == f], [s for s, on in zip(scans_xy, floors == f) if on],
+                                    params.map_resolution) for f in np.unique(floors)}
+    occupancy = floor_maps[int(floors[0])]
+    graph = _graph_json(t, est, odo_z, loops, len(submaps), floors)
     return BackendResult(est, graph, occupancy, {"loop_queries": queries, "loop_closures": loops.active.count(True),
                                                         "loops_rejected_by_drift": rejected,
-                                                        "loops_pruned": loops.active.count(False)})
+                                                        "loops_pruned": loops.active.count(False)}, floor_maps)
 
 
 def _drift_path(k: int, sub: Submap, loops: _Edges, path: np.ndarray) -> float:
@@ -417,13 +432,15 @@ def _spread_corrections(poses: np.ndarray, path: np.ndarray, keys: np.ndarray,
     return compose(c, poses)
 
 
-def _graph_json(t: np.ndarray, est: np.ndarray, odo_z: np.ndarray, loops: _Edges, n_submaps: int) -> dict:
-    nodes = [{"id": k, "t": float(t[k]), "x": float(p[0]), "y": float(p[1]), "yaw": float(p[2])}
-             for k, p in enumerate(est)]
+def _graph_json(t: np.ndarray, est: np.ndarray, odo_z: np.ndarray, loops: _Edges, n_submaps: int,
+                floors: np.ndarray) -> dict:
+    nodes = [{"id": k, "t": float(t[k]), "x": float(p[0]), "y": float(p[1]), "yaw": float(p[2]), "floor": int(f)}
+             for k, (p, f) in enumerate(zip(est, floors))]
     edges = [{"from": k, "to": k + 1, "kind": "odometry", "dx": float(z[0]), "dy": float(z[1]),
               "dyaw": float(z[2]), "score": None} for k, z in enumerate(odo_z)]
     edges += [{"from": int(i), "to": int(j), "kind": "loop" if active else "pruned_loop", "dx": float(z[0]),
                "dy": float(z[1]), "dyaw": float(z[2]), "score": round(float(s), 4)}
               for i, j, z, s, active in zip(loops.i, loops.j, loops.z, loops.score, loops.active)]
     return {"nodes": nodes, "edges": edges, "loop_closures": loops.active.count(True),
-            "loops_pruned": loops.active.count(False), "submaps": n_submaps}
+            "loops_pruned": loops.active.count(False), "submaps": n_submaps,
+            "floors": sorted({int(f) for f in floors})}

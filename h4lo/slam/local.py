@@ -1,5 +1,9 @@
 """Local SLAM: every scan is matched against the active submap and inserted into it.
 
+Scans on another floor than the last (``floors``) start that floor's next submap at the predicted
+pose: the poses stay one continuous trajectory (the stairs and lift are dead-reckoned), while no
+submap and no match ever mixes two floors.
+
 The initial guess of each scan comes from odometry when given, else from a constant-velocity model
 (optionally with the yaw change of an IMU). Gauss-Newton refinement runs on the submap's grids,
 coarse to fine; when its score stays below ``fallback_score`` a correlative branch-and-bound search
@@ -55,8 +59,10 @@ def run_local_slam(
     odometry: np.ndarray | None = None,
     imu_yaw: np.ndarray | None = None,
     progress: Callable[[int, int], None] | None = None,
+    floors: np.ndarray | None = None,
 ) -> LocalResult:
-    """Poses (N, 3) of sensor-frame scans by scan-to-submap matching; empty scans are carried."""
+    """Poses (N, 3) of sensor-frame scans by scan-to-submap matching; empty scans are carried;
+    ``floors`` (N,) the floor of every scan (None: all on one)."""
     n = len(scans_xy)
     poses = np.zeros((n, 3))
     scores = np.zeros(n)
@@ -69,10 +75,13 @@ def run_local_slam(
     for k in range(n):
         scan = scans_xy[k]
         guesses = _predict(k, prev, t, poses, odometry, imu_yaw)
-        sub = builder.matching()
-        if len(scan) == 0 or (sub is None and prev >= 0):
+        floor = 0 if floors is None else int(floors[k])
+        if len(scan) == 0:
             poses[k] = guesses[0]
             continue
+        if builder.active and builder.active[-1].floor != floor:
+            builder.finish_all()  # a new floor: its own submaps from here
+        sub = builder.matching()
         if sub is None:
             pose, score = guesses[0], 1.0
         else:
@@ -96,7 +105,7 @@ def run_local_slam(
                         pose, score = p2, s2
         poses[k], scores[k] = pose, score
         prev = k
-        builder.insert(k, pose, transform_points(pose, voxel_filter(scan, params.voxel)))
+        builder.insert(k, pose, transform_points(pose, voxel_filter(scan, params.voxel)), floor)
         if progress is not None and k % 100 == 0:
             progress(k, n)
     builder.finish_all()

@@ -1,4 +1,4 @@
-"""The occupancy map of a whole run, and its files in the ROS map_server convention."""
+"""The occupancy map of a whole run (one per floor), and its files in the ROS map_server convention."""
 
 from __future__ import annotations
 
@@ -66,3 +66,12 @@ def map_files(occupancy: OccupancyMap, stem: str = "map") -> dict[str, bytes | s
         f"free_thresh: {FREE_THRESH}\n"
     )
     return {f"{stem}.pgm": pgm, f"{stem}.yaml": yaml}
+
+
+def floor_map_files(maps: dict[int, OccupancyMap]) -> dict[str, bytes | str]:
+    """The maps of a walk's floors: ``map.pgm``/``map.yaml`` when it visits one floor, else
+    ``map_<floor>.pgm``/``map_<floor>.yaml`` for every floor (its index: ``map_0``, ``map_-1``)."""
+    if len(maps) == 1:
+        return map_files(next(iter(maps.values())))
+    return {name: data for floor, occupancy in sorted(maps.items())
+            for name, data in map_files(occupancy, f"map_{floor}").items()}

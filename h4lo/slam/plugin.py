@@ -1,6 +1,11 @@
 """The ``grid`` poses plugin: local SLAM on probability-grid submaps, then loop closure and pose-graph
 optimisation (``h4lo.slam.backend``); writes ``trajectory.tum``, ``map.pgm``/``map.yaml`` and
-``graph.json`` in ``derived/poses/``."""
+``graph.json`` in ``derived/poses/``.
+
+On a multi-floor walk the floor changes found in the IMU (:mod:`h4lo.floors`) cut the scans by
+floor: each floor has its own submaps, loops close only within a floor, the poses' z is the
+floor's height, and every floor gets its map (``map_<floor>.pgm``/``.yaml``) beside
+``floor_changes.csv`` and ``floors.json``."""
 
 from __future__ import annotations
 
@@ -11,13 +16,15 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from h4lo.errors import H4loError
-from h4lo.params import param
+from h4lo.floors import FloorParams, session_floors
+from h4lo.floors.files import session_floor_files
+from h4lo.params import group, param
 from h4lo.geometry import Trajectory, format_tum, quaternion_to_yaw
 from h4lo.stage import API_VERSION, Progress, StageResult, no_progress
 from h4lo.session import Scans, Session
 from h4lo.slam.backend import BackendParams, close_loops_and_optimise
 from h4lo.slam.local import LocalParams, run_local_slam
-from h4lo.slam.mapping import map_files
+from h4lo.slam.mapping import floor_map_files
 from h4lo.slam.memory import check_grid_memory
 
 
@@ -53,6 +60,7 @@ class GridSlamParams:
     optimise_every: int = param(90, "scans between optimisations when there are new loops")
     huber: float = param(2.0, "Huber threshold of loop edges (in standard deviations)")
     map_resolution: float = param(0.05, "cell size of map.pgm (m)")
+    floors: FloorParams = group(FloorParams, "floor changes from the IMU (one map per floor)")
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -142,24 +150,29 @@ class GridSlam:
         check_grid_memory(scans, {"resolution": params.resolution, "map_resolution": params.map_resolution},
                           params.min_range, params.max_range)
         n = len(t)
+        track = session_floors(session, params.floors)
+        floor = track.floor_at(t)
         local_params = LocalParams(
             resolution=params.resolution, submap_scans=params.submap_scans, voxel=params.voxel,
             match_voxel=params.match_voxel, translation_weight=params.translation_weight,
             rotation_weight=params.rotation_weight, fallback_score=params.fallback_score,
             search_linear_window=params.search_linear_window,
             search_angular_window_deg=params.search_angular_window_deg)
-        local = run_local_slam(t, points, local_params, odometry, imu_yaw, lambda d, _: progress(d // 2, n))
+        local = run_local_slam(t, points, local_params, odometry, imu_yaw, lambda d, _: progress(d // 2, n), floor)
         backend_params = BackendParams.shared_with(params, close_loops=params.loop_closure)
         result = close_loops_and_optimise(t, local.poses, points, backend_params,
-                                          lambda d, _: progress(n // 2 + d // 2, n), submaps=local.submaps)
+                                          lambda d, _: progress(n // 2 + d // 2, n), submaps=local.submaps,
+                                          floors=floor)
         progress(n, n)
-        files: dict[str, bytes | str] = {"trajectory.tum": format_tum(Trajectory(t, result.poses))}
-        files.update(map_files(result.occupancy))
+        files: dict[str, bytes | str] = {"trajectory.tum": format_tum(Trajectory(t, result.poses, track.z_at(t)))}
+        files.update(floor_map_files(result.floor_maps))
+        files.update(session_floor_files(session, track))
         files["graph.json"] = json.dumps(result.graph)
         elapsed = time.perf_counter() - started
         summary = {"scans": int(len(scans)), "poses": n, "skipped_duplicate_time": duplicates,
                    "empty_scans": empty, "submaps": result.graph["submaps"],
                    "loop_closures": result.graph["loop_closures"], "correlative_searches": local.searches,
+                   "floors": len(result.floor_maps), "floor_changes": len(track.transitions),
                    "odometry": odometry is not None, "imu_yaw": imu_yaw is not None,
                    "seconds": round(elapsed, 2), "scans_per_s": round(n / elapsed, 1)}
         return StageResult(files=files, summary=summary)

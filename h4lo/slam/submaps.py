@@ -2,7 +2,9 @@
 
 Two submaps are active at a time: every inserted scan goes into both; the older one is used for
 matching and is finished once it holds ``2 * scans_per_submap`` scans, when a new one is started.
-A finished submap keeps only its cropped probabilities, for loop closure.
+A finished submap keeps only its cropped probabilities, for loop closure. Every submap belongs to
+one floor: a scan on another floor than the active submaps' finishes them and starts that floor's
+next submap, so no submap mixes two floors.
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ class Submap:
     nodes: list[int] = field(default_factory=list)  # in insertion (time) order
     positions: list[np.ndarray] = field(default_factory=list)
     finished: bool = False
+    floor: int = 0
     path_xy: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
     _levels: list[GridView] | None = None
     _levels_inserts: int = -1
@@ -72,10 +75,12 @@ class SubmapBuilder:
         """The submap new scans are matched against (the older active one)."""
         return self.active[0] if self.active else None
 
-    def insert(self, node: int, pose: np.ndarray, points_world: np.ndarray) -> list[Submap]:
-        """Insert a scan (world-frame points seen from ``pose``); returns submaps it finished."""
+    def insert(self, node: int, pose: np.ndarray, points_world: np.ndarray, floor: int = 0) -> list[Submap]:
+        """Insert a scan (world-frame points seen from ``pose``) taken on ``floor``; returns the
+        submaps it finished."""
+        done = self.finish_all() if self.active and self.active[-1].floor != floor else []
         if not self.active or len(self.active[-1].nodes) >= self.scans_per_submap:
-            sub = Submap(len(self.submaps), node, ProbabilityGrid(self.resolution, self.hit, self.miss))
+            sub = Submap(len(self.submaps), node, ProbabilityGrid(self.resolution, self.hit, self.miss), floor=floor)
             self.submaps.append(sub)
             self.active.append(sub)
         inv = 1.0 / self.resolution
@@ -86,7 +91,6 @@ class SubmapBuilder:
             sub.grid.insert_cells(origin_cell, hit, free)
             sub.nodes.append(node)
             sub.positions.append(np.asarray(pose[:2], float))
-        done = []
         if len(self.active[0].nodes) >= 2 * self.scans_per_submap:
             sub = self.active.pop(0)
             sub.finish()
