@@ -12,8 +12,8 @@ import numpy as np
 
 from h4lo.errors import H4loError
 from h4lo.evaluate.localisation import error_stats, position_errors
-from h4lo.fingerprint.data import (RX_SEP, ap_positions, bin_states, ground_truth_at, labels_with_stream_columns,
-                                   observations, read_labels, read_states, receiver_channels, steps)
+from h4lo.fingerprint.data import (RX_SEP, ap_positions, bin_states, ground_truth_at, ground_truth_floor_at,
+                                   labels_with_stream_columns, observations, read_labels, read_states, receiver_channels, steps)
 from h4lo.fingerprint.model import Observations, RadioMap, load_model, model_files, train_radio_map, walking_speed
 from h4lo.frame import frame_id
 from h4lo.params import params_dict
@@ -24,9 +24,9 @@ from h4lo.tables import format_csv_table
 
 
 def estimates_table(t_rows: np.ndarray, row_bin: np.ndarray, est: dict, ok: np.ndarray,
-                    truth: np.ndarray | None) -> dict:
-    """One row per RSS sample: ``t x y floor state p`` (+ ``true_x true_y error``). Rows of
-    unexplained observations get state -1, p 0 and empty x, y."""
+                    truth: np.ndarray | None, true_floor: np.ndarray | None = None) -> dict:
+    """One row per RSS sample: ``t x y floor state p`` (+ ``true_x true_y error``, + ``true_floor``
+    when given). Rows of unexplained observations get state -1, p 0 and empty x, y."""
     rb = np.asarray(row_bin)
     good = (rb >= 0) & ok[np.maximum(rb, 0)]
     pick = lambda a, fill: np.where(good, np.asarray(a)[np.maximum(rb, 0)], fill)  # noqa: E731
@@ -36,12 +36,22 @@ def estimates_table(t_rows: np.ndarray, row_bin: np.ndarray, est: dict, ok: np.n
     if truth is not None:
         cols["true_x"], cols["true_y"] = truth[:, 0], truth[:, 1]
         cols["error"] = position_errors(np.column_stack([cols["x"], cols["y"]]), truth)
+    if true_floor is not None:
+        cols["true_floor"] = np.asarray(true_floor, np.int64)
     return cols
 
 
 def evaluation(cols: dict, extra: dict) -> dict:
-    """``evaluation.json`` content from an estimates table with truth columns."""
-    return {**error_stats(cols["error"]), **extra}
+    """``evaluation.json`` content from an estimates table with truth columns; with a
+    ``true_floor`` column also the floor hit rate, the competition score and ``per_floor``."""
+    out = {**error_stats(cols["error"]), **extra}
+    if "true_floor" in cols:
+        from h4lo.evaluate.scores import localisation_scores
+
+        scores = localisation_scores(np.column_stack([cols["x"], cols["y"]]), cols["floor"],
+                                     np.column_stack([cols["true_x"], cols["true_y"]]), cols["true_floor"])
+        out.update({k: scores[k] for k in ("floor_hit_rate", "score_mean", "score_p75", "per_floor")})
+    return out
 
 
 class FingerprintPlugin(PluginBase):
@@ -149,7 +159,8 @@ class FingerprintPlugin(PluginBase):
         rows, _ = read_rss(session)
         obs, est, ok, unknown = self.localise_rows(rows, rm, params, str(session.stream_path("rss")))
         truth = ground_truth_at(session, rows["t"])
-        cols = estimates_table(rows["t"], obs.row_bin, est, ok, truth)
+        cols = estimates_table(rows["t"], obs.row_bin, est, ok, truth,
+                               ground_truth_floor_at(session, rows["t"]) if truth is not None else None)
         files = {"estimates.csv": format_csv_table(cols)}
         summary = {"rows": int(len(rows["t"])), "observations": int(len(obs)),
                    "unexplained_fraction": round(float(1.0 - ok.mean()), 4), "unknown_aps": unknown,
@@ -199,11 +210,11 @@ class FingerprintPlugin(PluginBase):
             st[test], fl[test], ok[test] = e["state"], e["floor"], e["explained"]
             progress(f + 1, k + 1)
         truth = ground_truth_at(session, labels["t"])
-        truth_name = "ground_truth"
+        truth_name, true_floor = "ground_truth", ground_truth_floor_at(session, labels["t"])
         if truth is None:
-            truth, truth_name = np.column_stack([labels["x"], labels["y"]]), "labels"
+            truth, truth_name, true_floor = np.column_stack([labels["x"], labels["y"]]), "labels", labels.get("floor")
         cols = estimates_table(labels["t"], obs.row_bin, {"x": x, "y": y, "p": p, "state": st, "floor": fl},
-                               ok, truth)
+                               ok, truth, true_floor)
         ev = evaluation(cols, {"truth": truth_name, "method": "time-blocked cross-validation",
                                "folds": int(k), "unexplained_fraction": round(float(1 - ok.mean()), 4)})
         rm = self.fit(obs.rss, state, states, aps, params, ap_pos)
@@ -214,4 +225,5 @@ class FingerprintPlugin(PluginBase):
         files["evaluation.json"] = json.dumps(ev, indent=1)
         return StageResult(files=files, summary={"states": rm.n_states, "aps": len(aps),
                                                  "mean": ev["mean"], "median": ev["median"],
-                                                 "p90": ev["p90"], "truth": truth_name, "folds": int(k)})
+                                                 "p90": ev["p90"], "floor_hit_rate": ev.get("floor_hit_rate"),
+                                                 "truth": truth_name, "folds": int(k)})

@@ -300,15 +300,15 @@ def stats_table(rows: dict[str, dict]) -> str:
     return f'<table class="data"><tr><th></th>{head}</tr>{body}</table><p class="hint">errors in metres</p>'
 
 
-def scores_table(scores: dict) -> str:
-    """An HTML table of checkpoint scores (see :mod:`h4lo.evaluate.scores`): overall and per floor."""
+def scores_table(scores: dict, against: str = "at checkpoints") -> str:
+    """An HTML table of multi-floor scores (see :mod:`h4lo.evaluate.scores`): overall and per floor."""
     rows = {"all floors": scores, **{f"floor {k}": v for k, v in scores.get("per_floor", {}).items()}}
     pct = lambda v: "–" if v is None else f"{100 * v:.1f} %"  # noqa: E731
     num = lambda v: "–" if v is None else f"{v:.2f}"  # noqa: E731
     body = "".join(f"<tr><td>{html.escape(name)}</td><td>{r['n']}</td><td>{num(r['mean'])}</td><td>{num(r['ce95'])}</td>"
                    f"<td>{num(r['score_mean'])}</td><td>{num(r['score_p75'])}</td><td>{pct(r['floor_hit_rate'])}</td>"
                    f"<td>{pct(r.get('room_hit_rate'))}</td></tr>" for name, r in rows.items())
-    return ('<table class="data"><tr><th>at checkpoints</th><th>n</th><th>mean</th><th>CE95</th><th>score mean</th>'
+    return (f'<table class="data"><tr><th>{html.escape(against)}</th><th>n</th><th>mean</th><th>CE95</th><th>score mean</th>'
             f'<th>score p75</th><th>floor hit</th><th>room hit</th></tr>{body}</table>'
             '<p class="hint">score = horizontal error + 15 m per floor of difference (Indoor Location Competition / '
             'IPIN); errors in metres</p>')
@@ -330,7 +330,10 @@ class LocalisationSection(SectionPlugin, name="localisation", title="Localisatio
         parts = [f"<p>From <code>derived/{stage}/</code> ({source}).</p>"]
         if stats and stats.get("n"):
             parts.append(stats_table({stage: stats}))
-        checkpoints = (ctx.localisation()[2] or {}).get("checkpoints")
+        evaluation = ctx.localisation()[2] or {}
+        if len(evaluation.get("per_floor", {})) > 1:
+            parts.append(scores_table(evaluation, "by true floor"))
+        checkpoints = evaluation.get("checkpoints")
         if checkpoints:
             parts.append(scores_table(checkpoints))
         if est is None:

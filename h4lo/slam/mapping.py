@@ -69,9 +69,10 @@ def map_files(occupancy: OccupancyMap, stem: str = "map") -> dict[str, bytes | s
 
 
 def floor_map_files(maps: dict[int, OccupancyMap]) -> dict[str, bytes | str]:
-    """The maps of a walk's floors: ``map.pgm``/``map.yaml`` when it visits one floor, else
-    ``map_<floor>.pgm``/``map_<floor>.yaml`` for every floor (its index: ``map_0``, ``map_-1``)."""
-    if len(maps) == 1:
-        return map_files(next(iter(maps.values())))
-    return {name: data for floor, occupancy in sorted(maps.items())
-            for name, data in map_files(occupancy, f"map_{floor}").items()}
+    """The maps of a walk's floors: ``map.pgm``/``map.yaml`` for floor 0, and
+    ``map_floor<k>.pgm``/``map_floor<k>.yaml`` for every floor when it visits another one."""
+    files = map_files(maps[0]) if 0 in maps else {}
+    if set(maps) != {0}:
+        for floor, occupancy in sorted(maps.items()):
+            files.update(map_files(occupancy, f"map_floor{floor}"))
+    return files

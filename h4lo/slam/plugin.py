@@ -4,7 +4,7 @@ optimisation (``h4lo.slam.backend``); writes ``trajectory.tum``, ``map.pgm``/``m
 
 On a multi-floor walk the floor changes found in the IMU (:mod:`h4lo.floors`) cut the scans by
 floor: each floor has its own submaps, loops close only within a floor, the poses' z is the
-floor's height, and every floor gets its map (``map_<floor>.pgm``/``.yaml``) beside
+floor's height, and every floor gets its map (``map_floor<k>.pgm``/``.yaml``; ``map.*`` = floor 0) beside
 ``floor_changes.csv`` and ``floors.json``."""
 
 from __future__ import annotations
