@@ -49,11 +49,11 @@ class View3DSection(SectionPlugin, name="view3d", title="3D view of the floors",
         if ctx.kind == "model":
             return None  # a model dir has no walk to show
         scene = scene_of(ctx)
-        floors = np.unique(np.round(scene.path[:, 2], 1))
+        floors = np.unique(ctx.trajectory_floors(ctx.trajectory()))  # z runs continuously up the stairs
         if len(floors) < 2 and len(scene.maps) < 2 and not ctx.params.always:
             return None
         png = render_png(scene, (ctx.params.width, ctx.params.height), ctx.params.timeout_s)
-        note = (f"<p>{len(floors)} floor height(s), {len(scene.maps)} occupancy map(s), "
+        note = (f"<p>{len(floors)} floor(s) walked, {len(scene.maps)} occupancy map(s), "
                 f"{len(scene.states)} states; path coloured by time, start green, end red.</p>")
         return self.section(note + ctx.png_bytes(png, "3D view of the floors"))
 
