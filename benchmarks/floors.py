@@ -7,9 +7,12 @@
    rate (the middle of the best plateau), then reported on the TEST seeds, which chose nothing.
 2. Pipeline (``--pipeline``): on four-minute two-floor and six-minute three-floor sessions (TEST
    seeds), ``h4lo run`` with grid poses and with the true poses (``--poses reference``): the share
-   of grid poses off the stairs on the right floor, loop closures joining two floors, the
-   self-evaluated p90 localisation error of each and their ratio. The sessions start with only
-   the ground floor in their manifest, so every other floor is found.
+   of grid poses off the stairs on the right floor, loop closures joining two floors, each floor's
+   map error (the grid trajectory laid onto the truth by one SE(2) fit: the distance of every
+   occupied cell of ``map_floor<k>`` to that floor's true walls and furniture, and the poses' ATE
+   on the floor), the self-evaluated p90 localisation error and HMM floor hit rate of each and the
+   p90 ratio. The sessions start with only the ground floor in their manifest, so every other
+   floor is found.
 
 No seed here is used by the tests (they use 1-9, 21, 31, 101-102). Usage:
 ``.venv/bin/python benchmarks/floors.py [--pipeline] [--walks N]``; ends with one JSON line.
@@ -24,7 +27,10 @@ from pathlib import Path
 
 import numpy as np
 
+from h4lo.evaluate.localisation import segment_distance
 from h4lo.floors import FloorParams, detect_floors
+from h4lo.geometry import fit_se2, transform_points
+from h4lo.mapfiles import read_map
 from h4lo.simulate import simulate_motion
 
 CHOOSE = [(2000 + i, floors, lift) for i, (floors, lift) in enumerate([(2, False), (2, True), (3, True)] * 4)]
@@ -79,6 +85,31 @@ def summarise(rows: list[dict]) -> dict:
             "matched": sum(r["matched"] for r in rows), "kinds_right": sum(r["kinds_right"] for r in rows)}
 
 
+def map_figures(session, building) -> dict[str, dict]:
+    """Per floor of the grid run: the median and p90 distance (m) of the occupied cells of its map
+    to the floor's true segments, and the ATE (m) of its poses, after one SE(2) fit of the whole
+    grid trajectory onto the truth."""
+    traj, truth = session.poses(), session.read_trajectory("ground_truth")
+    true_xy = np.column_stack([np.interp(traj.t, truth.t, truth.poses[:, i]) for i in (0, 1)])
+    fit = fit_se2(traj.xy, true_xy)
+    floor = session.floor_of(traj.z)
+    out = {}
+    for f in np.unique(floor):
+        occ = read_map(session.derived_dir("poses") / f"map_floor{f}.yaml")
+        rows, cols = np.nonzero(occ.image[::-1] == 0)  # image rows run from the top
+        cells = np.column_stack([cols + 0.5, rows + 0.5]) * occ.resolution + np.asarray(occ.origin)
+        segments = building.segments(int(f))
+        if building.lift is not None:  # its doors, shut, are walls to the LiDAR
+            segments = np.vstack([segments, building.lift_door(int(f))])
+        wall = segment_distance(transform_points(fit, cells), segments)
+        on = floor == f
+        err = np.hypot(*(transform_points(fit, traj.xy[on]) - true_xy[on]).T)
+        out[str(int(f))] = {"wall_median_m": round(float(np.median(wall)), 3),
+                            "wall_p90_m": round(float(np.percentile(wall, 90)), 3),
+                            "ate_m": round(float(np.sqrt(np.mean(err ** 2))), 3)}
+    return out
+
+
 def pipeline_figures(walk: tuple[int, int, bool], root: Path) -> dict:
     """``h4lo run`` with grid poses and with the true poses on one simulated session."""
     from h4lo.pipeline import run_pipeline
@@ -92,10 +123,11 @@ def pipeline_figures(walk: tuple[int, int, bool], root: Path) -> dict:
         session = simulate_session(path, seed=seed, floors=floors, minutes=MINUTES[floors], lift=lift)
         session.update_manifest(floors=[{"index": 0, "name": "ground", "height": 0.0}])  # the rest is found
         started = time.perf_counter()
-        outcomes = run_pipeline(session, {"poses": poses}, {}, {}, None)
+        outcomes = run_pipeline(session, {"poses": poses}, {}, {}, None, stages=("poses", "states", "fingerprints"))
         out[f"{poses}_seconds"] = round(time.perf_counter() - started, 1)
         fp = next(o for o in outcomes if o.stage == "fingerprints").summary
         out[f"{poses}_p90"] = fp.get("p90")
+        out[f"{poses}_hmm_floor_hit"] = fp.get("floor_hit_rate")
         session = Session.open(path)
         traj = session.poses()
         truth = session.read_trajectory("ground_truth")
@@ -112,6 +144,7 @@ def pipeline_figures(walk: tuple[int, int, bool], root: Path) -> dict:
             loops = [e for e in graph["edges"] if e["kind"] == "loop"]
             out["loops"] = len(loops)
             out["loops_across_floors"] = sum(node_floor[e["from"]] != node_floor[e["to"]] for e in loops)
+            out["maps"] = map_figures(session, simulate_motion(seed, floors, MINUTES[floors], lift)[0])
         out["floors_found"] = len(session.floors())
     out["ratio"] = (out["grid_p90"] / out["reference_p90"]) if out.get("reference_p90") else None
     return out
@@ -146,8 +179,12 @@ def main() -> None:
                 print(f"  seed {row['seed']} {row['floors']} floors{' + lift' if row['lift'] else ''}: grid poses "
                       f"{100 * row['grid_floor_hit']:.2f} % on the right floor, {row.get('loops')} loops "
                       f"({row.get('loops_across_floors')} across floors), {row['floors_found']} floors; p90 grid "
-                      f"{row['grid_p90']:.2f} m, true poses {row['reference_p90']:.2f} m, ratio {row['ratio']:.2f} "
-                      f"({row['grid_seconds']} s, {row['reference_seconds']} s)")
+                      f"{row['grid_p90']:.2f} m, true poses {row['reference_p90']:.2f} m, ratio {row['ratio']:.2f}; "
+                      f"HMM floor hit {100 * row['grid_hmm_floor_hit']:.1f} % (true poses "
+                      f"{100 * row['reference_hmm_floor_hit']:.1f} %) ({row['grid_seconds']} s, {row['reference_seconds']} s)")
+                for f, m in row.get("maps", {}).items():
+                    print(f"    floor {f}: map cells to the true walls median {m['wall_median_m']} m, p90 "
+                          f"{m['wall_p90_m']} m; poses ATE {m['ate_m']} m")
         result["pipeline"] = rows
     result["seconds"] = round(time.perf_counter() - started, 1)
     print(json.dumps(result))
