@@ -145,7 +145,7 @@ def pipeline_figures(walk: tuple[int, int, bool], root: Path) -> dict:
             out["loops"] = len(loops)
             out["loops_across_floors"] = sum(node_floor[e["from"]] != node_floor[e["to"]] for e in loops)
             out["maps"] = map_figures(session, simulate_motion(seed, floors, MINUTES[floors], lift)[0])
-        out["floors_found"] = len(session.floors())
+        out[f"{poses}_floors_found"] = len(session.floors())
     out["ratio"] = (out["grid_p90"] / out["reference_p90"]) if out.get("reference_p90") else None
     return out
 
@@ -178,7 +178,8 @@ def main() -> None:
                 rows.append(row)
                 print(f"  seed {row['seed']} {row['floors']} floors{' + lift' if row['lift'] else ''}: grid poses "
                       f"{100 * row['grid_floor_hit']:.2f} % on the right floor, {row.get('loops')} loops "
-                      f"({row.get('loops_across_floors')} across floors), {row['floors_found']} floors; p90 grid "
+                      f"({row.get('loops_across_floors')} across floors), {row['grid_floors_found']} floors found "
+                      f"(true poses {row['reference_floors_found']}); p90 grid "
                       f"{row['grid_p90']:.2f} m, true poses {row['reference_p90']:.2f} m, ratio {row['ratio']:.2f}; "
                       f"HMM floor hit {100 * row['grid_hmm_floor_hit']:.1f} % (true poses "
                       f"{100 * row['reference_hmm_floor_hit']:.1f} %) ({row['grid_seconds']} s, {row['reference_seconds']} s)")

@@ -1,8 +1,9 @@
 """Poses plugin ``reference``: a reference trajectory of the session (e.g. ground truth) as its poses.
 
 Researchers use it to separate fingerprinting error from pose error: train on perfect labels, or on
-labels perturbed by a known amount of pose noise. Its floors are the reference's own: a change of
-floor wherever its height moves from one floor of the manifest to another (``floor_changes.csv``,
+labels perturbed by a known amount of pose noise. Its floors are the reference's own: the
+manifest's floors and the heights where the reference dwells that the manifest lacks, and a change
+of floor wherever its height moves from one floor to another (``floor_changes.csv``,
 ``floors.json``, as every poses plugin writes them).
 """
 
@@ -14,7 +15,7 @@ import numpy as np
 
 from h4lo.geometry import interpolate_poses
 from h4lo.errors import H4loError
-from h4lo.floors.detect import track_from_heights
+from h4lo.floors.detect import levels_from_heights, track_from_heights
 from h4lo.floors.files import session_floor_files
 from h4lo.geometry import Trajectory, format_tum, wrap_angle
 from h4lo.params import Params, param
@@ -63,7 +64,8 @@ class ReferencePoses:
         progress(1, 1)
         out = Trajectory(traj.t, poses, traj.z)
         floors = session.floors()
-        heights = {int(f.get("index", i)): float(f.get("height", 0.0)) for i, f in enumerate(floors)}
+        known = {int(f.get("index", i)): float(f.get("height", 0.0)) for i, f in enumerate(floors)}
+        heights = levels_from_heights(traj.t, traj.z, known)
         track = track_from_heights(traj.t, traj.z, traj.poses[:, :2], heights)
         return StageResult({"trajectory.tum": format_tum(out), **session_floor_files(session, track)},
                            {"poses": len(out), "distance_m": round(out.distance(), 1),

@@ -269,3 +269,30 @@ def track_from_heights(t: np.ndarray, z: np.ndarray, xy: np.ndarray, heights: di
         current = to
     return track
 
+
+
+def levels_from_heights(t: np.ndarray, z: np.ndarray, known: dict[int, float], min_storey: float = 2.5,
+                        dwell_s: float = 10.0, tol: float = 0.1) -> dict[int, float]:
+    """The floors of a trajectory whose heights are known: the ``known`` floors (index -> height)
+    and every further height where it dwells ``dwell_s`` in all (within ``tol``) at least half a
+    storey from every other floor (a landing passed on the stairs is not), numbered on from the
+    known floors: upwards above the highest, downwards below the lowest."""
+    t, z = np.asarray(t, float), np.asarray(z, float)
+    heights = dict(known)
+    if len(t) < 2:
+        return heights
+    dt = float(np.median(np.diff(t)))
+    bins = np.round(z / (2 * tol)).astype(np.int64)
+    values, counts = np.unique(bins, return_counts=True)
+    for b in values[np.argsort(-counts)]:
+        dwell = counts[values == b][0] * dt
+        if dwell < dwell_s:
+            break
+        level = float(np.median(z[bins == b]))
+        if any(abs(level - h) < min_storey / 2 for h in heights.values()):
+            continue
+        above = level > max(heights.values(), default=-np.inf)
+        below = level < min(heights.values(), default=np.inf)
+        index = (max(heights, default=-1) + 1) if above or not below else min(heights) - 1
+        heights[index] = round(level, 3)
+    return heights

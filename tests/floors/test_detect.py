@@ -142,3 +142,18 @@ def _phone_imu(path):
     x, y, z = (np.interp(acc[:, 0], rot[:, 0], rot[:, k]) for k in (1, 2, 3))
     w = np.sqrt(np.clip(1 - x * x - y * y - z * z, 0, 1))  # Android's rotation vector: device to world
     return {"t": acc[:, 0], "ax": acc[:, 1], "ay": acc[:, 2], "az": acc[:, 3], "qw": w, "qx": x, "qy": y, "qz": z}
+
+
+def test_a_reference_trajectory_gives_the_floors_the_manifest_lacks():
+    """Levels where the height dwells become floors, numbered on from the known ones; a stair
+    landing passed on the way is none."""
+    from h4lo.floors.detect import levels_from_heights
+
+    t = np.arange(0, 150, 0.1)
+    z = np.interp(t, [0, 30, 34, 37, 41, 80, 85, 110, 115, 130, 136, 150],
+                  [0, 0, 1.5, 1.5, 3.1, 3.1, 6.0, 6.0, 0, 0, -3, -3])
+    heights = levels_from_heights(t, z, {0: 0.0})
+    assert sorted(heights) == [-1, 0, 1, 2]
+    np.testing.assert_allclose([heights[f] for f in (-1, 0, 1, 2)], [-3.0, 0.0, 3.1, 6.0], atol=0.05)
+    assert levels_from_heights(t, z, {0: 0.0, 5: 3.0}) == {0: 0.0, 5: 3.0, 6: 6.0, -1: -3.0}
+    assert levels_from_heights(t, z, {0: 0.0}, dwell_s=60.0) == {0: 0.0}
