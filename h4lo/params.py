@@ -197,7 +197,9 @@ def coerce(value: Any, kind: Any, where: str) -> Any:
             raise H4loError(f"{where}: expected a string, got {value!r}")
         return str(value)
     if origin in (tuple, list):
-        items = value if isinstance(value, (list, tuple)) else [v for v in str(value).split(",") if v]
+        nested = bool(args) and typing.get_origin(args[0]) in (tuple, list)
+        sep = ";" if nested else ","  # a list of lists from --set: "1,2;3,4"
+        items = value if isinstance(value, (list, tuple)) else [v for v in str(value).split(sep) if v.strip()]
         element = args[0] if args else str
         return origin(coerce(v, element, where) for v in items)
     return value

@@ -31,6 +31,8 @@ from h4lo.slam.submaps import Submap, SubmapBuilder
 
 
 PRUNE_ROUNDS = 8  # rounds of dropping the worst loops in one optimisation at most
+REJECT_SPAN_S = 2.0  # a rejected loop also rejects that submap for the scans this close in time (s):
+                     # the neighbouring searches see the same aliased place
 
 
 @dataclass
@@ -72,6 +74,9 @@ class BackendParams:
     pyramid_cache: int = 16           # finished-submap pyramids kept in memory
     graph_stride: int = 10            # solve the graph on every n-th node (and the loops' ends); 1: every node
     loop_max_per_query: int = 3       # stop searching a node's submaps (nearest first) after this many loops (0: all)
+    rejected_loops: list = field(default_factory=list)  # [t_submap, t_scan] pairs a user rejected (times of
+                                      # the loop's submap anchor and scan, as in graph.json): no loop from that
+                                      # submap to a scan within REJECT_SPAN_S of t_scan is made
 
     def __post_init__(self) -> None:
         positive = ["resolution", "loop_voxel", "loop_linear_window", "loop_angular_window_deg",
@@ -93,6 +98,12 @@ class BackendParams:
             raise ValueError(f"expected 0 < loop_min_score < 1, got {self.loop_min_score!r}")
         if self.loop_skip_recent < 0:
             raise ValueError(f"expected loop_skip_recent >= 0, got {self.loop_skip_recent!r}")
+        try:
+            pairs = np.array(self.rejected_loops, dtype=float).reshape(-1, 2)
+        except (TypeError, ValueError):
+            raise ValueError(f"expected rejected_loops as [t_submap, t_scan] pairs, got {self.rejected_loops!r}") from None
+        if not np.isfinite(pairs).all():
+            raise ValueError(f"expected finite times in rejected_loops, got {self.rejected_loops!r}")
 
     @classmethod
     def shared_with(cls, params: object, **overrides) -> "BackendParams":
@@ -272,6 +283,7 @@ def close_loops_and_optimise(
     win_cells = int(np.ceil(params.loop_linear_window / params.resolution))
     depth = max(int(np.ceil(np.log2(2 * win_cells + 1))) - 1, 0)
     queries = rejected = 0
+    refused = _refused_pairs(t, params.rejected_loops)
     closed_until: dict[int, float] = {}  # submap -> path length before which it is not searched again
     path = np.r_[0.0, np.cumsum(np.hypot(*np.diff(poses[:, :2], axis=0).T))] if n > 1 else np.zeros(n)
     for k in range(n):
@@ -281,6 +293,8 @@ def close_loops_and_optimise(
             for sub, guess in _loop_candidates(k, available, poses, est, path, closed_until, params):
                 if params.loop_max_per_query and found_here >= params.loop_max_per_query:
                     break
+                if (sub.anchor, k) in refused:
+                    continue
                 if sub.index not in cache:
                     cache[sub.index] = sub.pyramid(depth)
                     if len(cache) > params.pyramid_cache:
@@ -323,6 +337,18 @@ def close_loops_and_optimise(
     return BackendResult(est, graph, occupancy, {"loop_queries": queries, "loop_closures": loops.active.count(True),
                                                         "loops_rejected_by_drift": rejected,
                                                         "loops_pruned": loops.active.count(False)})
+
+
+def _refused_pairs(t: np.ndarray, rejected: list) -> set[tuple[int, int]]:
+    """(anchor node, scan node) pairs of the user's ``rejected`` [t_submap, t_scan] loops: the node
+    at t_submap (to a millisecond) with every node within ``REJECT_SPAN_S`` of t_scan."""
+    pairs = np.array(rejected, dtype=float).reshape(-1, 2)
+    out: set[tuple[int, int]] = set()
+    for ta, tb in pairs:
+        anchor = np.flatnonzero(np.abs(t - ta) <= 1e-3)
+        scans = np.flatnonzero(np.abs(t - tb) <= REJECT_SPAN_S)
+        out.update((int(a), int(b)) for a in anchor for b in scans)
+    return out
 
 
 def _drift_path(k: int, sub: Submap, loops: _Edges, path: np.ndarray) -> float:

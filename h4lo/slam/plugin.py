@@ -52,6 +52,7 @@ class GridSlamParams:
     optimise_every: int = param(90, "scans between optimisations when there are new loops")
     huber: float = param(2.0, "Huber threshold of loop edges (in standard deviations)")
     map_resolution: float = param(0.05, "cell size of map.pgm (m)")
+    rejected_loops: list[list[float]] = param([], "loops a user rejected: [t_submap, t_scan] pairs of graph.json times")
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -75,6 +76,7 @@ class GridSlamParams:
             raise ValueError("expected translation_weight and rotation_weight >= 0")
         if not 0 <= self.fallback_score <= 1.01 or not 0 < self.loop_min_score < 1:
             raise ValueError("expected 0 <= fallback_score <= 1 and 0 < loop_min_score < 1")
+        BackendParams.shared_with(self)  # the loop-closure fields, checked by the back end's own rules
 
 
 def scan_points(scans: Scans, min_range: float, max_range: float) -> list[np.ndarray]:

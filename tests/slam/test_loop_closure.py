@@ -93,3 +93,24 @@ def test_the_drift_a_loop_may_correct_runs_through_a_kept_loop():
     assert _drift_path(90, sub, loops, path) == 10
     loops.active[-1] = False                  # a pruned loop ties nothing
     assert _drift_path(90, sub, loops, path) == 26
+
+
+def test_a_rejected_loop_stays_rejected_when_run_again(corridor_loop):
+    """Rejecting a loop by its two times removes it (and the same submap's loops to the scans
+    around it) on every re-run, and only those: the run is reproducible."""
+    t, drifted, scans, truth = _drifted_corridor(corridor_loop)
+    params = BackendParams(submap_scans=20, loop_every=6, loop_max_distance=15.0)
+    before = close_loops_and_optimise(t, drifted, scans, params)
+    node_t = {n["id"]: n["t"] for n in before.graph["nodes"]}
+    loops = [(node_t[e["from"]], node_t[e["to"]]) for e in before.graph["edges"] if e["kind"] == "loop"]
+    assert len(loops) >= 3
+    ta, tb = loops[len(loops) // 2]
+    rejecting = BackendParams(submap_scans=20, loop_every=6, loop_max_distance=15.0, rejected_loops=[[ta, tb]])
+    runs = [close_loops_and_optimise(t, drifted, scans, rejecting) for _ in range(2)]
+    assert runs[0].graph == runs[1].graph
+    after = [(node_t[e["from"]], node_t[e["to"]]) for e in runs[0].graph["edges"] if e["kind"] != "odometry"]
+    assert not [p for p in after if p[0] == ta and abs(p[1] - tb) <= 2.0]
+    kept = [p for p in loops if not (p[0] == ta and abs(p[1] - tb) <= 2.0)]
+    assert len(after) >= len(kept) // 2  # the other loops still close
+    with pytest.raises(ValueError, match="rejected_loops"):
+        BackendParams(rejected_loops=[[1.0, 2.0, 3.0]])

@@ -68,6 +68,7 @@ class Params:
     correction_angle_deg: float = param(5.0, "deg: ... or one that turns it this much (grid: 0.3 m, 3 deg)")
     odometry_sigma_xy: float = param(0.02, "m: std of the KISS-ICP motion between scans in the graph")
     odometry_sigma_yaw_deg: float = param(0.5, "deg: the same for yaw")
+    rejected_loops: list[list[float]] = param([], "loops a user rejected: [t_submap, t_scan] pairs of graph.json times")
 
     def __post_init__(self) -> None:
         for f in fields(self):
