@@ -26,6 +26,12 @@ COMMANDS: dict[str, tuple[str, str, str]] = {
     "frame": ("h4lo.fingerprint.cli", "frame", "Put a session into the building frame."),
     "eval": ("h4lo.cli", "eval_group", "Measure errors: relations, ATE, localisation."),
     "report": ("h4lo.report.cli", "report", "Render the HTML report of a session or model."),
+    "floor": ("h4lo.edit_cli", "floor", "Name a floor, set its height, attach and scale its plan."),
+    "room": ("h4lo.edit_cli", "room", "Name a room or zone by its polygon."),
+    "loops": ("h4lo.edit_cli", "loops", "List loop closures; reject one or take it back."),
+    "state": ("h4lo.edit_cli", "state", "Split, merge or exclude states."),
+    "checkpoint": ("h4lo.edit_cli", "checkpoint", "Mark checkpoints and score the localisation at them."),
+    "serve": ("h4lo.serve.cli", "serve", "The survey workbench in the browser."),
 }
 
 EVAL_COMMANDS: dict[str, tuple[str, str, str]] = {

@@ -13,7 +13,7 @@ import click
 from h4lo.check import check_session
 from h4lo.cli_output import emit
 from h4lo.errors import H4loError
-from h4lo.pipeline import load_config, parse_sets, run_pipeline, run_stage, streams_digest
+from h4lo.pipeline import load_config, parse_sets, resolve_params, run_pipeline, run_stage, streams_digest
 from h4lo.params import describe, make_params
 from h4lo.plugins import check_plugins, list_plugins, load_plugin
 from h4lo.stage import Progress, no_progress
@@ -124,14 +124,23 @@ def _outcome_line(o: Any) -> str:
               help="Optional per-stage configuration file.")
 @click.option("--report", "report_path", type=click.Path(path_type=Path),
               help="Where to write the HTML report (default SESSION/derived/report/report.html).")
+@click.option("--dry-run", is_flag=True, help="Run nothing: tell which stages are up to date and which would run.")
 @click.option("--json", "json_mode", is_flag=True, help="Print the outcome as JSON, no progress bars.")
 def run(session: Path, poses_plugin: str | None, states_plugin: str | None, fingerprints_plugin: str | None,
-        sets: tuple[str, ...], config: Path, report_path: Path | None, json_mode: bool) -> None:
-    """Run every stage on SESSION in order, skipping stages whose inputs have not changed."""
+        sets: tuple[str, ...], config: Path, report_path: Path | None, dry_run: bool, json_mode: bool) -> None:
+    """Run every stage on SESSION in order, skipping stages whose inputs have not changed.
+
+    Parameters come from the defaults, then --config, then the session's own h4lo.toml (edits made
+    for it, e.g. in the workbench), then --set."""
     opened = Session.open(session)
     choices = {"poses": poses_plugin, "states": states_plugin, "fingerprints": fingerprints_plugin}
     config_data = load_config(config if config.is_file() else None)
-    outcomes = run_pipeline(opened, choices, parse_sets(sets), config_data, config, progress_factory(json_mode))
+    outcomes = run_pipeline(opened, choices, parse_sets(sets), config_data, config, progress_factory(json_mode),
+                            dry_run=dry_run)
+    if dry_run:
+        emit({"session": str(session), "stages": [dataclasses.asdict(o) for o in outcomes]}, json_mode,
+             [_outcome_line(o) for o in outcomes])
+        return
     report = write_report(session, report_path)
     emit({"session": str(session), "stages": [dataclasses.asdict(o) for o in outcomes], "report": report},
          json_mode, [_outcome_line(o) for o in outcomes] + [f"report        {report['status']}  {report['path']}"])
@@ -156,7 +165,7 @@ def poses(session: Path, plugin_name: str, sets: tuple[str, ...], json_mode: boo
     if set(parsed) - {"poses"}:
         raise H4loError(f"--set: only poses.* parameters apply here, got {', '.join(sorted(set(parsed) - {'poses'}))}")
     plugin = load_plugin("poses", plugin_name)
-    params = make_params(plugin, parsed.get("poses", {}), "--set poses")
+    params = resolve_params(plugin, "poses", {}, parsed, None, opened, plugin_name)
     outcome, _ = run_stage(opened, "poses", plugin_name, plugin, params, streams_digest(opened),
                            progress_factory(json_mode)("poses"), force=True)
     emit(dataclasses.asdict(outcome), json_mode, [_outcome_line(outcome)])

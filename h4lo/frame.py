@@ -141,6 +141,43 @@ def _raster(pts: np.ndarray, res: float, n: int) -> np.ndarray:
     return np.minimum(img, 1.0)
 
 
+def match_to(session, other) -> tuple[np.ndarray, str, dict]:
+    """Transform that lays ``session``'s occupancy map onto the reference session ``other``'s, in
+    ``other``'s building frame: ``(pose, frame name, detail)`` (score, runner-up, a warning when
+    ambiguous). Writes nothing."""
+    from h4lo.geometry import compose
+
+    pts, res = read_map_points(session.derived_dir("poses"))
+    ref_pts, _ = read_map_points(other.derived_dir("poses"))
+    m = match_maps(pts, ref_pts, res)
+    detail = {"score": round(m.score, 4), "runner_up": round(m.runner_up, 4), "to": str(other.path)}
+    if m.score < 1.2 * m.runner_up:
+        detail["warning"] = "ambiguous match (runner-up rotation nearly as good)"
+    return compose(building_pose(other), m.pose), frame_id(other), detail
+
+
+def register(session, *, to=None, points: tuple[np.ndarray, np.ndarray] | None = None,
+             transform: np.ndarray | None = None, reference: str = "") -> dict:
+    """Put ``session`` into a building frame and write ``[frame]`` (what ``h4lo frame`` does): by
+    map matching ``to`` a reference session, by control ``points`` ``(session xy, building xy)``
+    or by a known ``transform`` ``(x, y, yaw)``. Returns the written frame as a dict."""
+    if sum(v is not None for v in (to, points, transform)) != 1:
+        raise H4loError("h4lo frame: give exactly one of --to REF_SESSION, --points FILE, --transform x,y,deg")
+    name = reference or f"building:{session.manifest.get('name')}"
+    detail: dict = {}
+    if transform is not None:
+        pose, method = np.asarray(transform, float), "transform"
+    elif points is not None:
+        pose, rms = fit_points(*points)
+        method, detail = "control points", {"rms_m": round(rms, 4)}
+    else:
+        pose, name, detail = match_to(session, to)
+        method = "map matching"
+    set_frame(session, pose, name, method, detail)
+    return {"x": float(pose[0]), "y": float(pose[1]), "yaw_deg": float(np.rad2deg(pose[2])),
+            "reference": name, "method": method, **detail}
+
+
 def set_frame(session, pose: np.ndarray, reference: str, method: str, detail: dict | None = None) -> None:
     """Write ``[frame]`` into the session's manifest, with the digest of the poses it was found on."""
     poses = poses_digest(session)

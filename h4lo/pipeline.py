@@ -23,6 +23,8 @@ from h4lo.stage import Progress
 from h4lo.session import Session
 
 STAGES = ("poses", "states", "fingerprints")
+SESSION_CONFIG = "h4lo.toml"  # a session's own parameters (edits made for it: rejected loops, state edits)
+MANIFEST_INPUTS = {"states": ("rooms",)}  # manifest entries a stage reads besides the streams (in its key)
 DEFAULT_PLUGINS = {"states": "buffer", "fingerprints": "hmm"}
 
 ProgressFactory = Callable[[str], Progress]
@@ -63,6 +65,42 @@ def load_config(path: Path | None) -> dict[str, dict[str, Any]]:
     return config
 
 
+def session_config(session: Session) -> dict[str, dict[str, Any]]:
+    """The session's own ``h4lo.toml`` (``SESSION/h4lo.toml``): per-stage tables like the workspace's,
+    applied after it; a table naming a ``plugin`` applies only when that plugin runs."""
+    return load_config(session.path / SESSION_CONFIG)
+
+
+def set_session_param(session: Session, stage: str, name: str, value: Any, plugin: str | None = None) -> None:
+    """Set parameter ``name`` (dots for nested groups) of ``stage`` in the session's own h4lo.toml,
+    and the stage's ``plugin`` when given; ``value`` None removes the parameter. Written atomically."""
+    import tomli_w
+
+    from h4lo.session import atomic_write
+
+    if stage not in STAGES:
+        raise H4loError(f"{stage!r}: unknown stage; expected one of {', '.join(STAGES)}")
+    config = session_config(session)
+    table = config.setdefault(stage, {})
+    if plugin is not None:
+        table["plugin"] = plugin
+    *groups, leaf = name.split(".")
+    for g in groups:
+        table = table.setdefault(g, {})
+    if value is None:
+        table.pop(leaf, None)
+    else:
+        table[leaf] = value
+    atomic_write(session.path / SESSION_CONFIG, tomli_w.dumps(config))
+
+
+def _deep_merge(base: Mapping[str, Any], over: Mapping[str, Any]) -> dict[str, Any]:
+    out = dict(base)
+    for key, value in over.items():
+        out[key] = _deep_merge(out[key], value) if isinstance(value, Mapping) and isinstance(out.get(key), Mapping) else value
+    return out
+
+
 def streams_digest(session: Session) -> str:
     """A hash over every stream file's contents and its manifest entry."""
     digest = hashlib.sha256()
@@ -93,7 +131,7 @@ def choose_plugin(session: Session, stage: str, explicit: str | None, config: Ma
     """
     if explicit:
         return explicit
-    configured = config.get(stage, {}).get("plugin")
+    configured = session_config(session).get(stage, {}).get("plugin") or config.get(stage, {}).get("plugin")
     if configured:
         return str(configured)
     if session.has_derived(stage) and "imported_by" in session.read_provenance(stage):
@@ -119,23 +157,34 @@ def automatic_poses_plugin(session: Session) -> str:
     return max(ranked)[1]
 
 
-def resolve_params(plugin: Any, stage: str, config: Mapping[str, Any], sets: Mapping[str, Any], config_path: Path | None) -> Any:
-    """Params from defaults, then the h4lo.toml table, then --set."""
+def resolve_params(plugin: Any, stage: str, config: Mapping[str, Any], sets: Mapping[str, Any], config_path: Path | None,
+                   session: Session | None = None, plugin_name: str | None = None) -> Any:
+    """Params from defaults, then the h4lo.toml table, then the session's own h4lo.toml (when its
+    table names no plugin or ``plugin_name``), then --set."""
     from_config = {k: v for k, v in config.get(stage, {}).items() if k != "plugin"}
     make_params(plugin, from_config, f"{config_path} [{stage}]")
+    own = session_config(session).get(stage, {}) if session is not None else {}
+    if own and own.get("plugin", plugin_name) == plugin_name:
+        from_config = _deep_merge(from_config, {k: v for k, v in own.items() if k != "plugin"})
+        make_params(plugin, from_config, f"{session.path / SESSION_CONFIG} [{stage}]")
     return make_params(plugin, {**from_config, **sets.get(stage, {})}, f"--set {stage}")
 
 
 def run_stage(session: Session, stage: str, plugin_name: str, plugin: Any, params: Any, upstream: str,
-              progress: Progress, force: bool = False) -> tuple[StageOutcome, str]:
-    """Run (or skip, when cached) one stage with a loaded plugin; returns its outcome and cache key."""
+              progress: Progress, force: bool = False, dry_run: bool = False) -> tuple[StageOutcome, str]:
+    """Run (or skip, when cached) one stage with a loaded plugin; returns its outcome and cache key.
+    ``dry_run``: only tell (status "would run" when not cached)."""
     info = plugin_info(stage, plugin_name)
     values = params_dict(params)
-    key = stage_key(stage, plugin_name, info.version, values, upstream)
+    inputs = {k: session.manifest[k] for k in MANIFEST_INPUTS.get(stage, ()) if session.manifest.get(k)}
+    key = stage_key(stage, plugin_name, info.version, values, upstream + (json.dumps(inputs, sort_keys=True) if inputs else ""))
     if not force and session.has_derived(stage):
         previous = session.read_provenance(stage)
         if previous.get("key") == key:
             return StageOutcome(stage, plugin_name, "cached", summary=previous.get("summary", {})), key
+    if dry_run:
+        return StageOutcome(stage, plugin_name, "would run",
+                            detail="not run yet" if not session.has_derived(stage) else "inputs or parameters changed"), key
     started = time.perf_counter()
     result = plugin.run_many([session], params, progress)[0] if stage == "states" else plugin.run(session, params, progress)
     seconds = time.perf_counter() - started
@@ -162,8 +211,10 @@ def run_pipeline(
     config_path: Path | None,
     progress_for: ProgressFactory,
     stages: tuple[str, ...] = STAGES,
+    dry_run: bool = False,
 ) -> list[StageOutcome]:
-    """Run the stages in order; a stage whose plugin is not installed ends the run as 'missing'."""
+    """Run the stages in order; a stage whose plugin is not installed ends the run as 'missing'.
+    ``dry_run``: run nothing, only tell which stages are up to date ("cached") and which would run."""
     outcomes: list[StageOutcome] = []
     upstream = streams_digest(session)
     for stage in stages:
@@ -182,8 +233,9 @@ def run_pipeline(
                 raise
             outcomes.append(StageOutcome(stage, name, "missing", detail=str(exc)))
             break
-        params = resolve_params(plugin, stage, config, sets, config_path)
-        outcome, upstream = run_stage(session, stage, name, plugin, params, upstream, progress_for(stage))
+        params = resolve_params(plugin, stage, config, sets, config_path, session, name)
+        outcome, upstream = run_stage(session, stage, name, plugin, params, upstream, progress_for(stage),
+                                      dry_run=dry_run)
         outcomes.append(outcome)
     ran = {o.stage for o in outcomes}
     outcomes.extend(StageOutcome(s, None, "missing", detail="not run: an earlier stage is missing")

@@ -150,11 +150,32 @@ def validate_manifest(manifest: Mapping[str, Any], where: str) -> None:
     for index, floor in enumerate(manifest.get("floors", [])):
         if not isinstance(floor, dict) or not isinstance(floor.get("height", 0.0), (int, float)):
             raise H4loError(f"{where}: floors[{index}] needs a numeric 'height' (m)")
+        for key in ("plan", "geojson"):
+            if key in floor and not _inside_session(floor[key]):
+                raise H4loError(f"{where}: floors[{index}].{key} must be a relative path inside the session, got {floor[key]!r}")
+        extent = floor.get("plan_extent")
+        if extent is not None and not (isinstance(extent, list) and len(extent) == 4
+                                       and all(isinstance(v, (int, float)) for v in extent)
+                                       and extent[2] > extent[0] and extent[3] > extent[1]):
+            raise H4loError(f"{where}: floors[{index}].plan_extent must be [x0, y0, x1, y1] (m) with x1 > x0, y1 > y0")
+    for index, room in enumerate(manifest.get("rooms", [])):
+        if not (isinstance(room, dict) and isinstance(room.get("name"), str) and isinstance(room.get("floor", 0), int)
+                and isinstance(room.get("polygon"), list) and len(room["polygon"]) >= 3
+                and all(isinstance(p, list) and len(p) == 2 and all(isinstance(v, (int, float)) for v in p)
+                        for p in room["polygon"])):
+            raise H4loError(f"{where}: rooms[{index}] needs a 'name', an integer 'floor' and a 'polygon' of >= 3 [x, y] points")
     for ap, entry in manifest.get("access_points", {}).items():
         if not isinstance(entry, dict) or not all(
             isinstance(entry.get(k), (int, float)) for k in ("x", "y")
         ):
             raise H4loError(f"{where}: [access_points.{ap}] needs numeric x and y (m)")
+
+
+def _inside_session(rel: Any) -> bool:
+    """Whether ``rel`` is a relative path that stays inside the session folder (no ``..``)."""
+    if not isinstance(rel, str) or not rel or rel.startswith(("/", "\\")):
+        return False
+    return ".." not in Path(rel).parts and not Path(rel).is_absolute()
 
 
 class Session:

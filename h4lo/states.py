@@ -24,6 +24,8 @@ class StateSet:
     size: float
     adjacency: np.ndarray          # (E, 2) int, i < j, unique
     n_path: int = -1               # states [0, n_path) come from the path, the rest fill the layout
+    kind: np.ndarray | None = None  # "path" or "fill" per state, when edits reordered them
+    room: list[str] | None = None  # the room each state's centre lies in ("" = none)
 
     def __len__(self) -> int:
         return len(self.centres)
@@ -164,13 +166,34 @@ def states_json(st: StateSet, n_samples: np.ndarray, n_poses: np.ndarray, unlabe
     doc = {
         "states": [{"id": int(i), "x": float(c[0]), "y": float(c[1]), "size": float(st.size),
                     "floor": int(f), "n_samples": int(ns), "n_poses": int(npo),
-                    "kind": "path" if st.n_path < 0 or i < st.n_path else "fill"}
+                    "kind": str(st.kind[i]) if st.kind is not None else
+                    ("path" if st.n_path < 0 or i < st.n_path else "fill"),
+                    **({"room": st.room[i]} if st.room is not None else {})}
                    for i, (c, f, ns, npo) in enumerate(zip(st.centres, st.floor, n_samples, n_poses))],
         "adjacency": st.adjacency.tolist(),
         "unlabelled": int(unlabelled),
     }
     doc.update(extra or {})
     return json.dumps(doc, indent=1)
+
+
+def apply_state_edits(st: StateSet, path_states: np.ndarray, xy: np.ndarray, floor: np.ndarray, reach: float,
+                      touch: float, split: list, merge: list, exclude: list) -> tuple[StateSet, np.ndarray, StateSet, np.ndarray, int]:
+    """The surveyor's edits (:mod:`h4lo.state_edits`) on a state set: the edited set and its path
+    states, the set samples are assigned to (after the splits) with the map from its ids to the
+    edited ids, and the number of edits that found no state."""
+    from h4lo import state_edits as ed
+
+    kinds = np.array(["path" if st.n_path < 0 or i < st.n_path else "fill" for i in range(len(st))], dtype=object)
+    centres, floors, parent, unmatched = ed.split_states(st.centres, st.floor, xy, path_states, st.size, reach, split)
+    by_split = StateSet(centres, floors, st.size, np.empty((0, 2), np.int64))
+    split_path = assign(xy, floor, by_split, reach)
+    result = ed.merge_and_exclude(centres, floors, split_path, reach, merge, exclude)
+    edited_path = ed.remap(split_path, result.final_id)
+    edited = StateSet(result.centres, result.floor, st.size, np.empty((0, 2), np.int64),
+                      kind=kinds[parent[result.kept]])
+    edited.adjacency = adjacency(edited, edited_path, touch)
+    return edited, edited_path, by_split, result.final_id, unmatched + result.unmatched
 
 
 # ----------------------------------------------------------------------------- sessions
@@ -239,10 +262,15 @@ def layout_polygon(session) -> np.ndarray:
 
 def label_sessions(sessions: list, method: str, size: float, buffer: float, assign_mode: str,
                    lever_xy: tuple[float, float], max_gap: float, progress=lambda d, t: None,
-                   fill: bool = False) -> list:
+                   fill: bool = False, edits: "StateEditParams | None" = None) -> list:
     """One state set for all ``sessions`` (their paths walked in order) and, per session, a
     StageResult with ``states.json`` and ``labels.csv``. With ``fill``, the first session's
-    layout polygon is covered with states where the paths never went."""
+    layout polygon is covered with states where the paths never went; ``edits`` (split, merge,
+    exclude) are applied next, and each state takes the name of the first session's room its
+    centre lies in."""
+    from h4lo.rooms import room_names, rooms
+    from h4lo.state_edits import remap
+
     from h4lo.stage import StageResult
     from h4lo.tables import format_csv_table
 
@@ -261,11 +289,20 @@ def label_sessions(sessions: list, method: str, size: float, buffer: float, assi
                                   layout_polygon(sessions[0]) if fill else None)
     if len(st) == 0:
         raise H4loError(f"{sessions[0].path}: the poses give no states (empty trajectory?)")
+    by_assign, final_id, unmatched = st, None, 0
+    if edits is not None and (edits.split or edits.merge or edits.exclude):
+        state_reach = size / 2.0 + buffer if method == "buffer" else size / 2.0
+        touch = size + 2.0 * buffer if method == "buffer" else size
+        st, path_states, by_assign, final_id, unmatched = apply_state_edits(
+            st, path_states, xy, fl, state_reach, touch, edits.split, edits.merge, edits.exclude)
+    st.room = room_names(rooms(sessions[0]), st.centres, st.floor)
     reach = np.inf if assign_mode == "nearest" else size / 2.0
     results = []
     n_poses = np.bincount(path_states[path_states >= 0], minlength=len(st))
     for s, p in zip(sessions, paths):
-        lab = assign(p.rss_xy, p.rss_floor, st, reach)
+        lab = assign(p.rss_xy, p.rss_floor, by_assign, reach)
+        if final_id is not None:
+            lab = remap(lab, final_id)
         lab[~p.rss_valid] = -1
         n_samples = np.bincount(lab[lab >= 0], minlength=len(st))
         unl = int(np.sum(lab < 0))
@@ -278,6 +315,8 @@ def label_sessions(sessions: list, method: str, size: float, buffer: float, assi
         summary = {"states": len(st), "edges": int(len(st.adjacency)), "samples": int(len(lab)),
                    "labelled": int(len(lab) - unl), "unlabelled": unl,
                    "unlabelled_no_pose": int(np.sum(~p.rss_valid))}
+        if edits is not None and (edits.split or edits.merge or edits.exclude):
+            summary["edits_unmatched"] = unmatched
         results.append(StageResult(files={"states.json": states_json(st, n_samples, n_poses, unl, extra),
                                           "labels.csv": format_csv_table(cols)}, summary=summary))
     progress(len(sessions) + 1, len(sessions) + 1)
@@ -286,7 +325,22 @@ def label_sessions(sessions: list, method: str, size: float, buffer: float, assi
 
 # ----------------------------------------------------------------------------- plugins
 @dataclass
-class BufferParams(Params):
+class StateEditParams(Params):
+    """A surveyor's edits of the states (see :mod:`h4lo.state_edits`), each naming its states by a
+    point (building metres) and a floor."""
+
+    split: list[list[float]] = param([], "states to split: [x, y, floor, angle_deg] (the line through x, y)")
+    merge: list[list[float]] = param([], "states to merge: [x1, y1, x2, y2, floor] (the second joins the first)")
+    exclude: list[list[float]] = param([], "states to drop: [x, y, floor] (their samples are unlabelled)")
+
+    def check(self) -> None:
+        from h4lo.state_edits import check_edits
+
+        check_edits(self.split, self.merge, self.exclude)
+
+
+@dataclass
+class BufferParams(StateEditParams):
     """Parameters of the ``buffer`` states plugin."""
 
     size: float = param(0.6, "side of each state's square hard boundary (m)", gt=0)
@@ -300,7 +354,7 @@ class BufferParams(Params):
 
 
 @dataclass
-class GridParams(Params):
+class GridParams(StateEditParams):
     """Parameters of the ``grid`` states plugin."""
 
     size: float = param(0.6, "cell side (m)", gt=0)
@@ -323,7 +377,7 @@ class BufferStates:
     def run_many(self, sessions: list, params: BufferParams, progress=lambda d, t: None) -> list:
         """One state set shared by several sessions (same building frame); a result per session."""
         return label_sessions(sessions, "buffer", params.size, params.buffer, params.assign,
-                              (params.lever_x, params.lever_y), params.max_gap, progress, params.fill)
+                              (params.lever_x, params.lever_y), params.max_gap, progress, params.fill, params)
 
 
 class GridStates:
@@ -339,4 +393,4 @@ class GridStates:
     def run_many(self, sessions: list, params: GridParams, progress=lambda d, t: None) -> list:
         """One grid shared by several sessions; a result per session."""
         return label_sessions(sessions, "grid", params.size, 0.0, "boundary",
-                              (params.lever_x, params.lever_y), params.max_gap, progress, params.fill)
+                              (params.lever_x, params.lever_y), params.max_gap, progress, params.fill, params)

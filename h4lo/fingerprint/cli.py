@@ -120,32 +120,13 @@ def localise(model_dir, session, sets, json_mode):
 def frame(session, ref, points, transform, reference, json_mode):
     """Put SESSION into a building frame (writes [frame] into its session.toml)."""
     from h4lo import frame as fr
-    from h4lo.geometry import compose
     from h4lo.session import Session
 
-    if sum(v is not None for v in (ref, points, transform)) != 1:
-        raise H4loError("h4lo frame: give exactly one of --to REF_SESSION, --points FILE, --transform x,y,deg")
     opened = Session.open(session)
-    name = reference or f"building:{opened.manifest.get('name')}"
-    detail: dict = {}
-    if transform is not None:
-        pose, method = fr.parse_transform(transform), "transform"
-    elif points is not None:
-        pose, rms = fr.fit_points(*fr.read_control_points(points))
-        method, detail = "control points", {"rms_m": round(rms, 4)}
-    else:
-        other = Session.open(ref)
-        pts, res = fr.read_map_points(opened.derived_dir("poses"))
-        ref_pts, _ = fr.read_map_points(other.derived_dir("poses"))
-        m = fr.match_maps(pts, ref_pts, res)
-        pose = compose(fr.building_pose(other), m.pose)
-        name = fr.frame_id(other)
-        method, detail = "map matching", {"score": round(m.score, 4), "runner_up": round(m.runner_up, 4),
-                                          "to": str(ref)}
-        if m.score < 1.2 * m.runner_up:
-            detail["warning"] = "ambiguous match (runner-up rotation nearly as good)"
-    fr.set_frame(opened, pose, name, method, detail)
-    out = {"x": float(pose[0]), "y": float(pose[1]), "yaw_deg": float(pose[2] * 180 / 3.141592653589793),
-           "reference": name, "method": method, **detail}
-    emit(out, json_mode, [f"{session}: frame {name!r} by {method}: x {out['x']:.3f} m, y {out['y']:.3f} m, "
-                           f"yaw {out['yaw_deg']:.2f} deg" + (f" ({detail['warning']})" if "warning" in detail else "")])
+    out = fr.register(opened, to=Session.open(ref) if ref is not None else None,
+                      points=fr.read_control_points(points) if points is not None else None,
+                      transform=fr.parse_transform(transform) if transform is not None else None,
+                      reference=reference)
+    emit(out, json_mode, [f"{session}: frame {out['reference']!r} by {out['method']}: x {out['x']:.3f} m, "
+                           f"y {out['y']:.3f} m, yaw {out['yaw_deg']:.2f} deg"
+                           + (f" ({out['warning']})" if "warning" in out else "")])

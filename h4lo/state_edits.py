@@ -1,0 +1,161 @@
+"""A surveyor's edits of the states: split one in two, merge two, exclude one.
+
+Each edit names its states by a point (building frame, metres) and a floor, not by id: ids change
+when the poses do, points stay where the surveyor saw the state. The states plugins apply them
+after making the states, in the order split, merge, exclude (parameters ``split``, ``merge``,
+``exclude``), so ``h4lo run`` reproduces what the workbench did.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+SPLIT_FIELDS = 4    # x, y, floor, angle_deg: the line through (x, y) at that angle divides the state
+MERGE_FIELDS = 5    # x1, y1, x2, y2, floor: the state at the second point joins the one at the first
+EXCLUDE_FIELDS = 3  # x, y, floor: the state there is dropped (its samples are unlabelled)
+
+
+def check_edits(split: list, merge: list, exclude: list) -> None:
+    """ValueError("expected ...") unless every edit has its number of finite values."""
+    for name, items, n in (("split", split, SPLIT_FIELDS), ("merge", merge, MERGE_FIELDS),
+                           ("exclude", exclude, EXCLUDE_FIELDS)):
+        for item in items:
+            if len(item) != n or not np.isfinite(np.asarray(item, float)).all():
+                raise ValueError(f"expected each {name} edit to be {n} numbers, got {item!r}")
+
+
+@dataclass
+class EditResult:
+    """Edited state centres and floors, the states kept (ids before these edits), the map from
+    those ids to the final ids (-1 = excluded) and how many edits found no state at their point."""
+
+    centres: np.ndarray
+    floor: np.ndarray
+    kept: np.ndarray
+    final_id: np.ndarray
+    unmatched: int
+
+
+def state_at(centres: np.ndarray, floor: np.ndarray, x: float, y: float, f: int, reach: float) -> int:
+    """The state whose square (Chebyshev ``reach``) holds ``(x, y)`` on floor ``f``, nearest
+    first; -1 when none."""
+    on = np.flatnonzero(floor == int(f))
+    if not len(on):
+        return -1
+    d = np.max(np.abs(centres[on] - [x, y]), axis=1)
+    best = int(np.argmin(d))
+    return int(on[best]) if d[best] <= reach + 1e-9 else -1
+
+
+def split_states(centres: np.ndarray, floor: np.ndarray, path_xy: np.ndarray, path_state: np.ndarray,
+                 size: float, reach: float, splits: list) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+    """Each split state keeps one side of its line and a new state (appended) takes the other; the
+    two centres are the means of the state's path points on each side (``size/4`` either side of
+    the line when a side has none). Returns centres, floors, the original state each comes from
+    and the number of unmatched splits."""
+    centres, floor = centres.copy(), floor.copy()
+    parent = np.arange(len(centres))
+    unmatched = 0
+    for x, y, f, deg in splits:
+        s = state_at(centres, floor, x, y, f, reach)
+        if s < 0:
+            unmatched += 1
+            continue
+        normal = np.array([-np.sin(np.radians(deg)), np.cos(np.radians(deg))])
+        pts = path_xy[path_state == s]
+        side = (pts - [x, y]) @ normal > 0
+        halves = []
+        for keep, sign in ((side, 1.0), (~side, -1.0)):
+            halves.append(pts[keep].mean(axis=0) if keep.any() else np.array([x, y]) + sign * normal * size / 4)
+        centres[s] = halves[0]
+        centres = np.vstack([centres, halves[1]])
+        floor = np.r_[floor, floor[s]]
+        parent = np.r_[parent, parent[s]]
+    return centres, floor, parent, unmatched
+
+
+def merge_and_exclude(centres: np.ndarray, floor: np.ndarray, path_state: np.ndarray, reach: float,
+                      merge: list, exclude: list) -> EditResult:
+    """Final ids after the merges (the second state's samples join the first, whose centre moves to
+    the pose-weighted mean of both) and the exclusions, renumbered in order."""
+    n = len(centres)
+    owner = np.arange(n)
+    centres = centres.copy()
+    weight = np.bincount(path_state[path_state >= 0], minlength=n).astype(float) + 1e-9
+    unmatched = 0
+    for x1, y1, x2, y2, f in merge:
+        a, b = (state_at(centres, floor, px, py, f, reach) for px, py in ((x1, y1), (x2, y2)))
+        a, b = (owner[a] if a >= 0 else -1), (owner[b] if b >= 0 else -1)
+        if a < 0 or b < 0 or a == b:
+            unmatched += 1
+            continue
+        centres[a] = (centres[a] * weight[a] + centres[b] * weight[b]) / (weight[a] + weight[b])
+        weight[a] += weight[b]
+        owner[owner == b] = a
+    alive = owner == np.arange(n)
+    for x, y, f in exclude:
+        s = state_at(np.where(alive[:, None], centres, np.inf), floor, x, y, f, reach)
+        if s < 0:
+            unmatched += 1
+            continue
+        alive[s] = False
+        owner[owner == s] = -1
+    new_id = np.full(n, -1)
+    new_id[alive] = np.arange(int(alive.sum()))
+    final = np.where(owner >= 0, new_id[np.maximum(owner, 0)], -1)
+    return EditResult(centres[alive], floor[alive], np.flatnonzero(alive), final, unmatched)
+
+
+def remap(ids: np.ndarray, final_id: np.ndarray) -> np.ndarray:
+    """State ids (-1 kept) through ``final_id``."""
+    ids = np.asarray(ids)
+    return np.where(ids >= 0, final_id[np.maximum(ids, 0)], -1)
+
+
+def state_edits(session) -> dict[str, list]:
+    """The ``split``, ``merge`` and ``exclude`` edits in the session's own h4lo.toml."""
+    from h4lo.pipeline import session_config
+
+    table = session_config(session).get("states", {})
+    return {k: [list(map(float, e)) for e in table.get(k, [])] for k in ("split", "merge", "exclude")}
+
+
+def add_state_edit(session, action: str, values: list[float], floor: int) -> dict[str, list]:
+    """Keep one edit (``split`` x, y, deg; ``merge`` x1, y1, x2, y2; ``exclude`` x, y; building
+    metres on ``floor``) in the session's own h4lo.toml for its states plugin; the next run of
+    the states stage applies it. Returns every edit."""
+    from h4lo.pipeline import set_session_param
+
+    if action == "split":
+        item = [values[0], values[1], floor, values[2]]
+    elif action == "merge":
+        item = [*values[:4], floor]
+    elif action == "exclude":
+        item = [values[0], values[1], floor]
+    else:
+        raise ValueError(f"expected split, merge or exclude, got {action!r}")
+    try:
+        check_edits(*([item] if a == action else [] for a in ("split", "merge", "exclude")))
+    except ValueError as exc:
+        from h4lo.errors import H4loError
+
+        raise H4loError(f"state {action}: {exc}") from None
+    edits = state_edits(session)
+    edits[action].append([float(v) for v in item])
+    set_session_param(session, "states", action, edits[action], plugin=_states_plugin(session))
+    return edits
+
+
+def clear_state_edits(session) -> None:
+    """Drop every state edit of the session's own h4lo.toml."""
+    from h4lo.pipeline import set_session_param
+
+    for action in ("split", "merge", "exclude"):
+        set_session_param(session, "states", action, None)
+
+
+def _states_plugin(session) -> str:
+    if session.has_derived("states"):
+        return str(session.read_provenance("states").get("plugin", "buffer"))
+    return "buffer"
