@@ -1,8 +1,11 @@
 // Small DOM helpers: h("tag.class", {attributes}, children...) and text formatting.
 export function h(spec, attrs, ...children) {
-  const [tag, ...classes] = spec.split(".");
+  const [head, id] = spec.split("#");
+  const [tag, ...classes] = head.split(".");
+  const [idName, ...more] = (id || "").split(".");
   const el = document.createElement(tag || "div");
-  if (classes.length) el.className = classes.join(" ");
+  if (idName) el.id = idName;
+  if (classes.length || more.length) el.className = classes.concat(more).join(" ");
   for (const [k, v] of Object.entries(attrs || {})) {
     if (v === undefined || v === null || v === false) continue;
     if (k.startsWith("on")) el.addEventListener(k.slice(2), v);
