@@ -19,7 +19,7 @@ def serve(workspace: Path, listen: str, token: str | None) -> None:
     import uvicorn
 
     from h4lo.serve.app import create_app
-    from h4lo.serve.security import is_loopback, parse_listen
+    from h4lo.serve.security import allowed_hosts, is_loopback, parse_listen
 
     host, port = parse_listen(listen)
     loopback = is_loopback(host)
@@ -28,9 +28,7 @@ def serve(workspace: Path, listen: str, token: str | None) -> None:
     if not loopback and token is None:
         token = secrets.token_urlsafe(24)
     shown = f"[{host}]" if ":" in host else host
-    hosts = None if host in ("0.0.0.0", "::") else {f"{shown}:{port}"} | (
-        {f"127.0.0.1:{port}", f"localhost:{port}", f"[::1]:{port}"} if loopback else set())
-    app = create_app(workspace, token=token, require_token=not loopback, hosts=hosts)
+    app = create_app(workspace, token=token, require_token=not loopback, hosts=allowed_hosts(host, port))
     url = f"http://{shown}:{port}/" + (f"?token={token}" if not loopback else "")
     click.echo(f"h4lo workbench over {Path(workspace).resolve()} at {url}", err=True)
     try:

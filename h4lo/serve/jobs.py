@@ -91,7 +91,9 @@ def progress_events(job: Job) -> Callable[[str], Callable[[int, int], None]]:
 
 def run_session_stages(path: Path, config: dict, config_path: Path | None, stages: tuple[str, ...],
                        job: Job) -> dict[str, Any]:
-    """What ``h4lo run`` does (up to the last of ``stages``), then the report, reporting to ``job``."""
+    """What ``h4lo run`` does (up to the last of ``stages``), reporting to ``job``; the report is
+    written after a run of every stage, as ``h4lo run`` does."""
+    from h4lo.pipeline import STAGES
     import dataclasses
 
     from h4lo.pipeline import run_pipeline
@@ -103,5 +105,7 @@ def run_session_stages(path: Path, config: dict, config_path: Path | None, stage
     for o in run_pipeline(session, {}, {}, config, config_path, progress_events(job), stages=stages):
         job.emit(kind="stage", **{k: v for k, v in dataclasses.asdict(o).items() if k != "summary"})
         outcomes.append(dataclasses.asdict(o))
+    if tuple(stages) != STAGES:
+        return {"stages": outcomes}
     report = build_report(path, None)
     return {"stages": outcomes, "report": str(report.relative_to(path))}

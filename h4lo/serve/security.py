@@ -45,6 +45,16 @@ def parse_listen(text: str) -> tuple[str, int]:
     return host.strip("[]"), int(port)
 
 
+def allowed_hosts(host: str, port: int) -> set[str] | None:
+    """The Host headers a server listening on ``host:port`` answers (DNS-rebinding defence);
+    None (any) for a wildcard address."""
+    if host in ("0.0.0.0", "::"):
+        return None
+    shown = f"[{host}]" if ":" in host else host
+    local = {f"127.0.0.1:{port}", f"localhost:{port}", f"[::1]:{port}"} if is_loopback(host) else set()
+    return {f"{shown}:{port}"} | local
+
+
 def same_token(given: str | None, token: str) -> bool:
     """Constant-time comparison of a presented token with the server's."""
     return given is not None and hmac.compare_digest(given.encode(), token.encode())

@@ -28,6 +28,7 @@ from h4lo.frame import read_map_points
 from h4lo.geometry import transform_points
 from h4lo.pipeline import run_pipeline
 from h4lo.serve.app import create_app
+from h4lo.serve.security import allowed_hosts
 from h4lo.session import Session
 from h4lo.simulate import simulate_session
 from h4lo.stage import no_progress
@@ -62,7 +63,7 @@ def workbench(tmp_path_factory):
     session = simulate_session(root / "walk", seed=3, minutes=0.75)
     run_pipeline(session, {}, {}, {}, None, lambda s: no_progress)
     port = free_port()
-    server = uvicorn.Server(uvicorn.Config(create_app(root), host="127.0.0.1", port=port, log_level="warning"))
+    server = uvicorn.Server(uvicorn.Config(create_app(root, hosts=allowed_hosts("127.0.0.1", port)), host="127.0.0.1", port=port, log_level="warning"))
     thread = threading.Thread(target=server.run, daemon=True)
     thread.start()
     while not server.started:
@@ -148,7 +149,7 @@ def test_plan_scale_and_three_point_pairs_give_the_cli_frame(workbench, tmp_path
     s0 = (extent[2] - extent[0]) / Image.open(tmp_path / "plan.png").size[0]
     page.fill("#scale-distance", f"{distance:.4f}")
     page.click("#set-scale")
-    page.evaluate(f"window.h4lo.map.fitBounds([L.latLng({extent[1]}, {extent[0]}), L.latLng({extent[3]}, {extent[2]})])")
+    page.evaluate(f"window.h4lo.map.fitBounds([L.latLng({extent[1]}, {extent[0]}), L.latLng({extent[3]}, {extent[2]})], {{animate: false}})")
     for mu, mv in marks:  # the marks' centres on the plan as it is placed now
         p = screen(page, "map", extent[0] + (mu + 0.5) * s0, extent[1] + (height_px - mv - 0.5) * s0)
         page.mouse.click(p["x"], p["y"])
@@ -160,17 +161,17 @@ def test_plan_scale_and_three_point_pairs_give_the_cli_frame(workbench, tmp_path
     pts, _ = read_map_points(Session.open(session).derived_dir("poses"))
     picks = pts[[int(np.argmin(pts[:, 0])), int(np.argmax(pts[:, 0])), int(np.argmax(pts[:, 1]))]]
     for p in picks:
-        page.evaluate(f"window.h4lo.smap.setView(L.latLng({p[1]}, {p[0]}), 5)")
+        page.evaluate(f"window.h4lo.smap.setView(L.latLng({p[1]}, {p[0]}), 5, {{animate: false}})")
         a = screen(page, "smap", *p)
         page.mouse.click(a["x"], a["y"])
         q = transform_points(frame, p[None])[0]
-        page.evaluate(f"window.h4lo.map.setView(L.latLng({q[1]}, {q[0]}), 5)")
+        page.evaluate(f"window.h4lo.map.setView(L.latLng({q[1]}, {q[0]}), 5, {{animate: false}})")
         b = screen(page, "map", *q)
         page.mouse.click(b["x"], b["y"])
     page.wait_for_selector("#rms")
     pairs = page.evaluate("window.h4lo.reg.pairs")
     assert len(pairs) == 3
-    page.evaluate("window.h4lo.map.fitBounds(window.h4lo.overlays.getLayers()[0].getLayers()[0].getBounds())")
+    page.evaluate("window.h4lo.map.fitBounds(window.h4lo.overlays.getLayers()[0].getLayers()[0].getBounds(), {animate: false})")
     page.screenshot(path=str(ARTIFACTS / "register.png"))
     page.click("#save-frame")
     wait_for(page, "window.h4lo.data.frame && window.h4lo.data.frame.method === 'control points'")
@@ -193,12 +194,13 @@ def test_plan_scale_and_three_point_pairs_give_the_cli_frame(workbench, tmp_path
 
 def test_a_named_room_reaches_the_states(workbench):
     page = open_session(workbench)
-    doc = json.loads((workbench["session"] / "derived/states/states.json").read_text())
-    s = doc["states"][len(doc["states"]) // 2]
+    path = page.evaluate("window.h4lo.data.path")  # the building frame the page draws in
+    i = len(path["x"]) // 2
+    s = {"x": path["x"][i], "y": path["y"][i]}
     page.click("button[data-tab=rooms]")
     page.fill("#room-name", "Kitchen")
     page.click("#draw-room")
-    page.evaluate(f"window.h4lo.map.setView(L.latLng({s['y']}, {s['x']}), 5)")
+    page.evaluate(f"window.h4lo.map.setView(L.latLng({s['y']}, {s['x']}), 5, {{animate: false}})")
     for dx, dy in ((-0.5, -0.5), (0.5, -0.5), (0.5, 0.5), (-0.5, 0.5)):
         p = screen(page, "map", s["x"] + dx, s["y"] + dy)
         page.mouse.click(p["x"], p["y"])
@@ -208,7 +210,8 @@ def test_a_named_room_reaches_the_states(workbench):
     page.wait_for_selector("#job-done", timeout=120000)
     named = [x for x in json.loads((workbench["session"] / "derived/states/states.json").read_text())["states"]
              if x.get("room") == "Kitchen"]
-    assert named and any(abs(x["x"] - s["x"]) < 0.5 and abs(x["y"] - s["y"]) < 0.5 for x in named)
+    assert named and all(abs(x["x"] - s["x"]) <= 0.5 and abs(x["y"] - s["y"]) <= 0.5 for x in named)
+    wait_for(page, "window.h4lo.data.states.states.some(s => s.room === 'Kitchen')")
     page.screenshot(path=str(ARTIFACTS / "room.png"))
     assert workbench["problems"] == [] and workbench["outside"] == []
 
