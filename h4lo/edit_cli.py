@@ -114,7 +114,7 @@ def state(session, action, values, floor_index, json_mode):
     """Edit SESSION's states by points in building metres: 'split X,Y,DEG', 'merge X1,Y1,X2,Y2',
     'exclude X,Y', or 'clear' (drop every edit). Kept in the session's own h4lo.toml."""
     from h4lo.session import Session
-    from h4lo.state_edits import add_state_edit, clear_state_edits
+    from h4lo.states.edits import add_state_edit, clear_state_edits
 
     opened = Session.open(session)
     if action == "clear":

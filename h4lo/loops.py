@@ -7,13 +7,13 @@ is kept in the poses stage's ``rejected_loops`` parameter of the session's own `
 """
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 
 import numpy as np
 
 from h4lo.errors import H4loError
 from h4lo.geometry import relative, wrap_angle
+from h4lo.jsonfiles import read_json
 from h4lo.session import Session
 
 TIME_TOLERANCE_S = 1e-3  # a named loop matches graph.json times this close
@@ -41,11 +41,11 @@ def read_graph(session: Session) -> dict:
     path = session.derived_dir("poses") / "graph.json"
     if not path.is_file():
         raise H4loError(f"{path}: no pose graph (run 'h4lo poses {session.path}' with a plugin that writes one)")
+    graph = read_json(path, required=("nodes", "edges"))
     try:
-        graph = json.loads(path.read_text())
         nodes = {int(n["id"]): n for n in graph["nodes"]}
         edges = list(graph["edges"])
-    except (json.JSONDecodeError, UnicodeDecodeError, KeyError, TypeError, ValueError) as exc:
+    except (KeyError, TypeError, ValueError) as exc:
         raise H4loError(f"{path}: malformed pose graph ({exc})") from None
     return {"nodes": nodes, "edges": edges}
 

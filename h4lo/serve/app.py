@@ -195,7 +195,7 @@ def create_app(workspace: Path, *, token: str | None = None, require_token: bool
         return JSONResponse(set_room(s, str(body.get("name", "")), _int(body, "floor"), body.get("polygon")))
 
     async def state_edit_api(request: Request) -> Response:
-        from h4lo.state_edits import add_state_edit, clear_state_edits, state_edits
+        from h4lo.states.edits import add_state_edit, clear_state_edits, state_edits
 
         s, body = bench.session(request.path_params["sid"]), await _json(request)
         action = body.get("action")

@@ -3,16 +3,19 @@
 from __future__ import annotations
 
 import io
-import json
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from h4lo.errors import H4loError
-from h4lo.frame import building_pose, stale_frame
-from h4lo.geometry import compose, transform_points
+from h4lo.frame import building_pose, stale_frame, to_building
+from h4lo.geometry import transform_points
+from h4lo.jsonfiles import read_json
 from h4lo.session import Session
+from h4lo.states import files
+from h4lo.states.files import read_states
+from h4lo.tables import Table
 
 MAX_PATH_POINTS = 6000     # the path is thinned to this many points for the page
 COVERAGE_CELL_M = 1.0      # cell side of the RSS coverage layer
@@ -42,7 +45,7 @@ def session_view(session: Session) -> dict[str, Any]:
         "access_points": [{"id": k, **v} for k, v in session.access_points().items()],
     }
     if session.has_derived("poses"):
-        view["path"] = _path(session, frame)
+        view["path"] = _path(session)
         view["poses_plugin"] = session.read_provenance("poses").get("plugin")
     if session.has_derived("states"):
         view["states"] = _states(session)
@@ -102,9 +105,9 @@ def map_png(session: Session, floor: int) -> bytes:
     return out.getvalue()
 
 
-def _path(session: Session, frame: np.ndarray) -> dict:
+def _path(session: Session) -> dict:
     traj = session.poses()
-    poses = compose(np.broadcast_to(frame, traj.poses.shape), traj.poses) if len(traj) else traj.poses
+    poses = to_building(session, traj.poses)
     step = max(1, int(np.ceil(len(traj) / MAX_PATH_POINTS)))
     keep = np.r_[np.arange(0, len(traj), step), len(traj) - 1] if len(traj) else np.zeros(0, int)
     keep = np.unique(keep)
@@ -114,14 +117,14 @@ def _path(session: Session, frame: np.ndarray) -> dict:
 
 
 def _states(session: Session) -> dict:
-    path = session.derived_dir("states") / "states.json"
-    try:
-        doc = json.loads(path.read_text())
-        states = [{k: s.get(k) for k in ("id", "x", "y", "size", "floor", "n_samples", "n_poses", "kind", "room")}
-                  for s in doc["states"]]
-    except (OSError, ValueError, KeyError, TypeError) as exc:
-        raise H4loError(f"{path}: malformed states ({exc})") from None
-    return {"states": states, "adjacency": doc.get("adjacency", []), "unlabelled": doc.get("unlabelled", 0),
+    st = read_states(session.derived_dir("states") / "states.json")
+    rooms = st.room or [""] * len(st)
+    kinds = st.kind or ["path"] * len(st)
+    states = [{"id": int(i), "x": float(x), "y": float(y), "size": float(size), "floor": int(f), "n_samples": int(ns),
+               "n_poses": int(npo), "kind": k, "room": r}
+              for i, x, y, size, f, ns, npo, k, r in zip(st.id, st.x, st.y, st.size, st.floor, st.n_samples,
+                                                         st.n_poses, kinds, rooms)]
+    return {"states": states, "adjacency": st.adjacency.tolist(), "unlabelled": st.unlabelled,
             "plugin": session.read_provenance("states").get("plugin")}
 
 
@@ -160,8 +163,8 @@ def _localisation(session: Session) -> dict | None:
         ev = session.derived_dir(stage) / "evaluation.json"
         if ev.is_file():
             try:
-                out["evaluation"] = {k: v for k, v in json.loads(ev.read_text()).items() if k != "cdf"}
-            except ValueError:
+                out["evaluation"] = {k: v for k, v in read_json(ev).items() if k != "cdf"}
+            except H4loError:
                 pass
         return out
     return None
@@ -220,15 +223,12 @@ def state_detail(session: Session, state: int) -> dict[str, Any]:
                         for a, b, c in list(zip(t, aps, rssi))[:200]]}
 
 
-def read_labels(session: Session) -> dict:
+def read_labels(session: Session) -> Table:
     """``derived/states/labels.csv``; H4loError when missing."""
-    from h4lo.session import STRING_COLUMNS
-    from h4lo.tables import read_csv_table
-
     path = session.derived_dir("states") / "labels.csv"
     if not path.is_file():
         raise H4loError(f"{path}: no labels yet (run the states stage)")
-    return read_csv_table(path, required=("t", "ap", "rssi", "x", "y", "floor", "state"), strings=STRING_COLUMNS)
+    return files.read_labels(path)
 
 
 def coverage(session: Session, ap: str | None) -> dict[str, Any]:

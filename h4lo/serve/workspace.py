@@ -73,14 +73,14 @@ def _status(status: str) -> str:
 
 def model_row(root: Path, rel: str) -> dict[str, Any]:
     """One model for the front page: plugin, sessions trained on and the summary figures."""
-    import json
+    from h4lo.jsonfiles import read_json
 
     path = root / rel
     row: dict[str, Any] = {"id": rel, "name": path.name}
     try:
-        prov = json.loads((path / "provenance.json").read_text())
-    except (OSError, ValueError) as exc:
-        return {**row, "problems": [f"{path / 'provenance.json'}: {exc}"]}
+        prov = read_json(path / "provenance.json")
+    except H4loError as exc:
+        return {**row, "problems": [str(exc)]}
     summary = prov.get("summary", {})
     row.update(plugin=prov.get("plugin"), states_plugin=prov.get("states_plugin"),
                sessions=prov.get("sessions", []),

@@ -11,6 +11,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from h4lo.params import Params, param
+from h4lo.states.discretise import StateSet, adjacency, assign
+
 SPLIT_FIELDS = 4    # x, y, floor, angle_deg: the line through (x, y) at that angle divides the state
 MERGE_FIELDS = 5    # x1, y1, x2, y2, floor: the state at the second point joins the one at the first
 EXCLUDE_FIELDS = 3  # x, y, floor: the state there is dropped (its samples are unlabelled)
@@ -23,6 +26,23 @@ def check_edits(split: list, merge: list, exclude: list) -> None:
         for item in items:
             if len(item) != n or not np.isfinite(np.asarray(item, float)).all():
                 raise ValueError(f"expected each {name} edit to be {n} numbers, got {item!r}")
+
+
+@dataclass
+class StateEditParams(Params):
+    """A surveyor's edits of the states, each naming its states by a point (building metres) and a
+    floor."""
+
+    split: list[list[float]] = param([], "states to split: [x, y, floor, angle_deg] (the line through x, y)")
+    merge: list[list[float]] = param([], "states to merge: [x1, y1, x2, y2, floor] (the second joins the first)")
+    exclude: list[list[float]] = param([], "states to drop: [x, y, floor] (their samples are unlabelled)")
+
+    def check(self) -> None:
+        check_edits(self.split, self.merge, self.exclude)
+
+    def any(self) -> bool:
+        """Whether there is an edit at all."""
+        return bool(self.split or self.merge or self.exclude)
 
 
 @dataclass
@@ -111,6 +131,36 @@ def remap(ids: np.ndarray, final_id: np.ndarray) -> np.ndarray:
     """State ids (-1 kept) through ``final_id``."""
     ids = np.asarray(ids)
     return np.where(ids >= 0, final_id[np.maximum(ids, 0)], -1)
+
+
+@dataclass
+class EditedStates:
+    """A state set after the edits: the set and the state of every path point, the set samples are
+    assigned to (after the splits) with the map from its ids to the edited ids, and the number of
+    edits that found no state."""
+
+    states: StateSet
+    path_states: np.ndarray
+    by_split: StateSet
+    final_id: np.ndarray
+    unmatched: int
+
+
+def apply_state_edits(st: StateSet, path_states: np.ndarray, xy: np.ndarray, floor: np.ndarray, reach: float,
+                      touch: float, edits: StateEditParams) -> EditedStates:
+    """The surveyor's ``edits`` on a state set ``st`` cut from the path ``xy``, ``floor``
+    (``reach``: a point's distance to its state's centre; ``touch``: adjacency)."""
+    kinds = np.array(["path" if st.n_path < 0 or i < st.n_path else "fill" for i in range(len(st))], dtype=object)
+    centres, floors, parent, unmatched = split_states(st.centres, st.floor, xy, path_states, st.size, reach,
+                                                      edits.split)
+    by_split = StateSet(centres, floors, st.size, np.empty((0, 2), np.int64))
+    split_path = assign(xy, floor, by_split, reach)
+    result = merge_and_exclude(centres, floors, split_path, reach, edits.merge, edits.exclude)
+    edited_path = remap(split_path, result.final_id)
+    edited = StateSet(result.centres, result.floor, st.size, np.empty((0, 2), np.int64),
+                      kind=kinds[parent[result.kept]])
+    edited.adjacency = adjacency(edited, edited_path, touch)
+    return EditedStates(edited, edited_path, by_split, result.final_id, unmatched + result.unmatched)
 
 
 def state_edits(session) -> dict[str, list]:

@@ -1,0 +1,30 @@
+"""Command ``h4lo frame``: put a session into a building frame."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+from h4lo.cli_output import emit
+
+
+@click.command()
+@click.argument("session", type=click.Path(path_type=Path))
+@click.option("--to", "ref", type=click.Path(path_type=Path), help="Reference session: match occupancy maps.")
+@click.option("--points", type=click.Path(path_type=Path), help="CSV x,y,bx,by of >= 2 control points.")
+@click.option("--transform", help="Known transform x,y,deg (session -> building).")
+@click.option("--reference", default="", help="Name of the building frame (with --points/--transform).")
+@click.option("--json", "json_mode", is_flag=True, help="Print the result as JSON.")
+def frame(session, ref, points, transform, reference, json_mode):
+    """Put SESSION into a building frame (writes [frame] into its session.toml)."""
+    from h4lo import frame as fr
+    from h4lo.session import Session
+
+    opened = Session.open(session)
+    out = fr.register(opened, to=Session.open(ref) if ref is not None else None,
+                      points=fr.read_control_points(points) if points is not None else None,
+                      transform=fr.parse_transform(transform) if transform is not None else None,
+                      reference=reference)
+    emit(out, json_mode, [f"{session}: frame {out['reference']!r} by {out['method']}: x {out['x']:.3f} m, "
+                           f"y {out['y']:.3f} m, yaw {out['yaw_deg']:.2f} deg"
+                           + (f" ({out['warning']})" if "warning" in out else "")])
