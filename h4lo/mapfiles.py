@@ -27,6 +27,35 @@ class OccupancyMap:
         return (x0, x0 + w * self.resolution, y0, y0 + h * self.resolution)
 
 
+UNKNOWN = 205  # the map_server value of an unknown cell
+
+
+def in_frame(occ: OccupancyMap, pose: np.ndarray) -> OccupancyMap:
+    """The map in another frame, ``pose = (x, y, yaw)`` placing its frame in that one: resampled
+    (nearest cell, same resolution) onto the axis-aligned grid covering the placed map; cells
+    outside it are unknown."""
+    x, y, yaw = (float(v) for v in pose)
+    if yaw == 0.0:
+        return OccupancyMap(occ.image, occ.resolution, (occ.origin[0] + x, occ.origin[1] + y))
+    from scipy.ndimage import affine_transform
+
+    h, w = occ.image.shape
+    res = occ.resolution
+    c, s = np.cos(yaw), np.sin(yaw)
+    x0, x1, y0, y1 = occ.extent
+    corners = np.array([[x0, y0], [x1, y0], [x0, y1], [x1, y1]]) @ np.array([[c, s], [-s, c]]) + [x, y]
+    lo, hi = corners.min(axis=0), corners.max(axis=0)
+    w2, h2 = (int(np.ceil((b - a) / res)) for a, b in zip(lo, hi))
+    # output cell (row r', col c') has its centre at X = lo_x + (c' + .5) res, Y = lo_y + (h2 - r' - .5) res;
+    # back in the map's frame, p = R^T (X - t), at input row h - .5 - (p_y - y0) / res, col (p_x - x0) / res - .5
+    centre = np.array([lo[0] + 0.5 * res - x, lo[1] + (h2 - 0.5) * res - y])
+    p = np.array([c * centre[0] + s * centre[1], -s * centre[0] + c * centre[1]])
+    offset = np.array([h - 0.5 - (p[1] - occ.origin[1]) / res, (p[0] - occ.origin[0]) / res - 0.5])
+    image = affine_transform(occ.image, np.array([[c, s], [-s, c]]), offset=offset, output_shape=(h2, w2),
+                             order=0, mode="constant", cval=UNKNOWN)
+    return OccupancyMap(image, res, (float(lo[0]), float(lo[1])))
+
+
 def read_map(yaml_path: Path) -> OccupancyMap:
     """Read a ``map.yaml`` and the PGM image it names."""
     yaml_path = Path(yaml_path)

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import io
 import json
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -167,19 +168,72 @@ def check_geojson(data: bytes, where: str) -> None:
             return all(numbers(v) for v in value)
         return isinstance(value, (int, float)) and not isinstance(value, bool) and np.isfinite(value)
 
-    def geometries(node: Any):
-        if isinstance(node, dict):
-            if "coordinates" in node:
-                yield node["coordinates"]
-            for key in ("features", "geometries"):
-                for child in node.get(key, []) or []:
-                    yield from geometries(child)
-            if isinstance(node.get("geometry"), dict):
-                yield from geometries(node["geometry"])
-
-    for coords in geometries(doc):
+    for _, coords in _geometries(doc):
         if not numbers(coords):
             raise H4loError(f"{where}: GeoJSON coordinates must be numbers (building-frame metres)")
+
+
+def _geometries(node: Any):
+    """``(type, coordinates)`` of every geometry in a GeoJSON object."""
+    if isinstance(node, dict):
+        if "coordinates" in node:
+            yield node.get("type"), node["coordinates"]
+        for key in ("features", "geometries"):
+            for child in node.get(key, []) or []:
+                yield from _geometries(child)
+        if isinstance(node.get("geometry"), dict):
+            yield from _geometries(node["geometry"])
+
+
+def geojson_lines(doc: dict) -> list[np.ndarray]:
+    """The lines and polygon rings of a (checked) GeoJSON object, each ``(N, 2)`` metres."""
+    depth = {"LineString": 1, "MultiLineString": 2, "Polygon": 2, "MultiPolygon": 3}
+    lines = []
+    for kind, coords in _geometries(doc):
+        if kind not in depth:
+            continue
+        parts = [coords]
+        for _ in range(depth[kind] - 1):
+            parts = [q for part in parts for q in part]
+        lines += [np.asarray(part, float)[:, :2] for part in parts if len(part) > 1]
+    return lines
+
+
+@dataclass
+class FloorPlan:
+    """A floor's plan for drawing: its image placed at ``extent`` and its GeoJSON lines."""
+
+    image: np.ndarray | None  # (H, W, 3 or 4) uint8, row 0 at the top; None without an image
+    extent: list[float]       # [x0, y0, x1, y1] building metres of the image
+    lines: list[np.ndarray]   # each (N, 2) building metres
+
+
+def read_floor_plan(session: Session, index: int, max_side: int = 1600) -> FloorPlan | None:
+    """Floor ``index``'s plan (the image shrunk to at most ``max_side`` pixels), None without one;
+    H4loError when its file is missing or damaged."""
+    from PIL import Image
+
+    entry = next((f for f in session.floors() if int(f.get("index", 0)) == index), {})
+    image, lines = None, []
+    if entry.get("plan") and entry.get("plan_extent"):
+        path = session.path / entry["plan"]
+        try:
+            with Image.open(path) as img:
+                img.thumbnail((max_side, max_side))
+                image = np.asarray(img.convert("RGBA" if img.mode in ("RGBA", "LA", "P") else "RGB"))
+        except (OSError, ValueError) as exc:
+            raise H4loError(f"{path}: cannot read the plan of floor {index} ({exc})") from None
+    if entry.get("geojson"):
+        path = session.path / entry["geojson"]
+        try:
+            data = path.read_bytes()
+        except OSError as exc:
+            raise H4loError(f"{path}: cannot read the plan of floor {index} ({exc.strerror})") from None
+        check_geojson(data, str(path))
+        lines = geojson_lines(json.loads(data))
+    if image is None and not lines:
+        return None
+    return FloorPlan(image, [float(v) for v in entry.get("plan_extent") or [0, 0, 1, 1]], lines)
 
 
 def set_extent(session: Session, index: int, extent: list[float]) -> dict[str, Any]:

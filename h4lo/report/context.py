@@ -11,8 +11,11 @@ from typing import Any, Callable, TypeVar
 import numpy as np
 
 from h4lo.errors import H4loError
-from h4lo.geometry import Trajectory, read_tum
+from h4lo.evaluate.checkpoints import CHECKPOINTS, read_checkpoints
+from h4lo.frame import frame_pose
+from h4lo.geometry import Trajectory, compose, read_tum, transform_points
 from h4lo import jsonfiles, mapfiles
+from h4lo.plans import FloorPlan, read_floor_plan
 from h4lo.report import artefacts
 from h4lo.report.section import MissingArtefact
 from h4lo.session import MANIFEST, STRING_COLUMNS, Session
@@ -25,6 +28,10 @@ MODEL_STAGES = ("poses", "states", "fingerprints")  # whose files a model dir ho
 
 class ReportContext:
     """Artefact access for report sections.
+
+    Everything is in the building frame: the poses, pose graph, landmarks and occupancy maps
+    (written in the session's own frame) are placed by ``[frame]``, so they lie under the states,
+    labels, estimates, plans and access points (identity when the session is not registered).
 
     Loaders raise ``MissingArtefact`` when a file is absent (the report shows "missing: ...") and
     ``H4loError`` when it is corrupt (the report names it). Results are cached, so sections can
@@ -47,6 +54,7 @@ class ReportContext:
             raise H4loError(
                 f"{self.target}: neither a session ({MANIFEST}) nor a model dir (model.json)"
             )
+        self.frame = frame_pose(self.manifest)  # session frame -> building frame, (x, y, yaw)
         self.params: Any = None  # the current section's Params, set by the report builder
         self.problems: list[str] = []  # corrupt optional inputs met by the current section
         self._cache: dict[str, Any] = {}
@@ -103,7 +111,16 @@ class ReportContext:
     def trajectory(self) -> Trajectory:
         """``derived/poses/trajectory.tum``."""
         (path,) = self.need("derived/poses/trajectory.tum")
-        return self._cached("trajectory", lambda: read_tum(path))
+
+        def load() -> Trajectory:
+            traj = read_tum(path)
+            return Trajectory(traj.t, compose(np.broadcast_to(self.frame, traj.poses.shape), traj.poses), traj.z)
+
+        return self._cached("trajectory", load)
+
+    def placed(self, xy: np.ndarray) -> np.ndarray:
+        """Points ``(N, 2)`` of the session's own frame in the building frame."""
+        return transform_points(self.frame, np.asarray(xy, float).reshape(-1, 2))
 
     def ground_truth(self) -> Trajectory:
         """The ``ground_truth`` stream."""
@@ -145,7 +162,22 @@ class ReportContext:
         if not self.has(rel) and floor == 0:
             rel = "derived/poses/map.yaml"
         (path,) = self.need(rel)
-        return self._cached(rel, lambda: mapfiles.read_map(path))
+        return self._cached(rel, lambda: mapfiles.in_frame(mapfiles.read_map(path), self.frame))
+
+    def plan(self, floor: int = 0) -> FloorPlan:
+        """Floor ``floor``'s plan (image and GeoJSON lines, building frame) from the manifest."""
+        if self.session is None:
+            raise MissingArtefact(MANIFEST)
+        session = self.session
+        plan = self._cached(f"plan/{floor}", lambda: read_floor_plan(session, floor))
+        if plan is None:
+            raise MissingArtefact(f"a plan of floor {floor} (h4lo floor --plan)")
+        return plan
+
+    def checkpoints(self) -> Table:
+        """``checkpoints.csv``: where the surveyor marked being, and when (``t x y floor``)."""
+        (path,) = self.need(CHECKPOINTS)
+        return self._cached(CHECKPOINTS, lambda: read_checkpoints(path))
 
     def graph(self) -> dict:
         """``derived/poses/graph.json`` with node columns under ``"node"``."""
@@ -154,6 +186,7 @@ class ReportContext:
         def load() -> dict:
             doc = jsonfiles.read_json(path, required=("nodes", "edges"))
             nodes = jsonfiles.records(path, doc, "nodes", ("id", "x", "y"))
+            nodes["x"], nodes["y"] = self.placed(np.column_stack([nodes["x"], nodes["y"]])).T
             edges = jsonfiles.records(path, doc, "edges", ("from", "to"))
             kinds = np.array([str(e.get("kind", "odometry")) for e in doc["edges"]])
             return {**doc, "node": nodes, "edge": edges, "edge_kind": kinds}
@@ -169,6 +202,8 @@ class ReportContext:
             cols = jsonfiles.records(
                 path, doc, "landmarks", ("id", "x", "y", "floor", "a", "b", "alpha")
             )
+            cols["x"], cols["y"] = self.placed(np.column_stack([cols["x"], cols["y"]])).T
+            cols["alpha"] = cols["alpha"] + self.frame[2]
             cols["type"] = np.array([str(m.get("type", "?")) for m in doc["landmarks"]])
             cols["n_obs"] = np.array([float(m.get("n_obs", 0)) for m in doc["landmarks"]])
             return cols
@@ -182,7 +217,9 @@ class ReportContext:
 
     def steps(self) -> Table:
         """``derived/poses/steps.csv`` (ActionSLAM)."""
-        return self._table("derived/poses/steps.csv", ("t", "x", "y", "floor"))
+        steps = dict(self._table("derived/poses/steps.csv", ("t", "x", "y", "floor")))
+        steps["x"], steps["y"] = self.placed(np.column_stack([steps["x"], steps["y"]])).T
+        return steps
 
     def states(self) -> States:
         """``derived/states/states.json``."""

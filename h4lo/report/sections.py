@@ -11,9 +11,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from h4lo.evaluate.checkpoints import checkpoint_errors
 from h4lo.evaluate.localisation import error_stats
-from h4lo.frame import frame_pose
-from h4lo.geometry import Trajectory, inverse, transform_points
+from h4lo.geometry import Trajectory
 from h4lo.params import Params as BaseParams
 from h4lo.params import param
 from h4lo.report.context import ReportContext
@@ -66,13 +66,13 @@ class MapSection:
             occ = ctx.optional(ctx.occupancy_map, floor)
             fig = floorplan.floorplan_figure(
                 occ, traj.xy[on_floor], floor_states, ctx.floor_name(floor),
-                gid=_state_gid(ctx), walls=walls_in_session_frame(ctx) if floor == 0 else None,
-                max_points=ctx.params.max_points,
+                gid=_state_gid(ctx), walls=walls(ctx) if floor == 0 else None,
+                max_points=ctx.params.max_points, plan=ctx.optional(ctx.plan, floor),
             )
             parts.append(ctx.svg(fig, f"map of {ctx.floor_name(floor)} with trajectory and states"))
         notes = []
         if ctx.kind == "session" and not ctx.has("derived/poses/map.yaml"):
-            instead = ("the building's outline is drawn instead" if walls_in_session_frame(ctx) is not None
+            instead = ("the building's outline is drawn instead" if walls(ctx) is not None
                        else "no occupancy map drawn")
             notes.append(f"missing: <code>derived/poses/map.yaml</code> ({instead})")
         if not ctx.has("derived/states/states.json"):
@@ -153,32 +153,22 @@ class StatesSection:
         return Section(self.title, "".join(parts), order=self.order)
 
 
-def _building_to_session(manifest: dict, xy: np.ndarray) -> np.ndarray:
-    """Building-frame points in the session's frame (``[frame]``: p_building = frame ⊕ p_session)."""
-    return transform_points(inverse(frame_pose(manifest)), xy)
-
-
-def walls_in_session_frame(ctx: ReportContext) -> np.ndarray | None:
-    """The building's wall polygon (``streams/layout.csv``, building frame) in the session's
-    frame, or None when there is none or the session is not registered (``[frame]``)."""
+def walls(ctx: ReportContext) -> np.ndarray | None:
+    """The building's wall polygon (``streams/layout.csv``, building frame), or None when there is
+    none or the session is not registered (``[frame]``: its poses are then in a frame of their own)."""
     if "frame" not in ctx.manifest or not ctx.has("streams/layout.csv"):
         return None
-    table = ctx.optional(ctx.layout)
-    return None if table is None else _building_to_session(ctx.manifest, table)
+    return ctx.optional(ctx.layout)
 
 
-def access_points_in_session_frame(manifest: dict, floor: int) -> dict[str, tuple[float, float]]:
-    """Known access point positions on ``floor`` in the session's own frame.
-
-    They are given in the building frame, so they can only be placed when the session is
-    registered to it (``[frame]``: ``p_building = frame ⊕ p_session``); otherwise none.
-    """
+def access_points_on_floor(manifest: dict, floor: int) -> dict[str, tuple[float, float]]:
+    """Known access point positions on ``floor`` (building frame), when the session is registered
+    to the building (``[frame]``); otherwise none."""
     known = {k: v for k, v in manifest.get("access_points", {}).items()
              if int(v.get("floor", floor)) == floor}
-    if "frame" not in manifest or not known:
+    if "frame" not in manifest:
         return {}
-    local = _building_to_session(manifest, np.array([[v["x"], v["y"]] for v in known.values()], dtype=float))
-    return {str(k): (float(x), float(y)) for k, (x, y) in zip(known, local)}
+    return {str(k): (float(v["x"]), float(v["y"])) for k, v in known.items()}
 
 
 class RadioMapSection:
@@ -219,7 +209,7 @@ class RadioMapSection:
                     per_ap[ap] = radio.strongest_cells(cells, p.max_cells)
             if not per_ap:
                 continue
-            ap_pos = access_points_in_session_frame(ctx.manifest, floor)
+            ap_pos = access_points_on_floor(ctx.manifest, floor)
             fig = radio.radio_map_figure(
                 per_ap, ctx.optional(ctx.occupancy_map, floor), ap_pos,
                 f"RSS per access point, {ctx.floor_name(floor)}", p.length_scale, p.noise_db,
@@ -258,7 +248,7 @@ class RadioMapSection:
             if per_ap:
                 fig = radio.radio_map_figure(
                     per_ap, ctx.optional(ctx.occupancy_map, floor),
-                    access_points_in_session_frame(ctx.manifest, floor),
+                    access_points_on_floor(ctx.manifest, floor),
                     f"RSS per access point, {ctx.floor_name(floor)}", p.length_scale, p.noise_db,
                     p.mask_distance)
                 parts.append(ctx.png(fig, f"RSS heat maps, {ctx.floor_name(floor)}", dpi=90))
@@ -334,7 +324,8 @@ def stats_table(rows: dict[str, dict]) -> str:
 
 
 class LocalisationSection:
-    """Localisation error: CDF, error along time and mean error per state."""
+    """Localisation error: CDF, error along time and mean error per state; without ground truth
+    the estimated track with its confidence and the errors at the surveyor's checkpoints."""
 
     name = "localisation"
     api_version = 1
@@ -344,6 +335,7 @@ class LocalisationSection:
     @dataclass
     class Params(BaseParams):
         window: int = param(15, "estimates in the running median of the error-along-time plot", gt=0)
+        max_points: int = param(3000, "estimates drawn on the track (decimated beyond this)", gt=0)
 
     def render(self, ctx: ReportContext) -> Section | None:
         if ctx.kind == "model" and not ctx.has("derived/fingerprints/estimates.csv"):
@@ -352,11 +344,20 @@ class LocalisationSection:
         source = ("localisation of this session" if stage == "localisation"
                   else "held-out self-evaluation of the fingerprint model")
         parts = [f"<p>From <code>derived/{stage}/</code> ({source}).</p>"]
-        if stats:
-            parts.append(stats_table({stage: stats}))
+        scored = self._checkpoints(ctx)
+        rows = {stage: stats} if stats else {}
+        if scored is not None and scored["n"]:
+            rows["checkpoints"] = _shown(scored)
+        if rows:
+            parts.append(stats_table(rows))
+        if scored is not None:
+            parts.append(checkpoint_table(scored))
         if est is None:
-            parts.append('<p class="missing">missing: ground truth (no <code>error</code> column '
-                          f"in <code>derived/{stage}/estimates.csv</code>)</p>")
+            if scored is None:
+                parts.append('<p class="missing">missing: ground truth (no <code>error</code> column '
+                             f"in <code>derived/{stage}/estimates.csv</code>) and checkpoints "
+                             "(<code>h4lo checkpoint</code>)</p>")
+            parts += self._tracks(ctx, scored)
             return Section(self.title, "".join(parts), order=self.order)
         error = est["error"]
         parts.append(ctx.png(errors.cdf_figure({stage: error}, "error CDF"), "error CDF"))
@@ -383,6 +384,47 @@ class LocalisationSection:
                     f"mean error per state, {ctx.floor_name(floor)}", gid=_state_gid(ctx))
                 parts.append(ctx.svg(fig, f"error per state, {ctx.floor_name(floor)}"))
         return Section(self.title, "".join(parts), order=self.order)
+
+    @staticmethod
+    def _checkpoints(ctx: ReportContext) -> dict | None:
+        """The checkpoints scored against the estimates, None without checkpoints."""
+        marks = ctx.optional(ctx.checkpoints)
+        if marks is None or not len(marks["t"]):
+            return None
+        _, est, _ = ctx.localisation()
+        return checkpoint_errors(est["t"], np.column_stack([est["x"], est["y"]]), est["floor"], marks)
+
+    def _tracks(self, ctx: ReportContext, scored: dict | None) -> list[str]:
+        """Per floor, the estimated track on the plan and map with the checkpoints."""
+        _, est, _ = ctx.localisation()
+        marks = scored["checkpoints"] if scored is not None else []
+        parts = []
+        for floor in ctx.floors():
+            on = np.flatnonzero(est["floor"] == floor)
+            here = [m for m in marks if m["floor"] == floor]
+            if not len(on) and not here:
+                continue
+            on = on[::max(1, int(np.ceil(len(on) / ctx.params.max_points)))]
+            fig = errors.track_figure(
+                ctx.optional(ctx.occupancy_map, floor), ctx.optional(ctx.plan, floor),
+                np.column_stack([est["x"][on], est["y"][on]]), est["p"][on] if "p" in est else None, here,
+                f"estimated track, {ctx.floor_name(floor)}")
+            parts.append(ctx.png(fig, f"estimated track, {ctx.floor_name(floor)}"))
+        return parts
+
+
+def checkpoint_table(scored: dict) -> str:
+    """The checkpoints with the estimate that scored each and its error."""
+    rows = "".join(
+        f"<tr><td>{m['t']:.1f}</td><td>{m['floor']}</td><td>{m['x']:.2f}, {m['y']:.2f}</td>"
+        + (f"<td>{m['est_x']:.2f}, {m['est_y']:.2f}</td><td>{m['est_floor']}</td><td>{m['dt']:+.2f}</td>"
+           f"<td>{m['error']:.2f}</td></tr>" if m["error"] is not None else
+           '<td colspan="4">no estimate within reach in time</td></tr>')
+        for m in scored["checkpoints"])
+    return ('<details open><summary>checkpoints: '
+            f"{scored['n']} of {len(scored['checkpoints'])} scored, floor right at {scored['floor_hits']}</summary>"
+            '<table class="data"><tr><th>t (s)</th><th>floor</th><th>marked (m)</th><th>estimate (m)</th>'
+            f"<th>est. floor</th><th>dt (s)</th><th>error (m)</th></tr>{rows}</table></details>")
 
 
 class StreamsSection:

@@ -10,6 +10,7 @@ from matplotlib.colors import Normalize
 from matplotlib.figure import Figure
 
 from h4lo.mapfiles import OccupancyMap
+from h4lo.plans import FloorPlan
 from h4lo.report.figures import style
 
 
@@ -119,4 +120,37 @@ def error_map_figure(
                  label="mean error (m)", shrink=0.8)
     style.floor_axes(ax, title)
     ax.autoscale_view()
+    return fig
+
+
+def track_figure(
+    occ: OccupancyMap | None,
+    plan: FloorPlan | None,
+    xy: np.ndarray,
+    confidence: np.ndarray | None,
+    checkpoints: list[dict],
+    title: str,
+) -> Figure:
+    """The estimated track on the plan and map, each estimate coloured by its confidence, and the
+    checkpoints (the surveyor's marks) joined to the estimate that scored them, with the error."""
+    fig, axes = style.new_figure(7.5, 5.5)
+    ax = axes[0, 0]
+    style.draw_plan(ax, plan)
+    style.draw_map(ax, occ, over_plan=plan is not None)
+    if len(xy):
+        c = np.clip(confidence, 0, 1) if confidence is not None else np.full(len(xy), 0.5)
+        dots = ax.scatter(xy[:, 0], xy[:, 1], c=c, cmap="RdYlGn", vmin=0, vmax=1, s=6, lw=0, alpha=0.7, zorder=3)
+        if confidence is not None:
+            fig.colorbar(dots, ax=ax, label="confidence (posterior of the state)", shrink=0.8)
+    for k, cp in enumerate(checkpoints):
+        ax.plot(cp["x"], cp["y"], marker="X", ms=9, color="k", mec="white", zorder=6,
+                label="checkpoint" if k == 0 else None)
+        if cp.get("error") is not None:
+            ax.plot([cp["x"], cp["est_x"]], [cp["y"], cp["est_y"]], color=style.END_COLOUR, lw=1.2, zorder=5)
+            ax.annotate(f"{cp['error']:.1f} m", (cp["x"], cp["y"]), xytext=(5, 5), textcoords="offset points",
+                        fontsize=7, zorder=7)
+    style.floor_axes(ax, title)
+    ax.autoscale_view()
+    if checkpoints:
+        ax.legend(loc="upper right", fontsize=7, framealpha=0.8)
     return fig

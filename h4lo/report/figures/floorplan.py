@@ -8,6 +8,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from h4lo.mapfiles import OccupancyMap
+from h4lo.plans import FloorPlan
 from h4lo.report.figures import style
 
 
@@ -19,12 +20,14 @@ def floorplan_figure(
     gid: Callable[[int], str] | None = None,
     max_points: int = 3000,
     walls: np.ndarray | None = None,
+    plan: FloorPlan | None = None,
 ) -> Figure:
-    """One floor: map (or the building's outline ``walls``), path and states; ``states`` holds
-    columns ``id x y size`` of that floor."""
+    """One floor: plan, map (or the building's outline ``walls``), path and states; ``states``
+    holds columns ``id x y size`` of that floor."""
     fig, axes = style.new_figure(7.5, 5.5)
     ax = axes[0, 0]
-    style.draw_map(ax, occ)
+    style.draw_plan(ax, plan)
+    style.draw_map(ax, occ, over_plan=plan is not None)
     if walls is not None and len(walls) > 1:
         outline = np.vstack([walls, walls[:1]])
         ax.plot(outline[:, 0], outline[:, 1], color="0.25", lw=1.5, zorder=1, label="building outline")

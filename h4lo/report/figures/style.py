@@ -11,6 +11,7 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
 
 from h4lo.mapfiles import OccupancyMap
+from h4lo.plans import FloorPlan
 
 matplotlib.rcParams.update(
     {
@@ -54,9 +55,27 @@ def floor_axes(ax, title: str = "") -> None:
         ax.set_title(title)
 
 
-def draw_map(ax, occ: OccupancyMap | None) -> None:
-    """The occupancy grid in grey (free light, occupied dark, unknown mid grey), cropped."""
+def draw_plan(ax, plan: FloorPlan | None) -> None:
+    """A floor plan under everything: its image at its extent, its GeoJSON lines."""
+    if plan is None:
+        return
+    if plan.image is not None:
+        x0, y0, x1, y1 = plan.extent
+        ax.imshow(plan.image, extent=(x0, x1, y0, y1), zorder=-1, interpolation="antialiased")
+    for line in plan.lines:
+        ax.plot(line[:, 0], line[:, 1], color="0.35", lw=0.8, zorder=-1)
+
+
+def draw_map(ax, occ: OccupancyMap | None, over_plan: bool = False) -> None:
+    """The occupancy grid in grey (free light, occupied dark, unknown mid grey), cropped; over a
+    plan only the occupied cells, so the plan shows through."""
     if occ is None:
+        return
+    if over_plan:
+        x0, x1, y0, y1 = occ.extent
+        walls = np.zeros(occ.image.shape + (4,))
+        walls[occ.image < 100] = (0.1, 0.15, 0.3, 0.8)
+        ax.imshow(walls, extent=(x0, x1, y0, y1), zorder=0)
         return
     known = occ.image != 205
     if not known.any():
