@@ -24,7 +24,9 @@ from h4lo.session import Session
 
 STAGES = ("poses", "states", "fingerprints")
 SESSION_CONFIG = "h4lo.toml"  # a session's own parameters (edits made for it: rejected loops, state edits)
-MANIFEST_INPUTS = {"states": ("rooms",)}  # manifest entries a stage reads besides the streams (in its key)
+# manifest entries a stage reads besides the streams (in its key, so the later stages follow): the
+# states are placed in the building frame and named by rooms; the poses need neither
+MANIFEST_INPUTS = {"states": ("frame", "rooms")}
 DEFAULT_PLUGINS = {"states": "buffer", "fingerprints": "hmm"}
 
 ProgressFactory = Callable[[str], Progress]
@@ -112,7 +114,6 @@ def streams_digest(session: Session) -> str:
                 for chunk in iter(lambda: handle.read(1 << 20), b""):
                     digest.update(chunk)
     digest.update(json.dumps(session.manifest.get("clocks", {}), sort_keys=True).encode())
-    digest.update(json.dumps(session.manifest.get("frame", {}), sort_keys=True).encode())
     return digest.hexdigest()
 
 

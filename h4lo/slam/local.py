@@ -46,6 +46,28 @@ class LocalResult:
     scores: np.ndarray
     submaps: list[Submap]
     searches: int
+    inserted: np.ndarray  # (N,) bool: the scans inserted into the submaps (at their pose)
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """Everything but the submaps, which :func:`rebuild` makes again from these exactly."""
+        return {"poses": self.poses, "scores": self.scores, "searches": np.array(self.searches),
+                "inserted": self.inserted}
+
+
+def rebuild(arrays: dict[str, np.ndarray], scans_xy: list[np.ndarray], params: LocalParams) -> LocalResult:
+    """The local SLAM's result from its :meth:`LocalResult.arrays` and the same scans: the
+    submaps are built by the same insertions the matching made."""
+    builder = SubmapBuilder(params.resolution, params.submap_scans)
+    poses = np.asarray(arrays["poses"], float)
+    for k in np.flatnonzero(arrays["inserted"]):
+        _insert(builder, int(k), poses[k], scans_xy[k], params)
+    builder.finish_all()
+    return LocalResult(poses, np.asarray(arrays["scores"], float), builder.submaps, int(arrays["searches"]),
+                       np.asarray(arrays["inserted"], bool))
+
+
+def _insert(builder: SubmapBuilder, k: int, pose: np.ndarray, scan: np.ndarray, params: LocalParams) -> None:
+    builder.insert(k, pose, transform_points(pose, voxel_filter(scan, params.voxel)))
 
 
 def run_local_slam(
@@ -60,6 +82,7 @@ def run_local_slam(
     n = len(scans_xy)
     poses = np.zeros((n, 3))
     scores = np.zeros(n)
+    inserted = np.zeros(n, bool)
     builder = SubmapBuilder(params.resolution, params.submap_scans)
     win = int(np.ceil(params.search_linear_window / params.resolution))
     depth = max(int(np.ceil(np.log2(2 * win + 1))) - 1, 0)
@@ -96,11 +119,12 @@ def run_local_slam(
                         pose, score = p2, s2
         poses[k], scores[k] = pose, score
         prev = k
-        builder.insert(k, pose, transform_points(pose, voxel_filter(scan, params.voxel)))
+        _insert(builder, k, pose, scan, params)
+        inserted[k] = True
         if progress is not None and k % 100 == 0:
             progress(k, n)
     builder.finish_all()
-    return LocalResult(poses, scores, builder.submaps, searches)
+    return LocalResult(poses, scores, builder.submaps, searches, inserted)
 
 
 def _predict(k: int, prev: int, t: np.ndarray, poses: np.ndarray, odometry: np.ndarray | None,

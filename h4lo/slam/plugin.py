@@ -4,8 +4,12 @@ optimisation (``h4lo.slam.backend``); writes ``trajectory.tum``, ``map.pgm``/``m
 
 from __future__ import annotations
 
+import dataclasses
+import hashlib
+import io
 import json
 import time
+import zipfile
 from dataclasses import dataclass, fields
 
 import numpy as np
@@ -16,7 +20,8 @@ from h4lo.geometry import Trajectory, format_tum, quaternion_to_yaw
 from h4lo.stage import Progress, StageResult, no_progress
 from h4lo.session import Scans, Session
 from h4lo.slam.backend import BackendParams, close_loops_and_optimise
-from h4lo.slam.local import LocalParams, run_local_slam
+from h4lo import __version__
+from h4lo.slam.local import LocalParams, rebuild, run_local_slam
 from h4lo.slam.mapping import map_files
 
 
@@ -90,6 +95,45 @@ def scan_points(scans: Scans, min_range: float, max_range: float) -> list[np.nda
     return np.split(xy[ok], np.cumsum(counts)[:-1])
 
 
+FRONTEND = "frontend.npz"  # the local SLAM's result, reused when only the back end's inputs change
+
+
+def frontend(session: Session, t: np.ndarray, points: list[np.ndarray], params: LocalParams,
+             odometry: np.ndarray | None, imu_yaw: np.ndarray | None, progress: Progress):
+    """The local SLAM of these scans: the previous run's (``derived/poses/frontend.npz``) when it
+    had the same inputs and parameters (a rejected loop only re-runs the back end), else run now.
+    Returns the result, the key of its inputs and whether it was reused."""
+    digest = hashlib.sha256(json.dumps([__version__, dataclasses.asdict(params)], sort_keys=True).encode())
+    for a in (t, np.concatenate(points) if points else np.zeros((0, 2)), np.array([len(p) for p in points]),
+              odometry, imu_yaw):
+        digest.update(b"-" if a is None else np.ascontiguousarray(a, np.float64).tobytes())
+    key = digest.hexdigest()
+    arrays = _read_frontend(session.derived_dir("poses") / FRONTEND, len(t))
+    if arrays is not None and str(arrays["key"]) == key:
+        return rebuild(arrays, points, params), key, True
+    return run_local_slam(t, points, params, odometry, imu_yaw, progress), key, False
+
+
+def _read_frontend(path, n: int) -> dict[str, np.ndarray] | None:
+    """A saved front end of ``n`` scans, None when absent or not of that shape (then it runs again)."""
+    if not path.is_file():
+        return None
+    try:
+        with np.load(path, allow_pickle=False) as saved:
+            arrays = {k: saved[k] for k in ("key", "poses", "scores", "searches", "inserted")}
+    except (OSError, ValueError, KeyError, zipfile.BadZipFile):
+        return None
+    ok = (arrays["poses"].shape == (n, 3) and np.isfinite(arrays["poses"]).all() and arrays["scores"].shape == (n,)
+          and arrays["inserted"].shape == (n,) and arrays["inserted"].dtype == bool and arrays["searches"].shape == ())
+    return arrays if ok else None
+
+
+def _npz(arrays: dict[str, np.ndarray]) -> bytes:
+    buffer = io.BytesIO()
+    np.savez(buffer, **arrays)
+    return buffer.getvalue()
+
+
 def _interp_poses(t: np.ndarray, traj: Trajectory) -> np.ndarray:
     yaw = np.unwrap(traj.poses[:, 2])
     return np.column_stack([np.interp(t, traj.t, traj.poses[:, 0]), np.interp(t, traj.t, traj.poses[:, 1]),
@@ -138,7 +182,8 @@ class GridSlam:
             rotation_weight=params.rotation_weight, fallback_score=params.fallback_score,
             search_linear_window=params.search_linear_window,
             search_angular_window_deg=params.search_angular_window_deg)
-        local = run_local_slam(t, points, local_params, odometry, imu_yaw, lambda d, _: progress(d // 2, n))
+        local, key, reused = frontend(session, t, points, local_params, odometry, imu_yaw,
+                                      lambda d, _: progress(d // 2, n))
         backend_params = BackendParams.shared_with(params, close_loops=params.loop_closure)
         result = close_loops_and_optimise(t, local.poses, points, backend_params,
                                           lambda d, _: progress(n // 2 + d // 2, n), submaps=local.submaps)
@@ -146,10 +191,11 @@ class GridSlam:
         files: dict[str, bytes | str] = {"trajectory.tum": format_tum(Trajectory(t, result.poses))}
         files.update(map_files(result.occupancy))
         files["graph.json"] = json.dumps(result.graph)
+        files[FRONTEND] = _npz({**local.arrays(), "key": np.array(key)})
         elapsed = time.perf_counter() - started
         summary = {"scans": int(len(scans)), "poses": n, "skipped_duplicate_time": duplicates,
                    "empty_scans": empty, "submaps": result.graph["submaps"],
                    "loop_closures": result.graph["loop_closures"], "correlative_searches": local.searches,
-                   "odometry": odometry is not None, "imu_yaw": imu_yaw is not None,
+                   "odometry": odometry is not None, "imu_yaw": imu_yaw is not None, "frontend_reused": reused,
                    "seconds": round(elapsed, 2), "scans_per_s": round(n / elapsed, 1)}
         return StageResult(files=files, summary=summary)

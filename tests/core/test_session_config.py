@@ -4,9 +4,11 @@ import json
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 from h4lo.errors import H4loError
+from h4lo.frame import set_frame
 from h4lo.pipeline import SESSION_CONFIG, run_pipeline, session_config, set_session_param
 from h4lo.stage import no_progress
 
@@ -83,3 +85,12 @@ def test_set_takes_a_list_of_lists(h4lo_session_with_poses):
     bad = subprocess.run([sys.executable, "-m", "h4lo.cli", "run", str(s.path), "--poses", "reference",
                           "--set", "states.exclude=1,2;3,4,0", "--dry-run"], capture_output=True, text=True)
     assert bad.returncode != 0 and "exclude edit to be 3 numbers" in bad.stderr and "Traceback" not in bad.stderr
+
+
+def test_registering_a_session_re_runs_the_states_not_the_poses(h4lo_session_with_poses):
+    s = h4lo_session_with_poses
+    run_states(s)
+    set_frame(s, np.array([1.0, 2.0, 0.5]), "house", "transform")
+    outcomes = run_pipeline(s, {"poses": "reference"}, {}, {}, None, lambda _: no_progress, ("poses", "states"),
+                            dry_run=True)
+    assert [o.status for o in outcomes] == ["cached", "would run"]

@@ -72,3 +72,21 @@ def test_grid_plugin_rejects_sessions_it_cannot_use(room, tmp_path):
         GridSlamParams(resolution=0)
     with pytest.raises(ValueError, match="min_range < max_range"):
         GridSlamParams(min_range=5, max_range=4)
+
+
+def test_a_back_end_re_run_reuses_the_front_end_and_gives_what_a_full_run_gives(room, tmp_path):
+    session = _room_session(tmp_path / "s", room, [0.1 * k for k in range(40)])
+    first = GridSlam().run(session, GridSlamParams(), no_progress)
+    assert first.summary["frontend_reused"] is False
+    session.write_derived("poses", first, {"plugin": "grid"})
+    back_end_only = GridSlamParams(loop_min_score=0.7, rejected_loops=[[0.0, 3.0]])
+    again = GridSlam().run(session, back_end_only, no_progress)
+    assert again.summary["frontend_reused"] is True
+    (session.derived_dir("poses") / "frontend.npz").unlink()
+    full = GridSlam().run(session, back_end_only, no_progress)
+    assert full.summary["frontend_reused"] is False
+    assert again.files == full.files  # the same poses, graph, map and front end
+    session.write_derived("poses", full, {"plugin": "grid"})
+    assert GridSlam().run(session, GridSlamParams(voxel=0.08), no_progress).summary["frontend_reused"] is False
+    (session.derived_dir("poses") / "frontend.npz").write_bytes(b"PK\x03\x04 damaged")
+    assert GridSlam().run(session, back_end_only, no_progress).summary["frontend_reused"] is False

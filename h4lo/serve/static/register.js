@@ -7,8 +7,15 @@ import { fmt, h } from "./dom.js";
 import * as lay from "./layers.js";
 import { floorOf } from "./session.js";
 
+// Residual (m) of each [map x, map y, plan x, plan y] pair under the placement `pose`, and their RMS.
+export function pairResiduals(pose, pairs) {
+  const r = pairs.map((p) => { const q = lay.apply(pose, [p[0], p[1]]); return Math.hypot(q[0] - p[2], q[1] - p[3]); });
+  return { residuals_m: r, rms_m: r.length ? Math.sqrt(r.reduce((a, v) => a + v * v, 0) / r.length) : null };
+}
+
 export function registerPanel(ctx) {
-  const st = ctx.reg || (ctx.reg = { pairs: [], pending: null, fit: null });
+  // fit: the least-squares fit of the pairs (server); dragged: the placement was moved by hand since
+  const st = ctx.reg || (ctx.reg = { pairs: [], pending: null, fit: null, dragged: false });
   ctx.candidate = ctx.candidate || ctx.data.frame_pose.slice();
   openSessionMap(ctx);
   const table = h("table.data#pairs");
@@ -16,23 +23,51 @@ export function registerPanel(ctx) {
   const reference = h("input#reference", { type: "text", placeholder: "building frame name",
     value: (ctx.data.frame && ctx.data.frame.reference) || "" });
 
+  // The residuals shown: the fit's, or live under the dragged placement.
+  const shown = () => (st.dragged && st.pairs.length ? pairResiduals(ctx.candidate, st.pairs) : st.fit);
+
   function render() {
+    const res = shown();
     table.replaceChildren(h("tr", {}, ["#", "map x", "map y", "plan x", "plan y", "residual", ""].map((t) => h("th", {}, t))),
       ...st.pairs.map((p, i) => h("tr", {}, h("td", {}, i + 1), ...p.map((v) => h("td", {}, v.toFixed(3))),
-        h("td", {}, st.fit ? fmt(st.fit.residuals_m[i], 3) : "–"),
+        h("td.residual", {}, res ? fmt(res.residuals_m[i], 3) : "–"),
         h("td", {}, h("button.small", { onclick: () => { st.pairs.splice(i, 1); refit(); } }, "×")))));
     if (st.pending) table.append(h("tr", {}, h("td", {}, st.pairs.length + 1), h("td", {}, st.pending[0].toFixed(3)),
       h("td", {}, st.pending[1].toFixed(3)), h("td", { colspan: 4 }, "now click the same point on the plan")));
-    fitBox.replaceChildren(st.fit ? h("div", {}, `fit: x ${fmt(st.fit.x, 3)} m, y ${fmt(st.fit.y, 3)} m, yaw ${fmt(st.fit.yaw_deg, 2)}°, `,
-      h("strong#rms", {}, `RMS ${fmt(st.fit.rms_m, 3)} m`)) : h("span.hint", {}, "two pairs or more give a fit"));
+    renderFit();
     markers();
   }
+
+  function renderFit() {
+    const res = shown(), C = ctx.candidate;
+    if (st.dragged) {
+      fitBox.replaceChildren(h("div", {}, `placement (moved by hand): x ${fmt(C[0], 3)} m, y ${fmt(C[1], 3)} m, yaw ${fmt(C[2] * 180 / Math.PI, 2)}°`,
+        res ? [", ", h("strong#rms", {}, `RMS ${fmt(res.rms_m, 3)} m`), ` over ${st.pairs.length} pair(s)`] : null));
+    } else if (st.fit) {
+      fitBox.replaceChildren(h("div", {}, `fit: x ${fmt(st.fit.x, 3)} m, y ${fmt(st.fit.y, 3)} m, yaw ${fmt(st.fit.yaw_deg, 2)}°, `,
+        h("strong#rms", {}, `RMS ${fmt(st.fit.rms_m, 3)} m`)));
+    } else {
+      fitBox.replaceChildren(h("span.hint", {}, "two pairs or more give a fit"));
+    }
+  }
+
+  // While the map is dragged: the RMS, the residual column and the pairs' map points on the plan follow the mouse.
+  st.live = () => {
+    const res = shown();
+    renderFit();
+    if (res) table.querySelectorAll("td.residual").forEach((td, i) => { td.textContent = fmt(res.residuals_m[i], 3); });
+    st.pairs.forEach((p, i) => {
+      const q = lay.apply(ctx.candidate, [p[0], p[1]]);
+      if (st.lines && st.lines[i]) st.lines[i].setLatLngs([lay.ll(q[0], q[1]), lay.ll(p[2], p[3])]);
+    });
+  };
 
   async function refit() {
     st.fit = null;
     if (st.pairs.length >= 2) {
       st.fit = await post("/api/fit", { pairs: st.pairs });
       ctx.candidate = [st.fit.x, st.fit.y, st.fit.yaw_deg * Math.PI / 180];
+      st.dragged = false;
     }
     render();
     ctx.redraw();
@@ -40,9 +75,11 @@ export function registerPanel(ctx) {
 
   function markers() {
     const onPlan = L.layerGroup(), onMap = L.layerGroup();
-    st.pairs.forEach((p, i) => {
+    st.lines = st.pairs.map((p, i) => {
       L.circleMarker(lay.ll(p[2], p[3]), { radius: 5, color: "#e377c2" }).bindTooltip(String(i + 1), { permanent: true }).addTo(onPlan);
       L.circleMarker(lay.ll(p[0], p[1]), { radius: 5, color: "#e377c2" }).bindTooltip(String(i + 1), { permanent: true }).addTo(onMap);
+      const q = lay.apply(ctx.candidate, [p[0], p[1]]);  // where the pair's map point lies under the placement
+      return L.polyline([lay.ll(q[0], q[1]), lay.ll(p[2], p[3])], { color: "#d62728", weight: 2, className: "pair-residual" }).addTo(onPlan);
     });
     if (st.pending) L.circleMarker(lay.ll(st.pending[0], st.pending[1]), { radius: 6, color: "#ff7f0e" }).addTo(onMap);
     ctx.extra = onPlan;
@@ -60,7 +97,7 @@ export function registerPanel(ctx) {
   };
 
   const save = async () => {
-    const body = st.pairs.length >= 2 ? { pairs: st.pairs, reference: reference.value }
+    const body = st.pairs.length >= 2 && !st.dragged ? { pairs: st.pairs, reference: reference.value }
       : { transform: [ctx.candidate[0], ctx.candidate[1], ctx.candidate[2] * 180 / Math.PI], reference: reference.value };
     const out = await post(sessionUrl(ctx.sid, "frame"), body);
     status(`saved [frame] by ${out.method}: x ${fmt(out.x, 3)}, y ${fmt(out.y, 3)}, yaw ${fmt(out.yaw_deg, 2)}°`);
@@ -77,7 +114,7 @@ export function registerPanel(ctx) {
     const m = await post(sessionUrl(ctx.sid, "match"), { to: matchSelect.value });
     ctx.candidate = [m.x, m.y, m.yaw_deg * Math.PI / 180];
     reference.value = m.reference;
-    st.pairs = []; st.fit = null; render(); ctx.redraw();
+    st.pairs = []; st.fit = null; st.dragged = false; render(); ctx.redraw();
     status(`map matching: score ${m.score} (runner-up ${m.runner_up})${m.warning ? ` — ${m.warning}` : ""}; drag to refine, then save`);
   };
 
@@ -85,12 +122,13 @@ export function registerPanel(ctx) {
   render();
   return h("div", {},
     h("h2", {}, "Register to the plan"),
-    h("p.hint", {}, "Click a point on the session map (left), then the same point on the plan (right). Three pairs or more; the fit and RMS update as you go."),
+    h("p.hint", {}, "Click a point on the session map (left), then the same point on the plan (right). Three pairs or more; the fit and RMS update as you go, and follow the map while you drag it."),
     table, fitBox,
     h("label.check", {}, dragToggle, " move the map with the mouse (drag: move, shift+drag: rotate)"),
+    h("div.row", {}, h("button#refit", { onclick: refit, disabled: st.pairs.length < 2 }, "Fit the pairs again")),
     h("div.row", {}, h("label", {}, "frame ", reference)),
     h("div.row", {}, h("button#save-frame", { onclick: save }, "Save [frame]"),
-      h("button", { onclick: () => { st.pairs = []; st.pending = null; st.fit = null; ctx.candidate = ctx.data.frame_pose.slice(); render(); ctx.redraw(); } }, "Reset")),
+      h("button", { onclick: () => { st.pairs = []; st.pending = null; st.fit = null; st.dragged = false; ctx.candidate = ctx.data.frame_pose.slice(); render(); ctx.redraw(); } }, "Reset")),
     h("h3", {}, "First guess by map matching"), h("div.row", {}, matchSelect, h("button", { onclick: match }, "Match")),
   );
 }
@@ -119,7 +157,8 @@ function openSessionMap(ctx) {
   }
 }
 
-// Drag (translate) or shift+drag (rotate about the view centre) the map's candidate placement.
+// Drag (translate) or shift+drag (rotate about the view centre) the map's candidate placement; the
+// pairs stay, their residuals and RMS under the placement follow the mouse.
 function dragMode(ctx, on, render) {
   const map = ctx.map, el = map.getContainer();
   if (ctx.dragOff) { ctx.dragOff(); ctx.dragOff = null; }
@@ -141,12 +180,13 @@ function dragMode(ctx, on, render) {
     } else {
       ctx.candidate = [start.pose[0] + p[0] - start.p[0], start.pose[1] + p[1] - start.p[1], start.pose[2]];
     }
+    ctx.reg.dragged = true;
     if (ctx.mapImage) ctx.mapImage.setPose(ctx.candidate);
+    ctx.reg.live();
   };
   const up = () => {
     if (!start) return;
     start = null;
-    ctx.reg.pairs = []; ctx.reg.fit = null;
     render(); ctx.redraw();
     status(`placement: x ${fmt(ctx.candidate[0], 3)} m, y ${fmt(ctx.candidate[1], 3)} m, yaw ${fmt(ctx.candidate[2] * 180 / Math.PI, 2)}° (save to keep)`);
   };
