@@ -10,7 +10,7 @@ from __future__ import annotations
 import io
 import json
 import socket
-import subprocess
+import shutil
 import sys
 import threading
 import time
@@ -21,9 +21,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 import uvicorn
+from click.testing import CliRunner
 from PIL import Image
 from playwright.sync_api import sync_playwright
 
+from h4lo.cli import main
 from h4lo.frame import read_map_points
 from h4lo.geometry import transform_points
 from h4lo.pipeline import run_pipeline
@@ -61,7 +63,7 @@ def workbench(tmp_path_factory):
         pytest.fail(f"{CHROMIUM} is required for the browser test")
     root = tmp_path_factory.mktemp("workspace")
     session = simulate_session(root / "walk", seed=3, minutes=0.75)
-    run_pipeline(session, {}, {}, {}, None, lambda s: no_progress)
+    run_pipeline(session, {}, {}, {}, None, lambda s: no_progress, ("poses", "states"))  # what the page draws
     port = free_port()
     server = uvicorn.Server(uvicorn.Config(create_app(root, hosts=allowed_hosts("127.0.0.1", port)), host="127.0.0.1", port=port, log_level="warning"))
     thread = threading.Thread(target=server.run, daemon=True)
@@ -171,6 +173,22 @@ def test_plan_scale_and_three_point_pairs_give_the_cli_frame(workbench, tmp_path
     page.wait_for_selector("#rms")
     pairs = page.evaluate("window.h4lo.reg.pairs")
     assert len(pairs) == 3
+    fitted = page.inner_text("#rms")
+    # drag the map over the plan: the RMS of the three pairs follows the mouse, before it is let go
+    page.check("#drag")
+    box = page.locator("#map").bounding_box()
+    cx, cy = box["x"] + box["width"] / 2, box["y"] + box["height"] / 2
+    page.mouse.move(cx, cy)
+    page.mouse.down()
+    page.mouse.move(cx + 60, cy - 40, steps=5)
+    pose = np.array(page.evaluate("window.h4lo.candidate"))
+    p = np.array(pairs)
+    live = np.sqrt(np.mean(np.sum((transform_points(pose, p[:, :2]) - p[:, 2:]) ** 2, axis=1)))
+    assert page.inner_text("#rms") == f"RMS {live:.3f} m" != fitted
+    page.mouse.up()
+    page.click("#refit")  # back to the least-squares fit of the pairs
+    wait_for(page, f"document.getElementById('rms').textContent === {fitted!r}")
+    page.uncheck("#drag")
     page.evaluate("window.h4lo.map.fitBounds(window.h4lo.overlays.getLayers()[0].getLayers()[0].getBounds(), {animate: false})")
     page.screenshot(path=str(ARTIFACTS / "register.png"))
     page.click("#save-frame")
@@ -178,10 +196,10 @@ def test_plan_scale_and_three_point_pairs_give_the_cli_frame(workbench, tmp_path
     saved = Session.open(session).manifest["frame"]
 
     copy = tmp_path / "copy"
-    subprocess.run(["cp", "-r", str(session), str(copy)], check=True)
+    shutil.copytree(session, copy)
     (tmp_path / "points.csv").write_text("x,y,bx,by\n" + "".join(",".join(f"{v!r}" for v in p) + "\n" for p in pairs))
-    out = subprocess.run([sys.executable, "-m", "h4lo.cli", "frame", str(copy), "--points", str(tmp_path / "points.csv"),
-                          "--json"], capture_output=True, text=True, check=True)
+    out = CliRunner().invoke(main, ["frame", str(copy), "--points", str(tmp_path / "points.csv"), "--json"])
+    assert out.exit_code == 0, out.output
     cli = json.loads(out.stdout)
     assert abs(saved["x"] - cli["x"]) < 0.01 and abs(saved["y"] - cli["y"]) < 0.01
     assert abs(saved["yaw_deg"] - cli["yaw_deg"]) < 0.01
@@ -231,8 +249,8 @@ def test_rejecting_a_loop_re_optimises_and_h4lo_run_reproduces_it(workbench):
     assert not [e for e in after["edges"] if e["kind"] != "odometry" and t2[e["from"]] == ta and abs(t2[e["to"]] - tb) <= 2]
     assert after["nodes"] != before["nodes"]  # the graph was solved again
     page.screenshot(path=str(ARTIFACTS / "loops.png"))
-    dry = subprocess.run([sys.executable, "-m", "h4lo.cli", "run", str(workbench["session"]), "--dry-run", "--json"],
-                         capture_output=True, text=True, check=True)
+    dry = CliRunner().invoke(main, ["run", str(workbench["session"]), "--dry-run", "--json"])
+    assert dry.exit_code == 0, dry.output
     assert json.loads(dry.stdout)["stages"][0]["status"] == "cached"  # h4lo run gives the same poses
     assert workbench["problems"] == [] and workbench["outside"] == []
 

@@ -22,7 +22,9 @@ export function apply(pose, p) {
 export const PosedImage = L.Layer.extend({
   initialize(url, meta, pose, opacity) {
     this._meta = meta; this._pose = pose; this._opacity = opacity ?? 1;
-    this._img = new Image(); this._img.onload = () => this._draw(); this._img.src = url;
+    this.drawn = new Promise((resolve) => { this._drawn = resolve; });  // the image's first drawing (or its failure)
+    this._img = new Image(); this._img.onload = () => this._draw(); this._img.onerror = () => this._drawn(false);
+    this._img.src = url;
   },
   onAdd(map) {
     this._canvas = L.DomUtil.create("canvas", "posed-image leaflet-zoom-hide");
@@ -48,6 +50,7 @@ export const PosedImage = L.Layer.extend({
     ctx.globalAlpha = this._opacity; ctx.imageSmoothingEnabled = false;
     ctx.setTransform((c1.x - c0.x) / W, (c1.y - c0.y) / W, (c2.x - c0.x) / H, (c2.y - c0.y) / H, c0.x, c0.y);
     ctx.drawImage(this._img, 0, 0);
+    this._drawn(true);
   },
 });
 

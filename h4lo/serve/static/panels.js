@@ -160,8 +160,7 @@ export function runPanel(ctx) {
     h("h2", {}, "Run"),
     h("div.row", {}, h("button#run-all", { onclick: () => ctx.runJob(null) }, "Run the pipeline"),
       ...stages.map((s) => h("button", { "data-stage": s, onclick: () => ctx.runJob(s) }, `up to ${s}`))),
-    h("p.hint", {}, "The same as h4lo run: stages whose inputs and parameters did not change are skipped; the report is written after."),
-    h("div#job.job"));
+    h("p.hint", {}, "The same as h4lo run: stages whose inputs and parameters did not change are skipped; the report is written after."));
 }
 
 export function checkpointsPanel(ctx) {

@@ -20,6 +20,7 @@ export function registerPanel(ctx) {
   openSessionMap(ctx);
   const table = h("table.data#pairs");
   const fitBox = h("div#fit.fit");
+  const refitButton = h("button#refit", { onclick: () => refit() }, "Fit the pairs again");
   const reference = h("input#reference", { type: "text", placeholder: "building frame name",
     value: (ctx.data.frame && ctx.data.frame.reference) || "" });
 
@@ -28,6 +29,7 @@ export function registerPanel(ctx) {
 
   function render() {
     const res = shown();
+    refitButton.disabled = st.pairs.length < 2;
     table.replaceChildren(h("tr", {}, ["#", "map x", "map y", "plan x", "plan y", "residual", ""].map((t) => h("th", {}, t))),
       ...st.pairs.map((p, i) => h("tr", {}, h("td", {}, i + 1), ...p.map((v) => h("td", {}, v.toFixed(3))),
         h("td.residual", {}, res ? fmt(res.residuals_m[i], 3) : "–"),
@@ -125,7 +127,7 @@ export function registerPanel(ctx) {
     h("p.hint", {}, "Click a point on the session map (left), then the same point on the plan (right). Three pairs or more; the fit and RMS update as you go, and follow the map while you drag it."),
     table, fitBox,
     h("label.check", {}, dragToggle, " move the map with the mouse (drag: move, shift+drag: rotate)"),
-    h("div.row", {}, h("button#refit", { onclick: refit, disabled: st.pairs.length < 2 }, "Fit the pairs again")),
+    h("div.row", {}, refitButton),
     h("div.row", {}, h("label", {}, "frame ", reference)),
     h("div.row", {}, h("button#save-frame", { onclick: save }, "Save [frame]"),
       h("button", { onclick: () => { st.pairs = []; st.pending = null; st.fit = null; st.dragged = false; ctx.candidate = ctx.data.frame_pose.slice(); render(); ctx.redraw(); } }, "Reset")),

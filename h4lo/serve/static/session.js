@@ -22,7 +22,8 @@ export async function showSession(view, sid) {
   const floorSelect = h("select#floor", { onchange: () => { ctx.floor = Number(floorSelect.value); draw(ctx); } });
   const tabs = h("nav.tabs", {}, TABS.map(([key, label]) => h("button", { "data-tab": key, onclick: () => openTab(ctx, key) }, label)));
   ctx.panel = h("div.panel");
-  side.append(h("div.floorbar", {}, h("label", {}, "Floor ", floorSelect)), tabs, ctx.panel);
+  ctx.jobBox = h("div#job.job.hidden");  // outside the panel: a run's outcome stays when the page reloads its data
+  side.append(h("div.floorbar", {}, h("label", {}, "Floor ", floorSelect)), tabs, ctx.panel, ctx.jobBox);
   ctx.splitEl = h("div#session-map.map.hidden");
   view.replaceChildren(h("div.workbench", {}, side, h("div.maps", {}, ctx.splitEl, mapEl)));
   ctx.map = lay.newMap(mapEl);
@@ -37,6 +38,7 @@ export async function showSession(view, sid) {
   openTab(ctx, "layers");
   ctx.map.invalidateSize();
   fitView(ctx);
+  if (ctx.mapImage) await ctx.mapImage.drawn;  // the page is ready when every layer is drawn
 }
 
 async function reload(ctx, first) {
@@ -164,7 +166,8 @@ function selectLoop(ctx, lp) {
 
 // Runs the pipeline up to `stage` (all when null) with live progress in #job; reloads when done.
 async function runJob(ctx, stage, label) {
-  const box = document.getElementById("job") || ctx.panel.appendChild(h("div#job.job"));
+  const box = ctx.jobBox;
+  box.classList.remove("hidden");
   box.replaceChildren(h("div", {}, label || `running ${stage || "the pipeline"}…`));
   const bars = {};
   const { job } = await post(sessionUrl(ctx.sid, "run"), { stage });
