@@ -87,17 +87,18 @@ def loops(session, reject, restore, json_mode):
     re-optimises without it."""
     import dataclasses
 
-    from h4lo import loops as lp
+    from h4lo.loops import list_loops
+    from h4lo.session_edits import set_rejected
     from h4lo.session import Session
 
     opened = Session.open(session)
     if reject or restore:
         ta, tb = _numbers(reject or restore, 2, "--reject" if reject else "--restore")
-        pairs = lp.set_rejected(opened, ta, tb, rejected=bool(reject))
+        pairs = set_rejected(opened, ta, tb, rejected=bool(reject))
         emit({"rejected_loops": pairs}, json_mode,
              [f"{session}: {len(pairs)} rejected loop(s); run 'h4lo run {session}' to re-optimise"])
         return
-    found = lp.list_loops(opened)
+    found = list_loops(opened)
     rows = [dataclasses.asdict(x) for x in found]
     lines = [f"{x.index:>4} {x.t_from:>12.3f} {x.t_to:>12.3f}  {x.kind:<11} score {x.score if x.score is not None else '-'}"
              f"  residual {x.residual_m:.3f} m {x.residual_deg:.2f} deg" for x in found]
@@ -114,7 +115,7 @@ def state(session, action, values, floor_index, json_mode):
     """Edit SESSION's states by points in building metres: 'split X,Y,DEG', 'merge X1,Y1,X2,Y2',
     'exclude X,Y', or 'clear' (drop every edit). Kept in the session's own h4lo.toml."""
     from h4lo.session import Session
-    from h4lo.states.edits import add_state_edit, clear_state_edits
+    from h4lo.session_edits import add_state_edit, clear_state_edits
 
     opened = Session.open(session)
     if action == "clear":

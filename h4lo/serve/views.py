@@ -131,7 +131,8 @@ def _states(session: Session) -> dict:
 def _loops(session: Session, frame: np.ndarray) -> dict:
     import dataclasses
 
-    from h4lo.loops import list_loops, rejected_loops
+    from h4lo.loops import list_loops
+    from h4lo.session_edits import rejected_loops
 
     loops = list_loops(session)
     rows = []

@@ -9,8 +9,9 @@ import pytest
 
 from h4lo.errors import H4loError
 from h4lo.geometry import Trajectory, format_tum
-from h4lo.loops import list_loops, rejected_loops, set_rejected
+from h4lo.loops import list_loops
 from h4lo.pipeline import session_config
+from h4lo.session_edits import rejected_loops, set_rejected
 from h4lo.stage import StageResult
 
 

@@ -12,10 +12,8 @@ from h4lo.params import build
 from h4lo.pipeline import run_pipeline, session_config
 from h4lo.stage import no_progress
 from h4lo.states.discretise import StateSet, adjacency, assign
-from h4lo.states.edits import (
-    StateEditParams, add_state_edit, apply_state_edits, clear_state_edits, merge_and_exclude, state_at,
-    state_edits,
-)
+from h4lo.session_edits import add_state_edit, clear_state_edits, state_edits
+from h4lo.states.edits import StateEditParams, apply_state_edits, merge_and_exclude, state_at
 
 
 def corridor() -> tuple[StateSet, np.ndarray, np.ndarray, np.ndarray]:
