@@ -8,8 +8,9 @@ default, so the page has an occupancy map and loop closures), then reuses it. It
 ``h4lo serve`` on the workspace (its own process) and opens the session page in headless Chromium
 ``--loads`` times, each in a fresh browser context (nothing cached). A load is interactive when the
 page marks ``h4lo-ready``: its data fetched and every layer drawn, the occupancy map included.
-Prints each load's figures, the server's time per part of the page's data, the median against the
-budget, and ends with one JSON line.
+Prints each load's figures, the server's time per part of the page's data (the parts marked lazy
+are fetched when their layer or panel is first shown), the median against the budget, and ends
+with one JSON line.
 """
 
 from __future__ import annotations
@@ -71,8 +72,9 @@ def server_parts(session_path: Path) -> dict[str, float]:
     from h4lo.session import Session
 
     s = Session.open(session_path)
-    parts = {"view (all)": lambda: views.session_view(s), "map png": lambda: views.map_png(s, 0),
-             "streams health": lambda: views.streams_health(s)}
+    parts = {"view": lambda: views.session_view(s), "map png": lambda: views.map_png(s, 0),
+             "loops (lazy)": lambda: views.loops_view(s), "localisation (lazy)": lambda: views.localisation_view(s),
+             "streams (lazy)": lambda: views.streams_health(s)}
     out = {}
     for name, make in parts.items():
         started = time.perf_counter()
@@ -118,16 +120,17 @@ def main() -> None:
     session_path = args.workspace / args.session
     prepare(session_path, args.minutes, args.poses)
 
-    from h4lo.serve.views import session_view
+    from h4lo.serve.views import loops_view, session_view
     from h4lo.session import Session
 
     view = session_view(Session.open(session_path))
     size = len(json.dumps(view))
+    loops = len(loops_view(Session.open(session_path))["loops"]) if view["has_graph"] else 0
     print(f"session {session_path}: {view['path']['n'] if view['path'] else 0} poses ({len(view['path']['x'])} drawn), "
-          f"{len(view['states']['states']) if view['states'] else 0} states, "
-          f"{len(view['loops']['loops']) if view['loops'] else 0} loop closures; page data {size / 1e6:.2f} MB")
+          f"{len(view['states']['states']) if view['states'] else 0} states, {loops} loop closures; "
+          f"the page's first data {size / 1e6:.2f} MB")
     for name, seconds in server_parts(session_path).items():
-        print(f"  server: {name:<15} {seconds:6.3f} s")
+        print(f"  server: {name:<20} {seconds:6.3f} s")
 
     port = free_port()
     server = start_server(args.workspace, port)

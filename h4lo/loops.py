@@ -53,18 +53,21 @@ def list_loops(session: Session) -> list[Loop]:
     """Every loop edge (kept and pruned) with score and residual, in graph order."""
     graph = read_graph(session)
     nodes = graph["nodes"]
-    out = []
-    for e in graph["edges"]:
-        if e.get("kind") not in ("loop", "pruned_loop"):
-            continue
-        a, b = nodes.get(int(e["from"])), nodes.get(int(e["to"]))
-        if a is None or b is None:
-            raise H4loError(f"{session.derived_dir('poses') / 'graph.json'}: edge {e['from']}-{e['to']} names a missing node")
-        pa = np.array([a["x"], a["y"], a["yaw"]], float)
-        pb = np.array([b["x"], b["y"], b["yaw"]], float)
-        res = relative(pa, pb) - np.array([e["dx"], e["dy"], e["dyaw"]], float)
-        out.append(Loop(len(out), float(a["t"]), float(b["t"]), str(e["kind"]),
-                        None if e.get("score") is None else float(e["score"]),
-                        float(np.hypot(res[0], res[1])), float(np.degrees(abs(wrap_angle(res[2])))),
-                        float(a["x"]), float(a["y"]), float(b["x"]), float(b["y"])))
-    return out
+    edges = [e for e in graph["edges"] if e.get("kind") in ("loop", "pruned_loop")]
+    path = session.derived_dir("poses") / "graph.json"
+    try:
+        ends = [(nodes[int(e["from"])], nodes[int(e["to"])]) for e in edges]
+    except KeyError:
+        e = next(e for e in edges if int(e["from"]) not in nodes or int(e["to"]) not in nodes)
+        raise H4loError(f"{path}: edge {e['from']}-{e['to']} names a missing node") from None
+    try:
+        a = np.array([[n[k] for k in ("t", "x", "y", "yaw")] for n, _ in ends], float).reshape(-1, 4)
+        b = np.array([[n[k] for k in ("t", "x", "y", "yaw")] for _, n in ends], float).reshape(-1, 4)
+        z = np.array([[e["dx"], e["dy"], e["dyaw"]] for e in edges], float).reshape(-1, 3)
+    except (KeyError, TypeError, ValueError) as exc:
+        raise H4loError(f"{path}: malformed loop edge or node ({exc})") from None
+    res = relative(a[:, 1:], b[:, 1:]) - z
+    dist, deg = np.hypot(res[:, 0], res[:, 1]), np.degrees(np.abs(wrap_angle(res[:, 2])))
+    return [Loop(k, float(a[k, 0]), float(b[k, 0]), str(e["kind"]), None if e.get("score") is None else float(e["score"]),
+                 float(dist[k]), float(deg[k]), float(a[k, 1]), float(a[k, 2]), float(b[k, 1]), float(b[k, 2]))
+            for k, e in enumerate(edges)]

@@ -91,15 +91,24 @@ def checkpoint_errors(est_t: np.ndarray, est_xy: np.ndarray, est_floor: np.ndarr
     return {"checkpoints": rows, "floor_hits": floor_hits, **stats}
 
 
-def session_checkpoint_errors(session) -> dict:
-    """The checkpoints of ``session`` scored against its localisation (``derived/localisation``,
-    else the fingerprint stage's self-evaluation), with ``stage`` naming which; unscored when it
-    has neither."""
-    table = read_checkpoints(session.path / CHECKPOINTS)
-    for stage in ("localisation", "fingerprints"):
+ESTIMATE_STAGES = ("localisation", "fingerprints")  # where a session's estimates are, first found
+
+
+def session_estimates(session) -> tuple[str | None, Table | None]:
+    """The stage holding the session's estimates (``derived/localisation``, else the fingerprint
+    stage's self-evaluation) and its ``estimates.csv``; ``(None, None)`` without any."""
+    for stage in ESTIMATE_STAGES:
         path = session.derived_dir(stage) / "estimates.csv"
         if path.is_file():
-            est = read_csv_table(path, required=("t", "x", "y", "floor"))
-            return {"stage": stage, **checkpoint_errors(est["t"], np.column_stack([est["x"], est["y"]]),
-                                                         est["floor"], table)}
-    return {"stage": None, **checkpoint_errors(np.zeros(0), np.zeros((0, 2)), np.zeros(0), table)}
+            return stage, read_csv_table(path, required=("t", "x", "y", "floor"))
+    return None, None
+
+
+def session_checkpoint_errors(session, estimates: tuple[str | None, Table | None] | None = None) -> dict:
+    """The checkpoints of ``session`` scored against its ``estimates`` (default
+    :func:`session_estimates`), with ``stage`` naming where they are; unscored without any."""
+    table = read_checkpoints(session.path / CHECKPOINTS)
+    stage, est = estimates if estimates is not None else session_estimates(session)
+    if est is None:
+        return {"stage": None, **checkpoint_errors(np.zeros(0), np.zeros((0, 2)), np.zeros(0), table)}
+    return {"stage": stage, **checkpoint_errors(est["t"], np.column_stack([est["x"], est["y"]]), est["floor"], table)}

@@ -79,6 +79,24 @@ def create_app(workspace: Path, *, token: str | None = None, require_token: bool
         s = bench.session(request.path_params["sid"])
         return JSONResponse(await asyncio.to_thread(session_view, s))
 
+    async def streams_api(request: Request) -> Response:
+        from h4lo.serve.views import streams_health
+
+        s = bench.session(request.path_params["sid"])
+        return JSONResponse(await asyncio.to_thread(streams_health, s))
+
+    async def loops_api(request: Request) -> Response:
+        from h4lo.serve.views import loops_view
+
+        s = bench.session(request.path_params["sid"])
+        return JSONResponse(await asyncio.to_thread(loops_view, s))
+
+    async def localisation_api(request: Request) -> Response:
+        from h4lo.serve.views import localisation_view
+
+        s = bench.session(request.path_params["sid"])
+        return JSONResponse(await asyncio.to_thread(localisation_view, s))
+
     async def map_image(request: Request) -> Response:
         from h4lo.serve.views import map_png
 
@@ -269,6 +287,9 @@ def create_app(workspace: Path, *, token: str | None = None, require_token: bool
         Route("/", page), Route(f"/s/{sid}", page),
         Route("/api/workspace", workspace_api),
         Route(f"/api/session/{sid}/view", session_api),
+        Route(f"/api/session/{sid}/streams", streams_api),
+        Route(f"/api/session/{sid}/loops", loops_api),
+        Route(f"/api/session/{sid}/localisation", localisation_api),
         Route(f"/api/session/{sid}/map/{{floor:int}}.png", map_image),
         Route(f"/api/session/{sid}/planfile/{{floor:int}}/{{kind}}", plan_file),
         Route(f"/api/session/{sid}/state/{{state:int}}", state_api),

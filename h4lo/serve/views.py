@@ -9,6 +9,7 @@ from typing import Any
 import numpy as np
 
 from h4lo.errors import H4loError
+from h4lo.evaluate.checkpoints import ESTIMATE_STAGES
 from h4lo.frame import building_pose, stale_frame, to_building
 from h4lo.geometry import transform_points
 from h4lo.jsonfiles import read_json
@@ -26,10 +27,10 @@ def _r(values: np.ndarray, digits: int) -> list:
 
 
 def session_view(session: Session) -> dict[str, Any]:
-    """The session page's data: floors and plans, frame, maps, path, states, loops, checkpoints,
-    localisation, streams health. Each part is None when its artefact is missing."""
-    from h4lo.evaluate.checkpoints import session_checkpoint_errors
-
+    """What the session page draws first: floors and plans, frame, rooms, path, states, whether
+    there is a pose graph and which stage holds a localisation. Each part is None when its artefact
+    is missing. The loop closures, the streams' health and the localisation come on demand
+    (:func:`loops_view`, :func:`streams_health`, :func:`localisation_view`)."""
     frame = building_pose(session)
     m = session.manifest
     view: dict[str, Any] = {
@@ -39,9 +40,10 @@ def session_view(session: Session) -> dict[str, Any]:
         "frame_stale": stale_frame(session),
         "floors": [_floor(session, f) for f in session.floors()],
         "rooms": m.get("rooms", []),
-        "path": None, "states": None, "loops": None, "localisation": None,
-        "checkpoints": session_checkpoint_errors(session),
-        "streams": streams_health(session),
+        "path": None, "states": None,
+        "has_graph": (session.derived_dir("poses") / "graph.json").is_file(),
+        "localisation_stage": next((st for st in ESTIMATE_STAGES
+                                    if (session.derived_dir(st) / "estimates.csv").is_file()), None),
         "access_points": [{"id": k, **v} for k, v in session.access_points().items()],
     }
     if session.has_derived("poses"):
@@ -49,9 +51,6 @@ def session_view(session: Session) -> dict[str, Any]:
         view["poses_plugin"] = session.read_provenance("poses").get("plugin")
     if session.has_derived("states"):
         view["states"] = _states(session)
-    if (session.derived_dir("poses") / "graph.json").is_file():
-        view["loops"] = _loops(session, frame)
-    view["localisation"] = _localisation(session)
     return view
 
 
@@ -128,18 +127,16 @@ def _states(session: Session) -> dict:
             "plugin": session.read_provenance("states").get("plugin")}
 
 
-def _loops(session: Session, frame: np.ndarray) -> dict:
-    import dataclasses
-
+def loops_view(session: Session) -> dict:
+    """The loop closures of the pose graph (their ends in the building frame) and the rejected ones."""
     from h4lo.loops import list_loops
     from h4lo.session_edits import rejected_loops
 
+    frame = building_pose(session)
     loops = list_loops(session)
-    rows = []
-    for lp in loops:
-        a, b = transform_points(frame, np.array([[lp.x_from, lp.y_from], [lp.x_to, lp.y_to]]))
-        rows.append({**dataclasses.asdict(lp), "x_from": float(a[0]), "y_from": float(a[1]),
-                     "x_to": float(b[0]), "y_to": float(b[1])})
+    ends = transform_points(frame, np.array([[lp.x_from, lp.y_from, lp.x_to, lp.y_to] for lp in loops]).reshape(-1, 2))
+    rows = [{**vars(lp), "x_from": float(a[0]), "y_from": float(a[1]), "x_to": float(b[0]), "y_to": float(b[1])}
+            for lp, a, b in zip(loops, ends[0::2], ends[1::2])]
     try:
         rejected = rejected_loops(session)
     except H4loError:
@@ -147,28 +144,28 @@ def _loops(session: Session, frame: np.ndarray) -> dict:
     return {"loops": rows, "rejected": rejected}
 
 
-def _localisation(session: Session) -> dict | None:
-    from h4lo.tables import read_csv_table
+def localisation_view(session: Session) -> dict[str, Any]:
+    """The localised track (thinned to ``MAX_PATH_POINTS``, confidence ``p`` per estimate) and the
+    checkpoints scored against it; ``localisation`` is None without estimates."""
+    from h4lo.evaluate.checkpoints import session_checkpoint_errors, session_estimates
 
-    for stage in ("localisation", "fingerprints"):
-        path = session.derived_dir(stage) / "estimates.csv"
-        if not path.is_file():
-            continue
-        est = read_csv_table(path, required=("t", "x", "y", "floor", "p"))
-        _, first = np.unique(est["t"], return_index=True)  # one estimate per time
-        step = max(1, int(np.ceil(len(first) / MAX_PATH_POINTS)))
-        keep = first[::step]
-        out = {"stage": stage, "t": _r(est["t"][keep], 3), "x": _r(est["x"][keep], 3), "y": _r(est["y"][keep], 3),
-               "floor": np.asarray(est["floor"][keep]).astype(int).tolist(), "p": _r(est["p"][keep], 3),
-               "has_truth": "error" in est}
-        ev = session.derived_dir(stage) / "evaluation.json"
-        if ev.is_file():
-            try:
-                out["evaluation"] = {k: v for k, v in read_json(ev).items() if k != "cdf"}
-            except H4loError:
-                pass
-        return out
-    return None
+    stage, est = session_estimates(session)
+    scored = session_checkpoint_errors(session, (stage, est))
+    if est is None:
+        return {"localisation": None, "checkpoints": scored}
+    placed = np.flatnonzero(np.isfinite(est["x"]) & np.isfinite(est["y"]))  # unexplained samples have none
+    _, first = np.unique(est["t"][placed], return_index=True)  # one estimate per time
+    keep = placed[first[::max(1, int(np.ceil(len(first) / MAX_PATH_POINTS)))]]
+    p = np.nan_to_num(est["p"][keep], nan=0.0) if "p" in est else np.full(len(keep), 0.5)
+    out = {"stage": stage, "t": _r(est["t"][keep], 3), "x": _r(est["x"][keep], 3), "y": _r(est["y"][keep], 3),
+           "floor": np.asarray(est["floor"][keep]).astype(int).tolist(), "p": _r(p, 3), "has_truth": "error" in est}
+    ev = session.derived_dir(stage) / "evaluation.json"
+    if ev.is_file():
+        try:
+            out["evaluation"] = {k: v for k, v in read_json(ev).items() if k != "cdf"}
+        except H4loError:
+            pass
+    return {"localisation": out, "checkpoints": scored}
 
 
 def streams_health(session: Session) -> list[dict]:

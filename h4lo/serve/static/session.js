@@ -11,7 +11,8 @@ const TABS = [
   ["states", "States"], ["loops", "Loops"], ["run", "Run"], ["checkpoints", "Localisation"], ["streams", "Streams"],
 ];
 
-export async function showSession(view, sid) {
+// `first`: the promise of the session's data when the page asked for it already.
+export async function showSession(view, sid, first) {
   const ctx = {
     sid, data: null, floor: 0, tool: null, tab: "layers", shown: { map: true, plan: true, path: true, states: true,
       loops: false, rooms: true, track: false, coverage: false }, ap: null, candidate: null, overlays: L.layerGroup(),
@@ -34,16 +35,18 @@ export async function showSession(view, sid) {
   ctx.redraw = () => draw(ctx);
   ctx.openTab = (key) => openTab(ctx, key);
   ctx.runJob = (stage, label) => runJob(ctx, stage, label);
-  await reload(ctx);
-  openTab(ctx, "layers");
+  await reload(ctx, first);
   ctx.map.invalidateSize();
   fitView(ctx);
   if (ctx.mapImage) await ctx.mapImage.drawn;  // the page is ready when every layer is drawn
 }
 
-async function reload(ctx, first) {
-  ctx.data = await get(sessionUrl(ctx.sid, "view"));
+// The session's data again (or `data`, its promise), drawn with the open tab's panel.
+async function reload(ctx, data) {
+  ctx.data = await (data || get(sessionUrl(ctx.sid, "view")));
   const d = ctx.data;
+  if (ctx.shown.track && d.localisation_stage) await need(ctx, "localisation");
+  if (ctx.shown.loops && d.has_graph) await need(ctx, "loops");
   document.getElementById("crumb").replaceChildren(h("span", {}, " / ", d.name,
     d.frame ? h("span.hint", {}, ` · frame ${d.frame.reference} (${d.frame.method})`) : h("span.hint", {}, " · not registered"),
     h("a.report", { href: sessionUrl(ctx.sid, "report"), target: "_blank" }, "report")));
@@ -51,8 +54,22 @@ async function reload(ctx, first) {
   ctx.floorSelect.replaceChildren(...d.floors.map((f) => h("option", { value: f.index }, `${f.index} · ${f.name}`)));
   if (!d.floors.some((f) => f.index === ctx.floor)) ctx.floor = d.floors[0].index;
   ctx.floorSelect.value = ctx.floor;
-  draw(ctx, first);
-  if (!first && ctx.tab) openTab(ctx, ctx.tab);
+  await openTab(ctx, ctx.tab);
+}
+
+// The parts of the page's data fetched when first shown (the streams' health, the loop closures, the
+// localisation and its checkpoints), so the map is drawn without waiting for them; a reload forgets them.
+const LAZY = {
+  streams: (d, r) => { d.streams = r; },
+  loops: (d, r) => { d.loops = r; },
+  localisation: (d, r) => { d.localisation = r.localisation; d.checkpoints = r.checkpoints; },
+};
+
+async function need(ctx, part) {
+  const d = ctx.data;
+  if (part in d) return;
+  if (part === "loops" && !d.has_graph) { d.loops = null; return; }
+  LAZY[part](d, await get(sessionUrl(ctx.sid, part)));
 }
 
 export function floorOf(ctx) {
@@ -68,8 +85,8 @@ function delta(ctx) {
   return [C[0] - (c * F[0] - s * F[1]), C[1] - (s * F[0] + c * F[1]), yaw];
 }
 
-function draw(ctx, fit) {
-  const { data: d, map, shown } = ctx;
+function draw(ctx) {
+  const { data: d, shown } = ctx;
   ctx.overlays.clearLayers();
   const floor = floorOf(ctx);
   const move = delta(ctx);
@@ -88,7 +105,6 @@ function draw(ctx, fit) {
   if (shown.loops && d.loops && !move) lay.loopsLayer(d.loops, (lp) => selectLoop(ctx, lp)).addTo(ctx.overlays);
   if (shown.track && d.localisation) lay.trackLayer(d.localisation, ctx.floor).addTo(ctx.overlays);
   if (ctx.extra) ctx.extra.addTo(ctx.overlays);
-  if (fit) fitView(ctx);
 }
 
 function moved(path, pose) {
@@ -108,8 +124,14 @@ export function fitView(ctx) {
   if (b.isValid()) ctx.map.fitBounds(b.pad(0.05)); else ctx.map.setView([0, 0], 3);
 }
 
-function openTab(ctx, key) {
+const TAB_NEEDS = { streams: "streams", checkpoints: "localisation", loops: "loops" };
+
+async function openTab(ctx, key) {
   ctx.tab = key;
+  if (TAB_NEEDS[key]) {
+    try { await need(ctx, TAB_NEEDS[key]); } catch (e) { status(e.message, true); return; }
+    if (ctx.tab !== key) return;  // another tab was opened meanwhile
+  }
   ctx.tool = null;
   ctx.extra = null;
   if (key !== "register") { ctx.candidate = null; ctx.splitEl.classList.add("hidden"); ctx.map.dragging.enable(); }
@@ -127,6 +149,8 @@ function layersPanel(ctx) {
     checked: ctx.shown[key] && available, disabled: !available, onchange: async (e) => {
       ctx.shown[key] = e.target.checked;
       if (key === "coverage" && e.target.checked && !ctx.coverage) await loadCoverage(ctx, ctx.ap);
+      if (key === "track" && e.target.checked) await need(ctx, "localisation");
+      if (key === "loops" && e.target.checked) await need(ctx, "loops");
       draw(ctx);
     } }), ` ${label}`);
   const apSelect = h("select#ap", { onchange: async () => { await loadCoverage(ctx, apSelect.value); ctx.shown.coverage = true; draw(ctx); } });
@@ -138,9 +162,9 @@ function layersPanel(ctx) {
     toggle("map", "occupancy map", Boolean(floor.map)),
     toggle("path", "path", Boolean(d.path)),
     toggle("states", `states (${d.states ? d.states.states.length : 0})`, Boolean(d.states)),
-    toggle("loops", `loop closures (${d.loops ? d.loops.loops.length : 0})`, Boolean(d.loops)),
+    toggle("loops", d.loops ? `loop closures (${d.loops.loops.length})` : "loop closures", d.has_graph),
     toggle("rooms", `rooms (${d.rooms.length})`, true),
-    toggle("track", "localised track (colour = confidence)", Boolean(d.localisation)),
+    toggle("track", "localised track (colour = confidence)", Boolean(d.localisation_stage)),
     toggle("coverage", "RSS coverage of access point", Boolean(d.states)), d.states ? h("div", {}, apSelect) : null,
     h("p.hint", {}, "Everything is drawn in the building frame (the session's [frame]); a session not registered is its own frame."),
     h("button", { onclick: () => fitView(ctx) }, "Fit view"));
