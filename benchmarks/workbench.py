@@ -83,10 +83,20 @@ def server_parts(session_path: Path) -> dict[str, float]:
     return out
 
 
-def one_load(browser, url: str) -> dict[str, float]:
-    """Open the page in a fresh context; the ready mark and the page's own requests (s)."""
+def cpu_seconds(pid: int) -> float:
+    """User + system CPU time of a process (Linux ``/proc``)."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def one_load(browser, url: str, server_pid: int) -> dict[str, float]:
+    """Open the page in a fresh context: the ready mark and the page's own requests (s), the
+    server's CPU time for the load and the page's main-thread task time (Chrome's own count)."""
     context = browser.new_context(viewport={"width": 1400, "height": 850})
     page = context.new_page()
+    cdp = context.new_cdp_session(page)
+    cdp.send("Performance.enable")
+    before = cpu_seconds(server_pid)
     try:
         page.goto(url)
         page.wait_for_selector("body[data-ready]", timeout=120000)
@@ -97,9 +107,10 @@ def one_load(browser, url: str) -> dict[str, float]:
             const res = performance.getEntriesByType("resource").map((r) => [r.name, r.startTime, r.responseEnd]);
             return {ready, res};
         }""")
+        tasks = {m["name"]: m["value"] for m in cdp.send("Performance.getMetrics")["metrics"]}["TaskDuration"]
     finally:
         context.close()
-    out = {"ready": timing["ready"] / 1000.0}
+    out = {"ready": timing["ready"] / 1000.0, "server_cpu": cpu_seconds(server_pid) - before, "page_tasks": tasks}
     for name, start, end in timing["res"]:
         key = "view" if name.endswith("/view") else "map" if "/map/" in name else None
         if key:
@@ -138,11 +149,13 @@ def main() -> None:
     try:
         with sync_playwright() as pw:
             browser = launch_chromium(pw)
-            one_load(browser, f"http://127.0.0.1:{port}/s/{args.session}")  # the server's first request warms it
+            url = f"http://127.0.0.1:{port}/s/{args.session}"
+            one_load(browser, url, server.pid)  # the server's first request imports its modules
             for k in range(args.loads):
-                loads.append(one_load(browser, f"http://127.0.0.1:{port}/s/{args.session}"))
-                print(f"  load {k + 1}: interactive {loads[-1]['ready']:.3f} s (view data {loads[-1].get('view', 0):.3f} s, "
-                      f"map image {loads[-1].get('map', 0):.3f} s)")
+                loads.append(one_load(browser, url, server.pid))
+                x = loads[-1]
+                print(f"  load {k + 1}: interactive {x['ready']:.3f} s (view data {x.get('view', 0):.3f} s, map image "
+                      f"{x.get('map', 0):.3f} s; CPU: server {x['server_cpu']:.2f} s, page main thread {x['page_tasks']:.2f} s)")
             browser.close()
     finally:
         server.terminate()
@@ -150,13 +163,17 @@ def main() -> None:
     ready = [x["ready"] for x in loads]
     median = statistics.median(ready)
     load = os.getloadavg()[0]
+    server_cpu = statistics.median(x["server_cpu"] for x in loads)
+    page_tasks = statistics.median(x["page_tasks"] for x in loads)
     print(f"interactive: median {median:.3f} s of {len(ready)} loads (min {min(ready):.3f}, max {max(ready):.3f}), "
           f"budget {BUDGET_S:g} s -> {median / BUDGET_S:.2f} of budget (load average {load:.1f} on {os.cpu_count()} cores)")
+    print(f"CPU per load (does not depend on the load): server {server_cpu:.2f} s, page main thread {page_tasks:.2f} s")
     print(json.dumps({
         "benchmark": "workbench", "session_minutes": args.minutes, "poses": view["path"]["n"] if view["path"] else 0,
         "page_data_bytes": size, "interactive_s_median": round(median, 3), "interactive_s_runs": [round(r, 3) for r in ready],
         "view_s_median": round(statistics.median(x.get("view", 0.0) for x in loads), 3),
         "map_s_median": round(statistics.median(x.get("map", 0.0) for x in loads), 3),
+        "server_cpu_s_median": round(server_cpu, 3), "page_task_s_median": round(page_tasks, 3),
         "load_average": round(load, 2), "within_budget": median <= BUDGET_S,
     }))
 
