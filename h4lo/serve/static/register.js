@@ -69,6 +69,7 @@ export function registerPanel(ctx) {
     if (st.pairs.length >= 2) {
       st.fit = await post("/api/fit", { pairs: st.pairs });
       ctx.candidate = [st.fit.x, st.fit.y, st.fit.yaw_deg * Math.PI / 180];
+      if (st.dragged) status("placement: the fit of the pairs");
       st.dragged = false;
     }
     render();
