@@ -12,7 +12,7 @@ import json
 import math
 import secrets
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 from starlette.applications import Starlette
@@ -22,6 +22,7 @@ from starlette.routing import Mount, Route
 from starlette.staticfiles import StaticFiles
 
 from h4lo.errors import H4loError
+from h4lo.serve import views
 from h4lo.serve.jobs import Jobs, run_session_stages
 from h4lo.serve.security import Guard, confine
 from h4lo.session import MANIFEST, Session
@@ -73,35 +74,17 @@ def create_app(workspace: Path, *, token: str | None = None, require_token: bool
         return JSONResponse({"workspace": str(bench.root), "sessions": rows,
                              "models": [model_row(bench.root, m) for m in models]})
 
-    async def session_api(request: Request) -> Response:
-        from h4lo.serve.views import session_view
+    def session_json(view: Callable[[Session], Any]) -> Callable[[Request], Any]:
+        """A route answering ``view(session)`` as JSON, computed in a worker thread."""
+        async def route(request: Request) -> Response:
+            s = bench.session(request.path_params["sid"])
+            return JSONResponse(await asyncio.to_thread(view, s))
 
-        s = bench.session(request.path_params["sid"])
-        return JSONResponse(await asyncio.to_thread(session_view, s))
-
-    async def streams_api(request: Request) -> Response:
-        from h4lo.serve.views import streams_health
-
-        s = bench.session(request.path_params["sid"])
-        return JSONResponse(await asyncio.to_thread(streams_health, s))
-
-    async def loops_api(request: Request) -> Response:
-        from h4lo.serve.views import loops_view
-
-        s = bench.session(request.path_params["sid"])
-        return JSONResponse(await asyncio.to_thread(loops_view, s))
-
-    async def localisation_api(request: Request) -> Response:
-        from h4lo.serve.views import localisation_view
-
-        s = bench.session(request.path_params["sid"])
-        return JSONResponse(await asyncio.to_thread(localisation_view, s))
+        return route
 
     async def map_image(request: Request) -> Response:
-        from h4lo.serve.views import map_png
-
         s = bench.session(request.path_params["sid"])
-        data = await asyncio.to_thread(map_png, s, int(request.path_params["floor"]))
+        data = await asyncio.to_thread(views.map_png, s, int(request.path_params["floor"]))
         return Response(data, media_type="image/png", headers={"cache-control": "private, max-age=3600"})
 
     async def plan_file(request: Request) -> Response:
@@ -119,16 +102,12 @@ def create_app(workspace: Path, *, token: str | None = None, require_token: bool
         return FileResponse(path, media_type=media, headers={"cache-control": "no-cache"})
 
     async def state_api(request: Request) -> Response:
-        from h4lo.serve.views import state_detail
-
         s = bench.session(request.path_params["sid"])
-        return JSONResponse(await asyncio.to_thread(state_detail, s, int(request.path_params["state"])))
+        return JSONResponse(await asyncio.to_thread(views.state_detail, s, int(request.path_params["state"])))
 
     async def coverage_api(request: Request) -> Response:
-        from h4lo.serve.views import coverage
-
         s = bench.session(request.path_params["sid"])
-        return JSONResponse(await asyncio.to_thread(coverage, s, request.query_params.get("ap")))
+        return JSONResponse(await asyncio.to_thread(views.coverage, s, request.query_params.get("ap")))
 
     async def report_file(request: Request) -> Response:
         s = bench.session(request.path_params["sid"])
@@ -286,10 +265,10 @@ def create_app(workspace: Path, *, token: str | None = None, require_token: bool
     routes = [
         Route("/", page), Route(f"/s/{sid}", page),
         Route("/api/workspace", workspace_api),
-        Route(f"/api/session/{sid}/view", session_api),
-        Route(f"/api/session/{sid}/streams", streams_api),
-        Route(f"/api/session/{sid}/loops", loops_api),
-        Route(f"/api/session/{sid}/localisation", localisation_api),
+        Route(f"/api/session/{sid}/view", session_json(views.session_view)),
+        Route(f"/api/session/{sid}/streams", session_json(views.streams_health)),
+        Route(f"/api/session/{sid}/loops", session_json(views.loops_view)),
+        Route(f"/api/session/{sid}/localisation", session_json(views.localisation_view)),
         Route(f"/api/session/{sid}/map/{{floor:int}}.png", map_image),
         Route(f"/api/session/{sid}/planfile/{{floor:int}}/{{kind}}", plan_file),
         Route(f"/api/session/{sid}/state/{{state:int}}", state_api),
