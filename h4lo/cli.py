@@ -32,6 +32,7 @@ COMMANDS: dict[str, tuple[str, str, str]] = {
     "state": ("h4lo.edit_cli", "state", "Split, merge or exclude states."),
     "checkpoint": ("h4lo.edit_cli", "checkpoint", "Mark checkpoints and score the localisation at them."),
     "serve": ("h4lo.serve.cli", "serve", "The survey workbench in the browser."),
+    "export": ("h4lo.export.cli", "export", "Write a session or model in an exchange format."),
 }
 
 EVAL_COMMANDS: dict[str, tuple[str, str, str]] = {
@@ -46,6 +47,11 @@ def _available(module: str) -> bool:
         return importlib.util.find_spec(module) is not None
     except ModuleNotFoundError:
         return False
+
+
+def one_line(message: str) -> str:
+    """A message on one line (a library's error text may hold line breaks)."""
+    return " ".join(part.strip() for part in message.splitlines() if part.strip())
 
 
 class LazyGroup(click.Group):
@@ -74,7 +80,7 @@ class LazyGroup(click.Group):
         try:
             return super().invoke(ctx)
         except H4loError as exc:
-            click.echo(f"error: {exc}", err=True)
+            click.echo(f"error: {one_line(str(exc))}", err=True)
             sys.exit(2)
 
 

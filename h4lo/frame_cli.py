@@ -21,10 +21,11 @@ def frame(session, ref, points, transform, reference, json_mode):
     from h4lo.session import Session
 
     opened = Session.open(session)
-    out = fr.register(opened, to=Session.open(ref) if ref is not None else None,
-                      points=fr.read_control_points(points) if points is not None else None,
-                      transform=fr.parse_transform(transform) if transform is not None else None,
-                      reference=reference)
+    with opened.locked():
+        out = fr.register(opened, to=Session.open(ref) if ref is not None else None,
+                          points=fr.read_control_points(points) if points is not None else None,
+                          transform=fr.parse_transform(transform) if transform is not None else None,
+                          reference=reference)
     emit(out, json_mode, [f"{session}: frame {out['reference']!r} by {out['method']}: x {out['x']:.3f} m, "
                            f"y {out['y']:.3f} m, yaw {out['yaw_deg']:.2f} deg"
                            + (f" ({out['warning']})" if "warning" in out else "")])

@@ -15,6 +15,7 @@ import hashlib
 import json
 import time
 import tomllib
+from contextlib import ExitStack
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Mapping
@@ -22,7 +23,9 @@ from typing import Any, Callable, Mapping
 from h4lo import provenance
 from h4lo.check import stale_outputs
 from h4lo.errors import H4loError
+from h4lo.files import folder_lock
 from h4lo.frame import poses_digest
+from h4lo.geometry import parse_tum
 from h4lo.params import make_params, params_dict, parse_dotted_sets
 from h4lo.plugins import list_plugins, load_plugin, plugin_info
 from h4lo.session import Session, read_stage_provenance, write_stage_dir
@@ -73,6 +76,8 @@ def load_config(path: Path | None) -> dict[str, dict[str, Any]]:
         config = tomllib.loads(Path(path).read_text())
     except tomllib.TOMLDecodeError as exc:
         raise H4loError(f"{path}: malformed TOML ({exc})") from None
+    except UnicodeDecodeError as exc:
+        raise H4loError(f"{path}: not UTF-8 text (byte {exc.start}); expected a TOML configuration file") from None
     for stage, table in config.items():
         if stage not in STAGES or not isinstance(table, dict):
             raise H4loError(f"{path}: unknown table [{stage}]; expected one of {', '.join(STAGES)}")
@@ -90,7 +95,7 @@ def set_session_param(session: Session, stage: str, name: str, value: Any, plugi
     and the stage's ``plugin`` when given; ``value`` None removes the parameter. Written atomically."""
     import tomli_w
 
-    from h4lo.session import atomic_write
+    from h4lo.files import atomic_write
 
     if stage not in STAGES:
         raise H4loError(f"{stage!r}: unknown stage; expected one of {', '.join(STAGES)}")
@@ -120,7 +125,7 @@ def streams_digest(session: Session) -> str:
     digest = hashlib.sha256()
     for name, entry in sorted(session.streams().items()):
         digest.update(json.dumps([name, entry], sort_keys=True, default=str).encode())
-        path = session.path / entry["file"]
+        path = session.stream_path(name)
         if path.is_file():
             with path.open("rb") as handle:
                 for chunk in iter(lambda: handle.read(1 << 20), b""):
@@ -177,10 +182,20 @@ def run_cached(stage: str, group: str, plugin_name: str, params: Any, upstreams:
     started = time.perf_counter()
     results = call()
     seconds = round(time.perf_counter() - started, 3)
+    for result in results:
+        check_outputs(stage, plugin_name, result)
     for folder, result, key, upstream in zip(folders, results, keys, upstreams):
         write_stage_dir(folder, stage, result, provenance.record(group, plugin_name, params, key=key, upstream=upstream,
                                                                  seconds=seconds, **(inputs or {})))
     return [StageOutcome(stage, plugin_name, "ran", seconds, r.summary) for r in results], keys
+
+
+def check_outputs(stage: str, plugin_name: str, result: StageResult) -> None:
+    """Refuse a result that 'h4lo check' would reject once written: its trajectories must read."""
+    for rel, content in result.files.items():
+        if rel.endswith(".tum"):
+            text = content if isinstance(content, str) else content.decode("utf-8", "replace")
+            parse_tum(text, f"{stage} plugin {plugin_name!r} wrote {rel}")
 
 
 def _provenance(folder: Path, stage: str) -> dict[str, Any] | None:
@@ -244,12 +259,13 @@ def run_stage(session: Session, stage: str, plugin_name: str, plugin: Any, param
     inputs = manifest_inputs(session, stage)
     if inputs:
         upstream = digest(upstream, inputs)
-    before = stale_outputs(session)
-    (outcome,), (key,) = run_cached(stage, stage, plugin_name, params, [upstream], [session.derived_dir(stage)],
-                                    lambda: run_plugin(stage, plugin, [session], params, progress), force,
-                                    dry_run=dry_run)
-    if outcome.status == "ran":
-        outcome.detail = "; ".join(why for why in stale_outputs(session) if why not in before)
+    with session.locked():
+        before = stale_outputs(session)
+        (outcome,), (key,) = run_cached(stage, stage, plugin_name, params, [upstream], [session.derived_dir(stage)],
+                                        lambda: run_plugin(stage, plugin, [session], params, progress), force,
+                                        dry_run=dry_run)
+        if outcome.status == "ran":
+            outcome.detail = "; ".join(why for why in stale_outputs(session) if why not in before)
     return outcome, key
 
 
@@ -263,8 +279,16 @@ def run_pipeline(
     stages: tuple[str, ...] = STAGES,
     dry_run: bool = False,
 ) -> list[StageOutcome]:
-    """Run the stages in order; a stage whose plugin is not installed ends the run as 'missing'.
-    ``dry_run``: run nothing, only tell which stages are up to date ("cached") and which would run."""
+    """Run the stages in order, holding the session's lock; a stage whose plugin is not installed
+    ends the run as 'missing'. ``dry_run``: run nothing, only tell which stages are up to date
+    ("cached") and which would run."""
+    with session.locked():
+        return _run_stages(session, choices, sets, config, config_path, progress_for, stages, dry_run)
+
+
+def _run_stages(session: Session, choices: Mapping[str, str | None], sets: Mapping[str, Mapping[str, str]],
+                config: Mapping[str, Any], config_path: Path | None, progress_for: ProgressFactory,
+                stages: tuple[str, ...], dry_run: bool) -> list[StageOutcome]:
     outcomes: list[StageOutcome] = []
     upstream = streams_digest(session)
     for stage in stages:
@@ -306,6 +330,18 @@ def train(sessions: list[Session], states_name: str, fingerprints_name: str, set
     states_params = make_params(states_plugin, sets.get("states", {}), "--set states")
     model_params = make_params(model_plugin, sets.get("fingerprints", {}), "--set fingerprints")
     paths = [str(s.path) for s in sessions]
+    with ExitStack() as locks:  # every session and the model folder, for the whole training
+        for session in sessions:
+            locks.enter_context(session.locked())
+        out.mkdir(parents=True, exist_ok=True)
+        locks.enter_context(folder_lock(out, "model folder"))
+        return _train(sessions, states_name, states_plugin, states_params, fingerprints_name, model_plugin,
+                      model_params, out, paths, progress_for, force)
+
+
+def _train(sessions: list[Session], states_name: str, states_plugin: Any, states_params: Any, fingerprints_name: str,
+           model_plugin: Any, model_params: Any, out: Path, paths: list[str], progress_for: ProgressFactory,
+           force: bool) -> tuple[list[StageOutcome], StageOutcome]:
     joint = digest(*[session_inputs(s) for s in sessions])
     labelled, keys = run_cached(
         "states", "states", states_name, states_params, [joint] * len(sessions), [s.derived_dir("states") for s in sessions],
@@ -333,8 +369,10 @@ def localise(model_dir: Path, session: Session, sets: Mapping[str, Mapping[str, 
     name = str(meta.get("plugin", "hmm"))
     plugin = load_plugin("fingerprints", name)
     params = make_params(plugin, {**meta.get("params", {}), **sets.get("fingerprints", {})}, "--set fingerprints")
-    upstream = digest(session_inputs(session), model_digest(model_dir))
-    (outcome,), _ = run_cached("localisation", "fingerprints", name, params, [upstream], [session.derived_dir("localisation")],
-                               lambda: [plugin.localise(Path(model_dir), session, params)], force,
-                               {"model": str(model_dir)})
+    with session.locked():
+        upstream = digest(session_inputs(session), model_digest(model_dir))
+        (outcome,), _ = run_cached("localisation", "fingerprints", name, params, [upstream],
+                                   [session.derived_dir("localisation")],
+                                   lambda: [plugin.localise(Path(model_dir), session, params)], force,
+                                   {"model": str(model_dir)})
     return outcome

@@ -16,7 +16,8 @@ from typing import Any
 import numpy as np
 
 from h4lo.errors import H4loError
-from h4lo.session import Session, atomic_write
+from h4lo.files import atomic_write
+from h4lo.session import Session
 
 MAX_PLAN_BYTES = 40 * 1024 * 1024      # an upload larger than this is refused
 MAX_PLAN_PIXELS = 40_000_000           # an image (or rendered PDF page) larger than this is refused

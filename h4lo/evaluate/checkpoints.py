@@ -12,28 +12,36 @@ from h4lo.evaluate.localisation import error_stats
 from h4lo.tables import Table, format_csv_table, read_csv_table
 
 CHECKPOINTS = "checkpoints.csv"
+COLUMNS = ("t", "x", "y", "floor")
 MAX_DT_S = 2.0  # an estimate further than this in time from a checkpoint does not score it
 
 
 def read_checkpoints(path: Path) -> Table:
-    """``checkpoints.csv`` (``t x y floor``, sorted by t); an empty table when the file is absent."""
+    """``checkpoints.csv`` (``t x y floor``, sorted by t), validated row by row; an empty table when
+    the file is absent."""
     path = Path(path)
     if not path.is_file():
         return {"t": np.zeros(0), "x": np.zeros(0), "y": np.zeros(0), "floor": np.zeros(0, np.int64)}
-    table = read_csv_table(path, required=("t", "x", "y", "floor"))
-    for col in ("t", "x", "y", "floor"):
-        if not np.isfinite(np.asarray(table[col], float)).all():
-            raise H4loError(f"{path}: column {col!r} must hold numbers in every row")
+    table = read_csv_table(path, required=COLUMNS)
+    for col in COLUMNS:
+        bad = np.flatnonzero(~np.isfinite(np.asarray(table[col], float)))
+        if len(bad):
+            raise H4loError(f"{path}:{int(bad[0]) + 2}: column {col!r} must hold numbers in every row "
+                            "(expected t,x,y,floor)")
+    floor = np.asarray(table["floor"], float)
+    bad = np.flatnonzero(floor != np.round(floor))
+    if len(bad):
+        raise H4loError(f"{path}:{int(bad[0]) + 2}: floor {floor[bad[0]]!r} is not an integer floor index")
     order = np.argsort(table["t"], kind="stable")
     return {"t": np.asarray(table["t"], float)[order], "x": np.asarray(table["x"], float)[order],
-            "y": np.asarray(table["y"], float)[order], "floor": np.asarray(table["floor"]).astype(np.int64)[order]}
+            "y": np.asarray(table["y"], float)[order], "floor": floor.astype(np.int64)[order]}
 
 
 def write_checkpoints(path: Path, table: Table) -> None:
     """Write ``checkpoints.csv`` atomically."""
-    from h4lo.session import atomic_write
+    from h4lo.files import atomic_write
 
-    atomic_write(Path(path), format_csv_table({k: table[k] for k in ("t", "x", "y", "floor")}))
+    atomic_write(Path(path), format_csv_table({k: table[k] for k in COLUMNS}))
 
 
 def add_checkpoint(path: Path, t: float, x: float, y: float, floor: int) -> Table:

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from h4lo.errors import H4loError
-from h4lo.fingerprint.model import TAG_HEIGHT, Observations
+from h4lo.fingerprint.model import TAG_HEIGHT, Observations, bin_observations
 from h4lo.frame import building_pose, frame_id, to_building
 from h4lo.geometry import interpolate_poses
 from h4lo.states.files import States
@@ -82,19 +82,38 @@ def receiver_channels(rows: dict, split_rx: bool) -> dict:
     return {**rows, "ap": np.char.add(np.char.add(ap, RX_SEP), rx)}
 
 
-def labels_with_rx(session, labels: dict) -> dict:
-    """The labels with the ``rx`` column of the session's RSS stream, when it has one (labels.csv
-    holds the stream's rows in the same order)."""
-    if "rx" in labels:
-        return labels
+def labels_with_stream_columns(session, labels: dict) -> dict:
+    """The labels with the ``rx`` (receiver) and ``scan`` (Wi-Fi scan) columns of the session's
+    RSS stream, when it has them (labels.csv holds the stream's rows in the same order)."""
     rss = session.read_table("rss")
-    if "rx" not in rss:
+    extra = [c for c in ("rx", "scan") if c in rss and c not in labels]
+    if not extra:
         return labels
-    if len(rss["rx"]) != len(labels["t"]) or not np.array_equal(np.asarray(rss["ap"]).astype(str),
+    if len(rss["t"]) != len(labels["t"]) or not np.array_equal(np.asarray(rss["ap"]).astype(str),
                                                                np.asarray(labels["ap"]).astype(str)):
         raise H4loError(f"{session.derived_dir('states') / 'labels.csv'}: its rows are not those of "
                         f"{session.stream_path('rss')}; label the session again")
-    return {**labels, "rx": rss["rx"]}
+    return {**labels, **{c: rss[c] for c in extra}}
+
+
+def observations(rows: dict, aps: list[str], bin_s: float) -> Observations:
+    """Observations of RSS rows: by ``scan`` when the rows have one, else by ``bin_s`` bins."""
+    return bin_observations(rows["t"], rows["ap"], rows["tag"], rows["rssi"], aps, bin_s, rows.get("scan"))
+
+
+def ground_truth_floor_at(session, t: np.ndarray) -> np.ndarray:
+    """The floor index of the session's ground truth at times ``t`` (the floor of the nearest
+    truth pose in time; its height gives the floor), or -1 everywhere without ground truth."""
+    if not session.has_stream("ground_truth"):
+        return np.full(len(t), -1, np.int64)
+    gt = session.read_trajectory("ground_truth")
+    if len(gt) == 0:
+        return np.full(len(t), -1, np.int64)
+    if len(gt) == 1:
+        return session.floor_of(np.full(len(t), gt.z[0]))
+    i = np.clip(np.searchsorted(gt.t, t), 1, len(gt) - 1)
+    i = np.where(np.abs(gt.t[i] - t) < np.abs(t - gt.t[i - 1]), i, i - 1)
+    return session.floor_of(gt.z[i])
 
 
 def ap_positions(session, aps: list[str]) -> np.ndarray | None:

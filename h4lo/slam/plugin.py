@@ -23,6 +23,7 @@ from h4lo.slam.backend import BackendParams, close_loops_and_optimise
 from h4lo import __version__
 from h4lo.slam.local import LocalParams, rebuild, run_local_slam
 from h4lo.slam.mapping import map_files
+from h4lo.slam.memory import check_grid_memory
 
 
 @dataclass
@@ -134,6 +135,18 @@ def _npz(arrays: dict[str, np.ndarray]) -> bytes:
     return buffer.getvalue()
 
 
+def imu_yaw_at(imu: dict[str, np.ndarray], t: np.ndarray) -> np.ndarray | None:
+    """The imu stream's yaw at times ``t`` from the rows whose orientation is given (rows the
+    format allows without one are left out); None when fewer than two rows have one."""
+    if not all(k in imu for k in ("qw", "qx", "qy", "qz")):
+        return None
+    q = np.column_stack([imu["qx"], imu["qy"], imu["qz"], imu["qw"]])
+    ok = np.all(np.isfinite(q), axis=1) & (np.linalg.norm(q, axis=1) > 0)
+    if ok.sum() < 2:
+        return None
+    return np.interp(t, imu["t"][ok], np.unwrap(quaternion_to_yaw(q[ok])))
+
+
 def _interp_poses(t: np.ndarray, traj: Trajectory) -> np.ndarray:
     yaw = np.unwrap(traj.poses[:, 2])
     return np.column_stack([np.interp(t, traj.t, traj.poses[:, 0]), np.interp(t, traj.t, traj.poses[:, 1]),
@@ -171,10 +184,9 @@ class GridSlam:
             odometry = _interp_poses(t, session.read_trajectory("odometry"))
         imu_yaw = None
         if params.use_imu_yaw and session.has_stream("imu"):
-            imu = session.read_table("imu")
-            if all(k in imu for k in ("qw", "qx", "qy", "qz")) and len(imu["t"]) >= 2:
-                yaw = np.unwrap(quaternion_to_yaw(np.column_stack([imu["qx"], imu["qy"], imu["qz"], imu["qw"]])))
-                imu_yaw = np.interp(t, imu["t"], yaw)
+            imu_yaw = imu_yaw_at(session.read_table("imu"), t)
+        check_grid_memory(scans, {"resolution": params.resolution, "map_resolution": params.map_resolution},
+                          params.min_range, params.max_range)
         n = len(t)
         local_params = LocalParams(
             resolution=params.resolution, submap_scans=params.submap_scans, voxel=params.voxel,

@@ -12,7 +12,8 @@ from h4lo.errors import H4loError
 from h4lo.plans import (
     MAX_PLAN_BYTES, attach_plan, plan_kind, read_floor_plan, scaled_extent, set_extent, set_floor, set_scale,
 )
-from h4lo.session import Session, validate_manifest
+from h4lo.manifest import validate_manifest
+from h4lo.session import Session
 
 
 def image_bytes(size=(200, 100), fmt="PNG", colour="white") -> bytes:

@@ -7,7 +7,6 @@ Screenshots go to test-artifacts/workbench/.
 """
 from __future__ import annotations
 
-import io
 import json
 import socket
 import shutil
