@@ -9,8 +9,7 @@ from click.testing import CliRunner
 from matplotlib.path import Path as Polygon
 
 from h4lo.cli import main
-from h4lo.importers.indoor_competition import (IndoorCompetitionImporter, IndoorCompetitionParams, floor_index,
-                                               parse_trace)
+from h4lo.importers.indoor_competition import floor_index, parse_trace
 from h4lo.session import Session
 
 
