@@ -107,7 +107,7 @@ def test_the_scale_from_two_points_and_their_distance(h4lo_session):
 def test_the_manifest_refuses_plans_outside_the_session_and_malformed_rooms():
     base = {"format_version": 1, "name": "x", "floors": [{"index": 0, "height": 0.0}]}
     validate_manifest(base, "m")
-    with pytest.raises(H4loError, match=r"floors\[0\].plan must be a relative path inside the session"):
+    with pytest.raises(H4loError, match=r"floors\[0\] 'plan'.*outside the session"):
         validate_manifest({**base, "floors": [{"index": 0, "height": 0.0, "plan": "../../etc/passwd"}]}, "m")
     with pytest.raises(H4loError, match="plan_extent"):
         validate_manifest({**base, "floors": [{"index": 0, "height": 0.0, "plan_extent": [0, 0, -1, 1]}]}, "m")
