@@ -28,7 +28,8 @@ from pathlib import Path
 
 import numpy as np
 
-from h4lo.evaluate.scores import localisation_scores, read_checkpoints, estimates_at
+from h4lo.evaluate.checkpoints import read_checkpoints
+from h4lo.evaluate.scores import localisation_scores, estimates_at
 from h4lo.fingerprint.data import bin_states, steps
 from h4lo.fingerprint.hmm import HmmFingerprints
 from h4lo.fingerprint.knn import KnnFingerprints

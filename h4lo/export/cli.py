@@ -40,7 +40,7 @@ def _states(source: Path) -> list[dict]:
 def _ipin(source: Path, session, fp) -> str:
     """A session's RSS rows as an IPIN logfile, with its checkpoints (else the fingerprints'
     positions) as POSI lines."""
-    from h4lo.evaluate.scores import read_checkpoints
+    from h4lo.evaluate.checkpoints import read_checkpoints
     from h4lo.export.ipin import write_ipin
     from h4lo.rss import read_rss
 

@@ -48,7 +48,7 @@ def session_fingerprints(session) -> Fingerprints:
         floor[ok] = session.floor_of(np.interp(obs.t[ok], traj.t, traj.z)) if ok.any() else []
     cp_path = session.path / "checkpoints.csv"
     if cp_path.is_file():   # a surveyed position at a fingerprint's own time is exact (poses are rounded)
-        from h4lo.evaluate.scores import read_checkpoints
+        from h4lo.evaluate.checkpoints import read_checkpoints
         cp = read_checkpoints(cp_path)
         i = np.clip(np.searchsorted(cp["t"], obs.t), 0, max(len(cp["t"]) - 1, 0))
         hit = (np.abs(cp["t"][i] - obs.t) <= 1e-6) if len(cp["t"]) else np.zeros(len(obs), bool)

@@ -24,17 +24,19 @@ class StateSet:
     size: float
     adjacency: np.ndarray          # (E, 2) int, i < j, unique
     n_path: int = -1               # states [0, n_path) come from the path, the rest fill the layout
+    kind: np.ndarray | None = None  # "path" or "fill" per state, when edits reordered them
+    room: list[str] | None = None  # the room each state's centre lies in ("" = none)
     connector: np.ndarray | None = None  # (S,) str: "stairs", "lift" or "" (not a connector)
 
     def __len__(self) -> int:
         return len(self.centres)
 
-    @property
-    def kind(self) -> np.ndarray:
-        """Each state's kind: ``stairs`` / ``lift`` (connectors), ``path`` or ``fill``."""
-        base = np.where(np.arange(len(self)) < (len(self) if self.n_path < 0 else self.n_path), "path", "fill")
+    def kinds(self) -> np.ndarray:
+        """Each state's kind: ``stairs`` / ``lift`` (connectors), else ``path`` or ``fill``."""
+        base = np.asarray(self.kind, dtype=object) if self.kind is not None else np.where(
+            np.arange(len(self)) < (len(self) if self.n_path < 0 else self.n_path), "path", "fill").astype(object)
         if self.connector is None:
-            return base.astype(object)
+            return base
         return np.where(self.connector != "", self.connector, base).astype(object)
 
 

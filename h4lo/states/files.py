@@ -42,7 +42,8 @@ class States:
     adjacency: np.ndarray  # (E, 2) state ids
     unlabelled: int
     frame: str | None = None  # None in a document that does not say
-    kind: np.ndarray | None = None  # (S,) path, fill, stairs, lift (None: a document without kinds)
+    kind: list[str] | None = None  # path, fill, stairs or lift per state (None when the document has none)
+    room: list[str] | None = None  # the room each state lies in ("" = none; None when unnamed)
 
     def __len__(self) -> int:
         return len(self.id)
@@ -68,8 +69,8 @@ def states_json(st: StateSet, n_samples: np.ndarray, n_poses: np.ndarray, unlabe
     doc = {
         "states": [{"id": int(i), "x": float(c[0]), "y": float(c[1]), "size": float(st.size),
                     "floor": int(f), "n_samples": int(ns), "n_poses": int(npo),
-                    "kind": str(kind)}
-                   for i, (c, f, ns, npo, kind) in enumerate(zip(st.centres, st.floor, n_samples, n_poses, st.kind))],
+                    "kind": str(kind), **({"room": st.room[i]} if st.room is not None else {})}
+                   for i, (c, f, ns, npo, kind) in enumerate(zip(st.centres, st.floor, n_samples, n_poses, st.kinds()))],
         "adjacency": st.adjacency.tolist(),
         "unlabelled": int(unlabelled),
     }
@@ -90,15 +91,16 @@ def read_states(path: Path) -> States:
     except (TypeError, ValueError):
         raise H4loError(f"{path}: 'adjacency' expected a list of [i, j] pairs") from None
     frame = doc.get("frame")
-    kinds = [s.get("kind", "path") for s in doc["states"]]
-    bad = [i for i, k in enumerate(kinds) if k not in STATE_KINDS]
+    kind = [str(e.get("kind", "path")) for e in doc["states"]]
+    bad = [i for i, k in enumerate(kind) if k not in STATE_KINDS]
     if bad:
-        raise H4loError(f"{path}: states[{bad[0]}] kind {kinds[bad[0]]!r}; expected one of {', '.join(STATE_KINDS)}")
+        raise H4loError(f"{path}: states[{bad[0]}] kind {kind[bad[0]]!r}; expected one of {', '.join(STATE_KINDS)}")
+    room = [str(e.get("room", "")) for e in doc["states"]] if any("room" in e for e in doc["states"]) else None
     return States(id=cols["id"].astype(int), x=cols["x"], y=cols["y"], size=cols["size"],
                   floor=cols["floor"].astype(int), n_samples=cols["n_samples"].astype(int),
                   n_poses=n_poses.astype(int), adjacency=adjacency.astype(int),
                   unlabelled=int(doc.get("unlabelled", 0)), frame=None if frame is None else str(frame),
-                  kind=np.array(kinds, dtype=object))
+                  kind=kind, room=room)
 
 
 def read_labels(path: Path) -> Table:

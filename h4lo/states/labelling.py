@@ -13,10 +13,12 @@ from h4lo.floors.files import CHANGES, read_floor_changes
 from h4lo.frame import building_pose, frame_id, to_building
 from h4lo.geometry import interpolate_poses
 from h4lo.lever_arm import apply_lever_arm, tag_lever_arm
-from h4lo.params import Params, param
+from h4lo.params import param
+from h4lo.rooms import room_names, rooms
 from h4lo.rss import read_rss
 from h4lo.stage import PluginBase, Progress, StageResult, no_progress
 from h4lo.states.discretise import Cutting, assign, make_states
+from h4lo.states.edits import StateEditParams, apply_state_edits, remap
 from h4lo.states.files import states_json
 from h4lo.tables import format_csv_table
 
@@ -83,7 +85,9 @@ def label_sessions(sessions: list[Session], cutting: Cutting, params: LabelParam
                    progress: Progress = no_progress) -> list[StageResult]:
     """One state set for all ``sessions`` (their paths walked in order, cut by ``cutting``) and,
     per session, a StageResult with ``states.json`` and ``labels.csv``. With ``params.fill``, the
-    first session's layout polygon is covered with states where the paths never went."""
+    first session's layout polygon is covered with states where the paths never went; the
+    surveyor's edits (split, merge, exclude) are applied next, and each state takes the name of
+    the first session's room its centre lies in."""
     frames = {frame_id(s) for s in sessions}
     if len(frames) > 1:
         raise H4loError(f"{sessions[0].path}: the sessions are in different frames ({', '.join(sorted(frames))}); "
@@ -102,10 +106,18 @@ def label_sessions(sessions: list[Session], cutting: Cutting, params: LabelParam
     st, path_states = make_states(xy, fl, cutting, layout_polygon(sessions[0]) if params.fill else None, conn)
     if len(st) == 0:
         raise H4loError(f"{sessions[0].path}: the poses give no states (empty trajectory?)")
+    by_assign, final_id, unmatched = st, None, 0
+    if params.any():
+        edited = apply_state_edits(st, path_states, xy, fl, cutting.reach, cutting.touch, params)
+        st, path_states, by_assign, final_id, unmatched = (edited.states, edited.path_states, edited.by_split,
+                                                           edited.final_id, edited.unmatched)
+    st.room = room_names(rooms(sessions[0]), st.centres, st.floor)
     results = []
     n_poses = np.bincount(path_states[path_states >= 0], minlength=len(st))
     for s, p in zip(sessions, paths):
-        lab = assign(p.rss_xy, p.rss_floor, st, cutting.label_reach)
+        lab = assign(p.rss_xy, p.rss_floor, by_assign, cutting.label_reach)
+        if final_id is not None:
+            lab = remap(lab, final_id)
         lab[~p.rss_valid] = -1
         n_samples = np.bincount(lab[lab >= 0], minlength=len(st))
         unl = int(np.sum(lab < 0))
@@ -117,9 +129,11 @@ def label_sessions(sessions: list[Session], cutting: Cutting, params: LabelParam
                  "unlabelled_no_pose": int(np.sum(~p.rss_valid)), "rss_clock": p.clock,
                  "sessions": [str(x.manifest.get("name")) for x in sessions]}
         summary = {"states": len(st), "edges": int(len(st.adjacency)), "floors": int(len(np.unique(st.floor))),
-                   "connectors": int(np.isin(st.kind, ("stairs", "lift")).sum()), "samples": int(len(lab)),
+                   "connectors": int(np.isin(st.kinds(), ("stairs", "lift")).sum()), "samples": int(len(lab)),
                    "labelled": int(len(lab) - unl), "unlabelled": unl,
                    "unlabelled_no_pose": int(np.sum(~p.rss_valid))}
+        if params.any():
+            summary["edits_unmatched"] = unmatched
         results.append(StageResult(files={"states.json": states_json(st, n_samples, n_poses, unl, extra),
                                           "labels.csv": format_csv_table(cols)}, summary=summary))
     progress(len(sessions) + 1, len(sessions) + 1)
@@ -127,8 +141,9 @@ def label_sessions(sessions: list[Session], cutting: Cutting, params: LabelParam
 
 
 @dataclass
-class LabelParams(Params):
-    """The parameters every path-states plugin has: where the tag was, when a sample has a pose."""
+class LabelParams(StateEditParams):
+    """The parameters every path-states plugin has: where the tag was, when a sample has a pose,
+    and the surveyor's edits."""
 
     max_gap: float = param(1.0, "RSS samples further than this (s) from two poses stay unlabelled", gt=0)
     lever_x: float = param(float("nan"), "tag position in the pose frame, x forward (m); NaN = manifest", finite=False)

@@ -56,7 +56,7 @@ def test_each_floor_has_its_map_and_no_loop_joins_two(walked):
 def test_the_floors_are_joined_through_stair_states(walked):
     states = read_states(walked.derived_dir("states") / "states.json")
     assert set(states.floor.tolist()) == {0, 1}
-    assert set(states.kind[states.connectors]) == {"stairs"}
+    assert set(np.array(states.kind)[states.connectors]) == {"stairs"}
     a = states.adjacency
     cross = a[states.floor[a[:, 0]] != states.floor[a[:, 1]]]
     assert len(cross) and states.connectors[cross].all()

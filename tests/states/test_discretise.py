@@ -51,7 +51,7 @@ def test_floors_are_joined_only_through_connector_states():
     assert len(cross) >= 1
     assert (st.connector[cross] == "stairs").all()           # both ends on the stairs
     assert st.centres[cross][:, :, 0].min() > 5.5             # none at the blip (x = 3)
-    assert set(st.kind[st.connector != ""]) == {"stairs"}
+    assert set(st.kinds()[st.connector != ""]) == {"stairs"}
     stairs_x = st.centres[st.connector != "", 0]
     assert stairs_x.min() > 5.6 and stairs_x.max() < 8.4    # connectors only where the stairs are
     # without the floor changes known the blip links the floors in the middle of a corridor
@@ -70,7 +70,7 @@ def test_connector_kinds_survive_states_json(tmp_path):
     path.write_text(states_json(st, np.zeros(len(st)), np.zeros(len(st)), 0))
     states = read_states(path)
     assert states.connectors.sum() == (st.connector != "").sum() > 0
-    assert set(states.kind[states.connectors]) == {"lift"}
+    assert set(np.array(states.kind)[states.connectors]) == {"lift"}
     doc = json.loads(path.read_text())
     doc["states"][0]["kind"] = "escalator"
     path.write_text(json.dumps(doc))
