@@ -10,6 +10,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
+
 from h4lo.floors.detect import Climb, FloorTrack, Transition, assign_floors, climbs
 from h4lo.floors.vertical import VerticalMotion, vertical_motion, vertical_specific_force
 from h4lo.params import Params, param
@@ -34,6 +36,9 @@ def detect_floors(imu: dict, params: FloorParams, known: dict[int, float] | None
     """The floor track of a walk from its IMU table (``t ax ay az`` [+ ``qw qx qy qz``]) and the
     floors known before (index -> height), with the climbs it was cut from."""
     known = dict(known or {})
+    if len(imu.get("t", ())):  # rows the format allows without the accelerometer are left out
+        ok = np.all([np.isfinite(np.asarray(imu[k], float)) for k in ("ax", "ay", "az")], axis=0)
+        imu = {k: np.asarray(v)[ok] for k, v in imu.items()}
     if not params.detect or len(imu.get("t", ())) < 2:
         return FloorTrack(params.start_floor, {params.start_floor: known.get(params.start_floor, 0.0), **known}), []
     motion = vertical_motion(imu["t"], vertical_specific_force(imu, where), climb_speed=params.climb_speed)

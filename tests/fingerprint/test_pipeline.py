@@ -56,4 +56,4 @@ def test_train_localise_eval_on_real_runs(imported, tmp_path):
     s = Session.open(runs["calib4"])
     np.testing.assert_array_equal(ap_positions(s, ["1/rx1", "1/rx2"]), ap_positions(s, ["1", "1"]))
     est = (runs["calib4"] / "derived" / "localisation" / "estimates.csv").read_text().splitlines()
-    assert est[0] == "t,x,y,floor,state,p,true_x,true_y,error"
+    assert est[0] == "t,x,y,floor,state,p,true_x,true_y,error,true_floor"
