@@ -202,11 +202,15 @@ class FingerprintPlugin(PluginBase):
             train = ~test & (state >= 0)
             if not train.any():
                 continue
-            rm = self.fit(obs.rss[train], state[train], states, aps, params, ap_pos)
+            # an access point heard only in the held-out block (a floor walked once) is left out of
+            # this fold's model, as a localised walk's unknown access points are
+            heard = np.flatnonzero(np.isfinite(obs.rss[train]).any(axis=0))
+            rm = self.fit(obs.rss[train][:, heard], state[train], states, [aps[i] for i in heard], params,
+                          None if ap_pos is None else ap_pos[heard])
             rm.speed = speed
             new_f = new[test].copy()
             new_f[0] = True
-            e = self.infer(obs.rss[test], dt[test], new_f, rm, params)
+            e = self.infer(obs.rss[test][:, heard], dt[test], new_f, rm, params)
             x[test], y[test], p[test] = e["x"], e["y"], e["p"]
             st[test], fl[test], ok[test] = e["state"], e["floor"], e["explained"]
             progress(f + 1, k + 1)
