@@ -244,7 +244,8 @@ def _option_for(field: dataclasses.Field, hint: Any) -> click.Option:
     if hint is bool:
         return click.Option([f"{flag}/--no-{field.name.replace('_', '-')}"], default=default, show_default=True,
                             help=help_text)
-    return click.Option([flag, field.name], default=None, show_default=str(default), help=help_text)
+    shown = f"[default: {default}]" if default not in (None, "") else ""  # None: the option stays unset
+    return click.Option([flag, field.name], default=None, help=" ".join(filter(None, (help_text, shown))) or None)
 
 
 def importer_command(name: str) -> click.Command:

@@ -105,14 +105,6 @@ def format_tum(traj: Trajectory) -> str:
     return "# t x y z qx qy qz qw\n" + "\n".join(lines) + ("\n" if lines else "")
 
 
-def write_tum(path: Path | None, traj: Trajectory) -> str:
-    """Write a TUM file (when ``path`` is given) and return its text."""
-    text = format_tum(traj)
-    if path is not None:
-        Path(path).write_text(text)
-    return text
-
-
 def read_tum(path: Path) -> Trajectory:
     """Read a TUM trajectory; a malformed line raises H4loError naming file and line."""
     path = Path(path)

@@ -28,7 +28,7 @@ import tomli_w
 
 from h4lo.errors import H4loError
 from h4lo.files import atomic_write, folder_lock, fsync_dir, write_new
-from h4lo.geometry import Trajectory, read_tum, write_tum
+from h4lo.geometry import Trajectory, format_tum, read_tum
 from h4lo.manifest import FORMAT_VERSION, STREAM_KINDS, inside_path, validate_manifest
 from h4lo.jsonfiles import json_default
 from h4lo.tables import Table, format_csv_table, read_csv_table
@@ -305,7 +305,7 @@ class Session:
 
     def write_trajectory(self, name: str, traj: Trajectory, overwrite: bool = False, **entry: Any) -> None:
         """Write a trajectory stream (TUM) and list it in the manifest."""
-        self._add_stream(name, "trajectory", write_tum(None, traj), overwrite, entry)
+        self._add_stream(name, "trajectory", format_tum(traj), overwrite, entry)
 
     def keep_raw(self, source: Path) -> str:
         """Copy an original file or folder under raw/ (never over anything there); return its

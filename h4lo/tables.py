@@ -33,11 +33,6 @@ def format_csv_table(columns: Mapping[str, np.ndarray]) -> str:
     return out.getvalue()
 
 
-def write_csv_table(path: Path, columns: Mapping[str, np.ndarray]) -> None:
-    """Write columns to ``path`` as CSV."""
-    Path(path).write_text(format_csv_table(columns))
-
-
 def read_csv_table(
     path: Path,
     required: tuple[str, ...] = (),

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from h4lo.errors import H4loError
-from h4lo.geometry import (Trajectory, compose, interpolate_poses, inverse, quaternion_to_yaw, read_tum, relative,
-                           transform_points, wrap_angle, write_tum, yaw_to_quaternion)
+from h4lo.geometry import (Trajectory, compose, format_tum, interpolate_poses, inverse, quaternion_to_yaw, read_tum, relative,
+                           transform_points, wrap_angle, yaw_to_quaternion)
 
 
 def test_compose_with_inverse_is_identity():
@@ -41,7 +41,7 @@ def test_quaternion_round_trip():
 def test_tum_round_trip(tmp_path):
     traj = Trajectory(np.arange(5) * 0.1 + 1e9, np.column_stack([np.arange(5.0), -np.arange(5.0), np.linspace(-3, 3, 5)]),
                       np.full(5, 3.0))
-    write_tum(tmp_path / "a.tum", traj)
+    (tmp_path / "a.tum").write_text(format_tum(traj))
     back = read_tum(tmp_path / "a.tum")
     assert np.allclose(back.t, traj.t, atol=1e-6) and np.allclose(back.poses, traj.poses, atol=1e-6)
     assert np.allclose(back.z, 3.0)

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from h4lo.geometry import Trajectory, write_tum
+from h4lo.geometry import Trajectory, format_tum
 from h4lo.stage import StageResult
 from h4lo.session import Session
 from h4lo.simulate import simulate_session
@@ -87,7 +87,7 @@ def make_session(path: Path, minutes: float = 2.0, seed: int = 1, n_aps: int = 6
                       for a, b in zip(ids, ids[1:])]
     graph["edges"] += [{"from": ids[0], "to": ids[-1], "kind": "loop", "dx": 0, "dy": 0, "dyaw": 0, "score": 0.8}]
     session.write_derived("poses", StageResult({
-        "trajectory.tum": write_tum(None, est),
+        "trajectory.tum": format_tum(est),
         "map.pgm": occupancy_pgm(31, 21, 0.1),
         "map.yaml": "image: map.pgm\nresolution: 0.1\norigin: [-0.5, -0.5, 0.0]\nnegate: 0\n"
                     "occupied_thresh: 0.65\nfree_thresh: 0.196\n",
