@@ -5,6 +5,7 @@ from pathlib import Path
 from typing import Any, ClassVar
 
 from h4lo.errors import H4loError
+from h4lo.files import folder_lock
 from h4lo.session import Session
 from h4lo.stage import PluginBase
 
@@ -28,7 +29,16 @@ class SessionImporter(PluginBase):
         found = {"file": source.is_file, "folder": source.is_dir, "file or folder": source.exists}[self.source_kind]
         if not found():
             raise H4loError(f"{source}: no such {self.source_name} {self.source_kind}")
-        return Session.open(self.write(source, Path(out), params).path)
+        out = Path(out)
+        made = not out.exists()
+        out.mkdir(parents=True, exist_ok=True)
+        try:
+            with folder_lock(out, "session"):  # two imports into one empty folder: the second is refused
+                return Session.open(self.write(source, out, params).path)
+        except BaseException:
+            if made and out.is_dir() and not any(out.iterdir()):
+                out.rmdir()  # nothing was written: leave no empty folder behind
+            raise
 
     def write(self, source: Path, out: Path, params: Any) -> Session:
         """Create ``out`` with ``Session.create``, keep the original bytes under ``raw/``

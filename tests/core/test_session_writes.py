@@ -153,3 +153,36 @@ print(busy)
     assert check_session(walked.path) == []
     assert sorted(p.name for p in (walked.path / "derived").iterdir()) == ["poses"]
 
+
+
+HOLD_FOLDER = """
+import sys, time
+from h4lo.files import folder_lock
+with folder_lock(sys.argv[1], "session"):
+    print("locked", flush=True)
+    time.sleep(60)
+"""
+
+
+def test_an_import_into_an_empty_folder_another_import_holds_is_refused(tmp_path):
+    out = tmp_path / "new"
+    out.mkdir()
+    log = tmp_path / "a.clf"
+    log.write_text("FLASER 3 1.0 1.0 1.0 0 0 0 0 0 0 0 0 1.0 host 1.0\n")
+    proc = subprocess.Popen([sys.executable, "-c", HOLD_FOLDER, str(out)], stdout=subprocess.PIPE, text=True)
+    try:
+        assert proc.stdout.readline().strip() == "locked"
+        result = CliRunner().invoke(main, ["import", "carmen", str(log), "--out", str(out)])
+    finally:
+        proc.kill()
+        proc.wait()
+    assert result.exit_code == 2 and "session busy" in result.output, result.output
+    assert not any(out.iterdir())
+
+
+def test_a_failed_import_leaves_no_empty_folder(tmp_path):
+    log = tmp_path / "empty.clf"
+    log.write_text("# no scans\n")
+    result = CliRunner().invoke(main, ["import", "carmen", str(log), "--out", str(tmp_path / "new")])
+    assert result.exit_code == 2 and result.output.startswith("error: "), result.output
+    assert not (tmp_path / "new").exists()
