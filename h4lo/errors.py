@@ -1,4 +1,4 @@
-"""The one user-facing error type."""
+"""The user-facing error type (and its "busy" kind, which a retry can cure)."""
 
 
 class H4loError(Exception):
@@ -6,3 +6,7 @@ class H4loError(Exception):
 
     The CLI prints it as ``error: <message>`` and exits with status 2, without a traceback.
     """
+
+
+class BusyError(H4loError):
+    """Another writer holds the session or folder; trying again later can succeed."""

@@ -17,7 +17,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Iterator
 
-from h4lo.errors import H4loError
+from h4lo.errors import BusyError
 
 
 def fsync_dir(path: Path) -> None:
@@ -86,7 +86,7 @@ def folder_lock(folder: Path, what: str) -> Iterator[None]:
             except OSError as exc:
                 os.close(fd)
                 if exc.errno in (errno.EWOULDBLOCK, errno.EAGAIN):
-                    raise H4loError(f"{folder}: {what} busy (another h4lo command is writing it; "
+                    raise BusyError(f"{folder}: {what} busy (another h4lo command is writing it; "
                                     "try again when it has finished)") from None
                 raise
             _held[key] = _Held(fd)

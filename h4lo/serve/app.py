@@ -21,7 +21,7 @@ from starlette.responses import FileResponse, HTMLResponse, JSONResponse, Respon
 from starlette.routing import Mount, Route
 from starlette.staticfiles import StaticFiles
 
-from h4lo.errors import H4loError
+from h4lo.errors import BusyError, H4loError
 from h4lo.serve import views
 from h4lo.serve.jobs import Jobs, run_session_stages
 from h4lo.serve.security import Guard, confine
@@ -234,7 +234,8 @@ def create_app(workspace: Path, *, token: str | None = None, require_token: bool
             raise H4loError(f"run: unknown stage {last!r}; expected one of {', '.join(STAGES)}")
         stages = STAGES[: STAGES.index(last) + 1]
         job = bench.jobs.start(sid, f"run up to {last}", lambda j: run_session_stages(
-            s.path, bench.config, bench.config_path if bench.config_path.is_file() else None, stages, j))
+            s.path, bench.config, bench.config_path if bench.config_path.is_file() else None, stages, j),
+            key=str(s.path.resolve()))
         return JSONResponse({"job": job.id})
 
     async def job_events(request: Request) -> Response:
@@ -259,7 +260,15 @@ def create_app(workspace: Path, *, token: str | None = None, require_token: bool
                                  headers={"cache-control": "no-store", "x-accel-buffering": "no"})
 
     async def user_error(request: Request, exc: H4loError) -> Response:
-        return JSONResponse({"error": str(exc)}, status_code=400)
+        return JSONResponse({"error": str(exc)}, status_code=409 if isinstance(exc, BusyError) else 400)
+
+    def edits(handler: Callable[[Request], Any]) -> Callable[[Request], Any]:
+        """``handler`` run holding its session against workbench runs (refused while one writes it)."""
+        async def held(request: Request) -> Response:
+            session = bench.session(request.path_params["sid"])
+            with bench.jobs.editing(str(session.path.resolve())):
+                return await handler(request)
+        return held
 
     sid = "{sid:path}"
     routes = [
@@ -274,16 +283,16 @@ def create_app(workspace: Path, *, token: str | None = None, require_token: bool
         Route(f"/api/session/{sid}/state/{{state:int}}", state_api),
         Route(f"/api/session/{sid}/coverage", coverage_api),
         Route(f"/api/session/{sid}/report", report_file),
-        Route(f"/api/session/{sid}/floor", floor_api, methods=["POST"]),
-        Route(f"/api/session/{sid}/plan/{{floor:int}}", plan_upload, methods=["PUT"]),
-        Route(f"/api/session/{sid}/plan/{{floor:int}}/scale", plan_scale, methods=["POST"]),
+        Route(f"/api/session/{sid}/floor", edits(floor_api), methods=["POST"]),
+        Route(f"/api/session/{sid}/plan/{{floor:int}}", edits(plan_upload), methods=["PUT"]),
+        Route(f"/api/session/{sid}/plan/{{floor:int}}/scale", edits(plan_scale), methods=["POST"]),
         Route("/api/fit", fit_api, methods=["POST"]),
-        Route(f"/api/session/{sid}/frame", frame_api, methods=["POST"]),
+        Route(f"/api/session/{sid}/frame", edits(frame_api), methods=["POST"]),
         Route(f"/api/session/{sid}/match", match_api, methods=["POST"]),
-        Route(f"/api/session/{sid}/room", room_api, methods=["POST"]),
-        Route(f"/api/session/{sid}/state-edit", state_edit_api, methods=["POST"]),
-        Route(f"/api/session/{sid}/loop", loop_api, methods=["POST"]),
-        Route(f"/api/session/{sid}/checkpoint", checkpoint_api, methods=["POST"]),
+        Route(f"/api/session/{sid}/room", edits(room_api), methods=["POST"]),
+        Route(f"/api/session/{sid}/state-edit", edits(state_edit_api), methods=["POST"]),
+        Route(f"/api/session/{sid}/loop", edits(loop_api), methods=["POST"]),
+        Route(f"/api/session/{sid}/checkpoint", edits(checkpoint_api), methods=["POST"]),
         Route(f"/api/session/{sid}/run", run_api, methods=["POST"]),
         Route("/api/jobs/{job:int}/events", job_events),
         Mount("/static", StaticFiles(directory=STATIC), name="static"),

@@ -7,11 +7,12 @@ import logging
 import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, Iterator
 
-from h4lo.errors import H4loError
+from h4lo.errors import BusyError, H4loError
 
 log = logging.getLogger("h4lo.serve")
 PROGRESS_EVERY_S = 0.25  # at most this often a progress event per stage
@@ -35,16 +36,39 @@ class Job:
 
 
 class Jobs:
-    """Runs jobs one after another (the machine's cores go to the stages, not to parallel runs)."""
+    """Runs jobs one after another (the machine's cores go to the stages, not to parallel runs).
+
+    A running job holds its session (see :meth:`editing`): the session's file lock cannot keep the
+    server's own threads apart (it is per process), so an edit of that session waits for no one and
+    is refused instead, as ``h4lo`` commands refuse a busy session."""
 
     def __init__(self) -> None:
         self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="h4lo-job")
         self._ids = itertools.count(1)
         self.jobs: dict[int, Job] = {}
         self._lock = threading.Lock()
+        self._sessions: dict[str, threading.Lock] = {}
 
-    def start(self, session: str, what: str, work: Callable[[Job], dict[str, Any]]) -> Job:
-        """Queue ``work(job)``; its return value ends the job as a ``done`` event."""
+    def _session_lock(self, key: str) -> threading.Lock:
+        with self._lock:
+            return self._sessions.setdefault(key, threading.Lock())
+
+    @contextmanager
+    def editing(self, key: str) -> Iterator[None]:
+        """Hold the session ``key`` (its resolved path) for an edit; H4loError "session busy" while
+        a job runs on it."""
+        lock = self._session_lock(key)
+        if not lock.acquire(blocking=False):
+            raise BusyError(f"{key}: session busy (a run started from the workbench is writing it; "
+                            "try again when it has finished)")
+        try:
+            yield
+        finally:
+            lock.release()
+
+    def start(self, session: str, what: str, work: Callable[[Job], dict[str, Any]], key: str | None = None) -> Job:
+        """Queue ``work(job)``; its return value ends the job as a ``done`` event. While it runs it
+        holds the session ``key`` (default ``session``) against edits."""
         with self._lock:
             job = Job(next(self._ids), session, what)
             self.jobs[job.id] = job
@@ -53,7 +77,8 @@ class Jobs:
         def run() -> None:
             job.emit(kind="started")
             try:
-                result = work(job)
+                with self._session_lock(key or session):
+                    result = work(job)
                 job.emit(kind="done", result=result)
             except H4loError as exc:
                 job.emit(kind="error", message=str(exc))

@@ -64,7 +64,8 @@ def workbench(tmp_path_factory):
     session = simulate_session(root / "walk", seed=3, minutes=0.75)
     run_pipeline(session, {}, {}, {}, None, lambda s: no_progress, ("poses", "states"))  # what the page draws
     port = free_port()
-    server = uvicorn.Server(uvicorn.Config(create_app(root, hosts=allowed_hosts("127.0.0.1", port)), host="127.0.0.1", port=port, log_level="warning"))
+    app = create_app(root, hosts=allowed_hosts("127.0.0.1", port))
+    server = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning"))
     thread = threading.Thread(target=server.run, daemon=True)
     thread.start()
     while not server.started:
@@ -79,7 +80,7 @@ def workbench(tmp_path_factory):
         page.on("pageerror", lambda e: problems.append(f"page error: {e}"))
         page.on("request", lambda r: outside.append(r.url)
                 if not r.url.startswith((f"http://127.0.0.1:{port}/", "data:", "blob:")) else None)
-        yield {"page": page, "base": f"http://127.0.0.1:{port}", "root": root, "session": session.path,
+        yield {"page": page, "base": f"http://127.0.0.1:{port}", "root": root, "session": session.path, "app": app,
                "problems": problems, "outside": outside}
         browser.close()
     server.should_exit = True
@@ -280,3 +281,27 @@ def test_state_changing_requests_need_the_token_and_the_origin(workbench):
     assert request(workbench, "PUT", "/api/session/walk/plan/0", fake, {**good, "content-type": "image/png"}) == 400
     assert request(workbench, "PUT", "/api/session/walk/plan/0", fake, {**good, "content-type": "application/pdf"}) == 400
     assert request(workbench, "GET", "/api/workspace", None, {"host": "evil.example"}) == 403
+
+
+def test_an_edit_while_a_workbench_run_writes_the_session_is_refused(workbench):
+    page = open_session(workbench)
+    token = page.evaluate("document.querySelector('meta[name=h4lo-token]').content")
+    good = {"content-type": "application/json", "x-h4lo-token": token, "origin": workbench["base"]}
+    body = json.dumps({"index": 0, "name": "Ground"}).encode()
+    jobs = workbench["app"].app.state.bench.jobs
+    running, release = threading.Event(), threading.Event()
+
+    def work(job):
+        running.set()
+        release.wait(30)
+        return {}
+
+    job = jobs.start("walk", "a run", work, key=str(workbench["session"].resolve()))
+    assert running.wait(30)
+    try:
+        assert request(workbench, "POST", "/api/session/walk/floor", body, good) == 409
+    finally:
+        release.set()
+    with job.changed:
+        job.changed.wait_for(lambda: job.done, timeout=30)
+    assert request(workbench, "POST", "/api/session/walk/floor", body, good) == 200
