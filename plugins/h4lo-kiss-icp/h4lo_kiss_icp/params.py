@@ -5,7 +5,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, fields
 
-from h4lo.params import param
+from h4lo.floors import FloorParams
+from h4lo.params import group, param
 from h4lo.slam import BackendParams
 
 
@@ -69,6 +70,7 @@ class Params:
     odometry_sigma_xy: float = param(0.02, "m: std of the KISS-ICP motion between scans in the graph")
     odometry_sigma_yaw_deg: float = param(0.5, "deg: the same for yaw")
     rejected_loops: list[list[float]] = param([], "loops a user rejected: [t_submap, t_scan] pairs of graph.json times")
+    floors: FloorParams = group(FloorParams, "floor changes from the IMU (one map per floor)")
 
     def __post_init__(self) -> None:
         for f in fields(self):

@@ -1,4 +1,8 @@
-"""The ``kiss-icp`` poses plugin: KISS-ICP odometry, then h4lo's loop closure and pose graph."""
+"""The ``kiss-icp`` poses plugin: KISS-ICP odometry, then h4lo's loop closure and pose graph.
+
+On a multi-floor walk the floor changes found in the IMU (:mod:`h4lo.floors`) give every scan its
+floor: loops close only within a floor, every floor gets its map (``map_floor<k>``), the poses'
+z is the floor's height, and ``floor_changes.csv``/``floors.json`` are written as by ``grid``."""
 
 from __future__ import annotations
 
@@ -7,10 +11,13 @@ import json
 import numpy as np
 
 from h4lo.errors import H4loError
+from h4lo.floors import session_floors
+from h4lo.floors.files import session_floor_files
 from h4lo.geometry import Trajectory, format_tum, relative
 from h4lo.stage import API_VERSION, Progress, StageResult
 from h4lo.session import Scans, Session
-from h4lo.slam import build_map, close_loops_and_optimise, map_files
+from h4lo.slam import build_map, close_loops_and_optimise
+from h4lo.slam.mapping import floor_map_files
 
 from h4lo_kiss_icp import __version__, kiss, priors
 from h4lo_kiss_icp.odometry import run_odometry
@@ -42,18 +49,23 @@ class KissIcpPoses:
             yaw=yaw, prior=prior, progress=lambda done, total: progress(done, stages * n),
         )
         scans_xy = [_points(scans, i, params) for i in range(n)]
+        track = session_floors(session, params.floors)
+        floor = track.floor_at(scans.t)
         if params.loop_closure:
             result = close_loops_and_optimise(
-                scans.t, odo.poses, scans_xy, params.backend(), lambda done, total: progress(n + done, 2 * n)
+                scans.t, odo.poses, scans_xy, params.backend(), lambda done, total: progress(n + done, 2 * n),
+                floors=floor,
             )
-            poses, graph, occupancy = result.poses, result.graph, result.occupancy
+            poses, graph, maps = result.poses, result.graph, result.floor_maps
         else:
-            poses, graph = odo.poses, odometry_graph(scans.t, odo.poses)
-            occupancy = build_map(poses, scans_xy, params.resolution)
+            poses, graph = odo.poses, odometry_graph(scans.t, odo.poses, floor)
+            maps = {int(f): build_map(poses[floor == f], [p for p, on in zip(scans_xy, floor == f) if on],
+                                      params.resolution) for f in np.unique(floor)}
         files: dict[str, bytes | str] = {
-            "trajectory.tum": format_tum(Trajectory(scans.t, poses)),
+            "trajectory.tum": format_tum(Trajectory(scans.t, poses, track.z_at(scans.t))),
             "graph.json": json.dumps(graph),
-            **map_files(occupancy),
+            **floor_map_files(maps),
+            **session_floor_files(session, track),
         }
         summary = {
             "scans": n,
@@ -63,6 +75,8 @@ class KissIcpPoses:
             "loop_closure": params.loop_closure,
             "loop_closures": int(graph["loop_closures"]),
             "submaps": int(graph["submaps"]),
+            "floors": len(maps),
+            "floor_changes": len(track.transitions),
             "deskewed": odo.deskewed,
             "imu_yaw": yaw is not None,
             "odometry_prior": prior is not None,
@@ -71,14 +85,15 @@ class KissIcpPoses:
         return StageResult(files=files, summary=summary)
 
 
-def odometry_graph(t: np.ndarray, poses: np.ndarray) -> dict:
-    """graph.json of an odometry-only run: one node per scan, odometry edges, no loops."""
-    nodes = [{"id": k, "t": float(t[k]), "x": float(p[0]), "y": float(p[1]), "yaw": float(p[2])}
-             for k, p in enumerate(poses)]
+def odometry_graph(t: np.ndarray, poses: np.ndarray, floors: np.ndarray) -> dict:
+    """graph.json of an odometry-only run: one node per scan (with its floor), odometry edges, no loops."""
+    nodes = [{"id": k, "t": float(t[k]), "x": float(p[0]), "y": float(p[1]), "yaw": float(p[2]), "floor": int(f)}
+             for k, (p, f) in enumerate(zip(poses, floors))]
     edges = [{"from": k, "to": k + 1, "kind": "odometry", "dx": float(z[0]), "dy": float(z[1]),
               "dyaw": float(z[2]), "score": None}
              for k, z in enumerate(relative(poses[:-1], poses[1:]))]
-    return {"nodes": nodes, "edges": edges, "loop_closures": 0, "submaps": 0}
+    return {"nodes": nodes, "edges": edges, "loop_closures": 0, "submaps": 0,
+            "floors": sorted({int(f) for f in floors})}
 
 
 def _read_scans(session: Session, name: str) -> Scans:

@@ -72,6 +72,26 @@ def test_kiss_icp_alone_has_no_loops(tmp_path):
     assert result.summary["loop_closure"] is False
 
 
+def test_two_floors_get_their_maps_and_loops_stay_on_their_floor(tmp_path):
+    """A 70-s walk up the stairs (seed 7): a map per floor, z the floor's height, no loop across."""
+    from h4lo.simulate import simulate_session
+
+    simulate_session(tmp_path / "s", seed=7, floors=2, minutes=1.2)
+    session = Session.open(tmp_path / "s")
+    result = KissIcpPoses().run(session, KissIcpPoses.Params(), no_progress)
+    assert {"map_floor0.pgm", "map_floor1.yaml", "map.pgm", "floor_changes.csv", "floors.json"} <= set(result.files)
+    assert result.summary["floors"] == 2 and result.summary["floor_changes"] == 1
+    graph = json.loads(result.files["graph.json"])
+    floor = {n["id"]: n["floor"] for n in graph["nodes"]}
+    assert set(floor.values()) == {0, 1}
+    assert all(floor[e["from"]] == floor[e["to"]] for e in graph["edges"] if e["kind"] == "loop")
+    z = np.array([float(line.split()[3]) for line in result.files["trajectory.tum"].splitlines()
+                  if line and not line.startswith("#")])
+    truth = session.read_trajectory("ground_truth")
+    on_floor = np.isin(np.round(z, 3), [0.0, 3.0])
+    assert on_floor.mean() > 0.8 and abs(z[-1] - truth.z[-1]) < 0.2
+
+
 def _session_with_scans(path: Path, n: int) -> Session:
     session = Session.create(path, "tiny")
     m = 360 * n
