@@ -6,6 +6,7 @@ change without notice.
 """
 
 from h4lo.slam.backend import BackendParams, BackendResult, close_loops_and_optimise
-from h4lo.slam.mapping import OccupancyMap, build_map, map_files
+from h4lo.slam.mapping import OccupancyMap, build_map, floor_map_files, map_files
 
-__all__ = ["BackendParams", "BackendResult", "OccupancyMap", "build_map", "close_loops_and_optimise", "map_files"]
+__all__ = ["BackendParams", "BackendResult", "OccupancyMap", "build_map", "close_loops_and_optimise", "floor_map_files",
+           "map_files"]

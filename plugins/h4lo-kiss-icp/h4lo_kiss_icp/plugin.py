@@ -16,8 +16,7 @@ from h4lo.floors.files import session_floor_files
 from h4lo.geometry import Trajectory, format_tum, relative
 from h4lo.stage import API_VERSION, Progress, StageResult
 from h4lo.session import Scans, Session
-from h4lo.slam import build_map, close_loops_and_optimise
-from h4lo.slam.mapping import floor_map_files
+from h4lo.slam import build_map, close_loops_and_optimise, floor_map_files
 
 from h4lo_kiss_icp import __version__, kiss, priors
 from h4lo_kiss_icp.odometry import run_odometry
