@@ -4,7 +4,9 @@ Imports ``sensor_msgs/LaserScan`` as stream ``lidar``, ``nav_msgs/Odometry`` as 
 ``sensor_msgs/Imu`` as ``imu``. Topics are found by message type (the one with most messages) or
 given by the parameters. Times are the messages' header stamps (epoch seconds for recorded data),
 kept exactly. NaN, infinite and out-of-[range_min, range_max] readings become "no return" (0);
-messages whose stamp does not increase are dropped; counts go to the session notes.
+messages whose stamp does not increase are dropped; counts go to the session notes. When
+``/tf_static`` places the scans' frame on the odometry's robot frame, the LiDAR device gets
+``mount = [x, y, yaw]`` (its pose on the robot; the odometry stays the robot's).
 """
 
 from __future__ import annotations
@@ -15,12 +17,13 @@ from pathlib import Path
 import numpy as np
 
 from h4lo.errors import H4loError
-from h4lo.geometry import Trajectory, quaternion_to_yaw
+from h4lo.geometry import Trajectory, compose, quaternion_to_yaw
 from h4lo.session import Scans, Session, nominal_rate
 
 SCAN_TYPE = "sensor_msgs/msg/LaserScan"
 ODOM_TYPE = "nav_msgs/msg/Odometry"
 IMU_TYPE = "sensor_msgs/msg/Imu"
+TF_TYPE = "tf2_msgs/msg/TFMessage"
 
 
 @dataclass
@@ -79,15 +82,17 @@ class RosbagImporter:
                 data = self._read(reader, source, params)
         except AnyReaderError as exc:
             raise H4loError(f"{source}: not a readable ROS bag ({exc})") from None
-        scans, odom, imu, counts = data
+        scans, odom, imu, counts, mount = data
         notes = f"ROS bag {source.name}: {len(scans)} scans from {counts['scan_topic']}"
         for key, text in (("dropped_scans", "scans with non-increasing stamps dropped"),
                           ("dropped_odom", "odometry messages with non-increasing stamps dropped"),
                           ("no_return", "readings without a valid return")):
             if counts.get(key):
                 notes += f"; {counts[key]} {text}"
-        session = Session.create(out, source.stem, notes=notes, clock="epoch",
-                                 devices=[{"id": "laser", "type": "lidar", "model": f"ROS {counts['scan_topic']}"}])
+        laser = {"id": "laser", "type": "lidar", "model": f"ROS {counts['scan_topic']}"}
+        if mount is not None:
+            laser["mount"] = mount
+        session = Session.create(out, source.stem, notes=notes, clock="epoch", devices=[laser])
         raw = [session.keep_raw(source)]
         session.write_scans("lidar", scans, device="laser", rate_hz=nominal_rate(scans.t), clock="session", raw=raw, decoder="rosbag")
         if odom is not None:
@@ -103,15 +108,25 @@ class RosbagImporter:
             raise H4loError(f"{source}: no sensor_msgs/LaserScan topic (topics: {topics})")
         odom_conns = None if params.no_odometry else _choose(reader.connections, ODOM_TYPE, params.odom_topic, "odometry", source)
         imu_conns = _choose(reader.connections, IMU_TYPE, params.imu_topic, "imu", source)
+        static = [c for c in reader.connections if c.topic == "/tf_static" and c.msgtype == TF_TYPE]
+        frames = {"scan": "", "robot": ""}
+        tf: dict[str, tuple[str, tuple[float, float, float]]] = {}
         counts = {"scan_topic": scan_conns[0].topic, "dropped_scans": 0, "dropped_odom": 0, "no_return": 0}
         t, angles, ranges = [], [], []
         odom_t, odom = [], []
         imu_rows = []
-        wanted = list(scan_conns) + list(odom_conns or []) + list(imu_conns or [])
+        wanted = list(scan_conns) + list(odom_conns or []) + list(imu_conns or []) + static
         for conn, _, rawdata in reader.messages(connections=wanted):
             msg = reader.deserialize(rawdata, conn.msgtype)
+            if conn.msgtype == TF_TYPE:
+                for tr in msg.transforms:
+                    v, q = tr.transform.translation, tr.transform.rotation
+                    yaw = float(quaternion_to_yaw(np.array([q.x, q.y, q.z, q.w])))
+                    tf[tr.child_frame_id.strip("/")] = (tr.header.frame_id.strip("/"), (v.x, v.y, yaw))
+                continue
             stamp = _stamp(msg)
             if conn.msgtype == SCAN_TYPE:
+                frames["scan"] = frames["scan"] or msg.header.frame_id.strip("/")
                 if t and stamp <= t[-1]:
                     counts["dropped_scans"] += 1
                     continue
@@ -123,6 +138,7 @@ class RosbagImporter:
                 angles.append(a)
                 ranges.append(np.where(bad, 0.0, r))
             elif conn.msgtype == ODOM_TYPE:
+                frames["robot"] = frames["robot"] or msg.child_frame_id.strip("/")
                 if odom_t and stamp <= odom_t[-1]:
                     counts["dropped_odom"] += 1
                     continue
@@ -145,4 +161,21 @@ class RosbagImporter:
         if len(imu_rows) >= 2:
             arr = np.array(imu_rows, float)
             imu = {name: arr[:, k] for k, name in enumerate(("t", "ax", "ay", "az", "gx", "gy", "gz", "qw", "qx", "qy", "qz"))}
-        return scans, traj, imu, counts
+        return scans, traj, imu, counts, _mount(tf, frames["scan"], frames["robot"])
+
+
+def _mount(tf: dict[str, tuple[str, tuple[float, float, float]]], scan_frame: str,
+           robot_frame: str) -> list[float] | None:
+    """Pose [x, y, yaw] of ``scan_frame`` in ``robot_frame`` along the static transforms, or None
+    when they do not connect the two (or there is no odometry)."""
+    if not scan_frame or not robot_frame:
+        return None
+    pose, frame = np.zeros(3), scan_frame
+    for _ in range(len(tf) + 1):
+        if frame == robot_frame:
+            return [round(float(v), 9) for v in pose]
+        if frame not in tf:
+            return None
+        frame, step = tf[frame]
+        pose = compose(np.array(step), pose)
+    return None

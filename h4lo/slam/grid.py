@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from h4lo.slam.kernels import ray_cells, update_cells
+
 
 def logit(p: float) -> float:
     """Log-odds of a probability."""
@@ -35,20 +37,6 @@ def adaptive_voxel_filter(points: np.ndarray, size: float, max_points: int) -> n
     return out
 
 
-def ray_samples(origin: np.ndarray, ends: np.ndarray, step: float) -> np.ndarray:
-    """Points every ``step`` along each ray origin→end, stopping one step short of the end."""
-    d = ends - origin
-    length = np.hypot(d[:, 0], d[:, 1])
-    n = np.maximum(np.floor(length / step).astype(np.int64) - 1, 0)
-    total = int(n.sum())
-    if total == 0:
-        return np.zeros((0, 2))
-    ray = np.repeat(np.arange(len(ends)), n)
-    j = np.arange(total) - np.repeat(np.cumsum(n) - n, n)
-    frac = (j + 0.5) * step / length[ray]
-    return origin + frac[:, None] * d[ray]
-
-
 class GridView:
     """Probabilities on a regular grid (rows = +y) for matching, with a border of ``p_min``
     at least two cells wide so that look-ups clip into it instead of being masked."""
@@ -66,22 +54,6 @@ class GridView:
     @property
     def shape(self) -> tuple[int, int]:
         return self.prob.shape  # type: ignore[return-value]
-
-    def interpolate(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Bilinear probability at world points and its x and y derivatives (per metre)."""
-        h, w = self.prob.shape
-        inv = 1.0 / self.resolution
-        ux = (x - self.origin[0]) * inv - 0.5
-        uy = (y - self.origin[1]) * inv - 0.5
-        x0, y0 = np.floor(ux), np.floor(uy)
-        fx, fy = ux - x0, uy - y0
-        base = np.minimum(np.maximum(y0, 0), h - 2).astype(np.intp) * w + np.minimum(np.maximum(x0, 0), w - 2).astype(np.intp)
-        p = self.flat
-        v00, v10, v01, v11 = p[base], p[base + 1], p[base + w], p[base + w + 1]
-        a = v00 + fx * (v10 - v00)
-        b = v01 + fx * (v11 - v01)
-        gx = (v10 - v00 + fy * (v11 - v01 - v10 + v00)) * inv
-        return a + fy * (b - a), gx, (b - a) * inv
 
 
 def _pool2(prob: np.ndarray, fill: float) -> np.ndarray:
@@ -128,16 +100,19 @@ class ProbabilityGrid:
         p_min: float = 0.1,
         p_max: float = 0.9,
         margin: float = 4.0,
+        unknown: float | None = None,
     ) -> None:
         self.resolution = float(resolution)
         self.l_hit, self.l_miss = logit(hit), logit(miss)
         self.l_min, self.l_max = logit(p_min), logit(p_max)
-        self.p_min = float(p_min)
+        self.p_min = float(p_min if unknown is None else unknown)  # the value of unobserved cells
         self.margin_cells = int(np.ceil(margin / resolution))
         self.cell0 = np.zeros(2, np.int64)
         self.logodds = np.zeros((0, 0), np.float32)
         self.prob = np.zeros((0, 0), np.float32)
         self.known = np.zeros((0, 0), bool)
+        self.stamp = np.zeros((0, 0), np.int32)  # the insert that last touched a cell
+        self.inserts = 0
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -166,18 +141,22 @@ class ProbabilityGrid:
         logodds = np.zeros((new_h, new_w), np.float32)
         prob = np.full((new_h, new_w), self.p_min, np.float32)
         known = np.zeros((new_h, new_w), bool)
+        stamp = np.zeros((new_h, new_w), np.int32)
         if h and w:
             c0, r0 = (int(v) for v in self.cell0 - new0)
             logodds[r0 : r0 + h, c0 : c0 + w] = self.logodds
             prob[r0 : r0 + h, c0 : c0 + w] = self.prob
             known[r0 : r0 + h, c0 : c0 + w] = self.known
-        self.cell0, self.logodds, self.prob, self.known = new0, logodds, prob, known
+            stamp[r0 : r0 + h, c0 : c0 + w] = self.stamp
+        self.cell0, self.logodds, self.prob, self.known, self.stamp = new0, logodds, prob, known, stamp
 
     def insert(self, origin: np.ndarray, points_world: np.ndarray) -> None:
         """Insert one scan seen from ``origin``: hits at the points, misses along the rays."""
         if len(points_world):
-            free = ray_samples(np.asarray(origin, float)[:2], points_world, self.resolution)
-            self.insert_cells(self.cells(np.asarray(origin, float)[None, :2]), self.cells(points_world), self.cells(free))
+            inv = 1.0 / self.resolution
+            origin = np.asarray(origin, float)[:2]
+            free = ray_cells(origin, np.ascontiguousarray(points_world, float), self.resolution, inv)
+            self.insert_cells(self.cells(origin[None, :]), self.cells(points_world), free)
 
     def insert_cells(self, origin_cell: np.ndarray, hit: np.ndarray, free: np.ndarray) -> None:
         """Insert one scan given as global cells: a hit per ``hit`` cell, a miss per ``free`` cell,
@@ -186,20 +165,10 @@ class ProbabilityGrid:
             return
         allc = hit if not len(free) else np.vstack([hit, origin_cell])
         self._ensure(allc.min(0), allc.max(0))
-        w = self.shape[1]
-        lo, pr, kn = self.logodds.reshape(-1), self.prob.reshape(-1), self.known.reshape(-1)
-        hit_i = (hit[:, 1] - self.cell0[1]) * w + (hit[:, 0] - self.cell0[0])
-        before = lo[hit_i]
-        if len(free):
-            miss = (free[:, 1] - self.cell0[1]) * w + (free[:, 0] - self.cell0[0])
-            v = np.maximum(lo[miss] + self.l_miss, self.l_min)
-            lo[miss] = v
-            pr[miss] = 1.0 / (1.0 + np.exp(-v))
-            kn[miss] = True
-        v = np.minimum(before + self.l_hit, self.l_max)
-        lo[hit_i] = v
-        pr[hit_i] = 1.0 / (1.0 + np.exp(-v))
-        kn[hit_i] = True
+        self.inserts += 1
+        update_cells(self.logodds, self.prob, self.known, self.stamp, self.inserts, self.cell0,
+                     np.ascontiguousarray(hit, np.int64), np.ascontiguousarray(free, np.int64).reshape(-1, 2),
+                     self.l_hit, self.l_miss, self.l_min, self.l_max)
 
     def crop(self) -> None:
         """Shrink the grid to its observed cells plus one cell (call on a finished grid)."""
@@ -213,6 +182,7 @@ class ProbabilityGrid:
         self.logodds = self.logodds[r0:r1, c0:c1].copy()
         self.prob = self.prob[r0:r1, c0:c1].copy()
         self.known = self.known[r0:r1, c0:c1].copy()
+        self.stamp = self.stamp[r0:r1, c0:c1].copy()
 
     def score(self, xy: np.ndarray) -> float:
         """Mean cell probability at world points (p_min outside), the match score."""

@@ -3,13 +3,22 @@
 The initial guess of each scan comes from odometry when given, else from a constant-velocity model
 (optionally with the yaw change of an IMU). Gauss-Newton refinement runs on the submap's grids,
 coarse to fine; when its score stays below ``fallback_score`` a correlative branch-and-bound search
-in a window around the guess recovers from a bad guess before refining again.
+in a window around the guess recovers from a bad guess before refining again. Cells never observed
+count 0.5 (neither hit nor free), so a scan moving into unseen space is not pulled back into the
+known part of the submap.
+
+The front end notices its own slips: a match that disagrees with the odometry (or the IMU's yaw)
+by more than ``slip_sigmas`` times their noise, or whose score collapses below the recent scores,
+starts a new trajectory segment. The scan keeps the independent prediction (odometry or IMU when
+there is one), new submaps start from it, and the link to the previous segment is only as strong
+as that disagreement: the back end re-attaches the segment by a search as wide as the link's
+uncertainty instead of carrying a wrong turn on.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -38,14 +47,28 @@ class LocalParams:
     fallback_margin: float = 0.05
     search_linear_window: float = 0.5
     search_angular_window_deg: float = 30.0
+    unknown: float = 0.5             # probability of never observed cells in matching
+    slip_sigmas: float = 4.0         # a match this many prior standard deviations off starts a segment (0: never)
+    prior_sigma_xy: float = 0.03     # noise of the odometry's step (m) ...
+    prior_sigma_step: float = 0.1    # ... plus this fraction of the step length
+    prior_sigma_yaw_deg: float = 1.0  # noise of the odometry's / IMU's turn (deg) ...
+    prior_sigma_turn: float = 0.1    # ... plus this fraction of the turn
+    slip_score_drop: float = 0.15    # a score this far below the median of the last scans starts a segment
+    slip_window: int = 30            # scans in that median
 
 
 @dataclass
 class LocalResult:
+    """Front-end poses and scores, the submaps, the number of correlative searches, and the
+    segments: ``breaks`` are the first scans of new segments, ``break_sigma`` (B, 3) the standard
+    deviation (m, m, rad) of the motion that joins each to the scan before it."""
+
     poses: np.ndarray
     scores: np.ndarray
     submaps: list[Submap]
     searches: int
+    breaks: list[int] = field(default_factory=list)
+    break_sigma: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
 
 
 def run_local_slam(
@@ -60,11 +83,13 @@ def run_local_slam(
     n = len(scans_xy)
     poses = np.zeros((n, 3))
     scores = np.zeros(n)
-    builder = SubmapBuilder(params.resolution, params.submap_scans)
+    builder = SubmapBuilder(params.resolution, params.submap_scans, unknown=params.unknown)
     win = int(np.ceil(params.search_linear_window / params.resolution))
     depth = max(int(np.ceil(np.log2(2 * win + 1))) - 1, 0)
     ang = np.radians(params.search_angular_window_deg)
     searches = 0
+    breaks: list[int] = []
+    sigmas: list[np.ndarray] = []
     prev = -1  # index of the last scan with a pose from matching
     for k in range(n):
         scan = scans_xy[k]
@@ -94,13 +119,49 @@ def run_local_slam(
                     s2 = sub.grid.score(transform_points(p2, pts))
                     if s2 > score + params.fallback_margin:
                         pose, score = p2, s2
+        slip = _slip(k, prev, breaks[-1] if breaks else 0, pose, score, scores, poses, odometry, imu_yaw, params) \
+            if sub is not None else None
+        if slip is not None:
+            pose = guesses[0] if (odometry is not None or imu_yaw is not None) else pose
+            breaks.append(k)
+            sigmas.append(slip)
+            builder.restart()
         poses[k], scores[k] = pose, score
         prev = k
         builder.insert(k, pose, transform_points(pose, voxel_filter(scan, params.voxel)))
         if progress is not None and k % 100 == 0:
             progress(k, n)
     builder.finish_all()
-    return LocalResult(poses, scores, builder.submaps, searches)
+    return LocalResult(poses, scores, builder.submaps, searches, breaks, np.array(sigmas).reshape(-1, 3))
+
+
+def _slip(k: int, prev: int, start: int, pose: np.ndarray, score: float, scores: np.ndarray, poses: np.ndarray,
+          odometry: np.ndarray | None, imu_yaw: np.ndarray | None, params: LocalParams) -> np.ndarray | None:
+    """The standard deviation (m, m, rad) of the link to a new segment when scan k's match slipped
+    (disagrees with odometry / IMU beyond their noise, or its score collapsed), else None."""
+    if params.slip_sigmas <= 0 or prev < 0:
+        return None
+    recent = scores[max(prev - params.slip_window + 1, start) : prev + 1]  # this segment's
+    recent = recent[recent > 0]
+    collapsed = len(recent) >= params.slip_window // 2 and score < np.median(recent) - params.slip_score_drop
+    off_xy = off_yaw = 0.0
+    if odometry is not None:
+        step = relative(odometry[prev], odometry[k])
+        moved = relative(poses[prev], pose)
+        err = relative(step, moved)
+        sigma_xy = params.prior_sigma_xy + params.prior_sigma_step * np.hypot(step[0], step[1])
+        off_xy = np.hypot(err[0], err[1]) / sigma_xy
+        sigma_yaw = np.radians(params.prior_sigma_yaw_deg) + params.prior_sigma_turn * abs(wrap_angle(step[2]))
+        off_yaw = abs(wrap_angle(err[2])) / sigma_yaw
+    elif imu_yaw is not None:
+        turn = wrap_angle(imu_yaw[k] - imu_yaw[prev])
+        sigma_yaw = np.radians(params.prior_sigma_yaw_deg) + params.prior_sigma_turn * abs(turn)
+        off_yaw = abs(wrap_angle(pose[2] - poses[prev][2] - turn)) / sigma_yaw
+    if not collapsed and max(off_xy, off_yaw) <= params.slip_sigmas:
+        return None
+    # the link is as uncertain as the disagreement (at least the prior's noise, a few times over)
+    worst = max(off_xy, off_yaw, params.slip_sigmas)
+    return np.array([params.prior_sigma_xy, params.prior_sigma_xy, np.radians(params.prior_sigma_yaw_deg)]) * worst
 
 
 def _predict(k: int, prev: int, t: np.ndarray, poses: np.ndarray, odometry: np.ndarray | None,

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from h4lo.slam.grid import GridView, ProbabilityGrid
+from h4lo.slam.kernels import match_terms
 
 
 def _solve3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -34,23 +35,15 @@ def _solve3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def _evaluate(grid: GridView, px: np.ndarray, py: np.ndarray, pose: np.ndarray, prior: np.ndarray,
-              prior_sqrt_info: np.ndarray, w_occ: float) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
-    """Cost, normal matrix J^T J, gradient J^T r and the probabilities at ``pose``."""
-    c, s = np.cos(pose[2]), np.sin(pose[2])
-    wx = pose[0] + c * px - s * py
-    wy = pose[1] + s * px + c * py
-    value, gx, gy = grid.interpolate(wx, wy)
-    r = w_occ * (1.0 - value)
-    jac = np.empty((len(px), 3))
-    jac[:, 0] = -w_occ * gx
-    jac[:, 1] = -w_occ * gy
-    jac[:, 2] = jac[:, 0] * (pose[1] - wy) + jac[:, 1] * (wx - pose[0])
+              prior_sqrt_info: np.ndarray, w_occ: float) -> tuple[float, np.ndarray, np.ndarray, float]:
+    """Cost, normal matrix J^T J, gradient J^T r and the mean probability at ``pose``."""
+    h, w = grid.prob.shape
+    cost, jtj, jtr, value = match_terms(grid.flat, h, w, grid.origin[0], grid.origin[1], 1.0 / grid.resolution,
+                                        px, py, pose[0], pose[1], pose[2], w_occ)
     dp = pose - prior
     dp[2] = (dp[2] + np.pi) % (2 * np.pi) - np.pi
     rp = prior_sqrt_info @ dp
-    cost = float(r @ r + rp @ rp)
-    h = jac.T @ jac + prior_sqrt_info.T @ prior_sqrt_info
-    return cost, h, jac.T @ r + prior_sqrt_info.T @ rp, value
+    return cost + float(rp @ rp), jtj + prior_sqrt_info.T @ prior_sqrt_info, jtr + prior_sqrt_info.T @ rp, value
 
 
 _DIAG = np.diag_indices(3)
@@ -106,7 +99,7 @@ def refine(
             if abs(step[0]) + abs(step[1]) < tol * grid.resolution and abs(step[2]) < tol * 0.1:
                 break
     pose[2] = (pose[2] + np.pi) % (2 * np.pi) - np.pi
-    return pose, float(value.mean())
+    return pose, float(value)
 
 
 @dataclass

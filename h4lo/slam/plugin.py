@@ -11,7 +11,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from h4lo.errors import H4loError
-from h4lo.geometry import Trajectory, format_tum, quaternion_to_yaw
+from h4lo.geometry import Trajectory, compose, format_tum, quaternion_to_yaw
 from h4lo.plugins import StageResult
 from h4lo.session import Scans, Session
 from h4lo.slam.backend import BackendParams, close_loops_and_optimise
@@ -87,6 +87,19 @@ def scan_points(scans: Scans, min_range: float, max_range: float) -> list[np.nda
     return np.split(xy[ok], np.cumsum(counts)[:-1])
 
 
+def sensor_mount(session: Session, stream: str) -> np.ndarray:
+    """Pose [x, y, yaw] of the device of ``stream`` on the robot whose odometry the session holds
+    (the device's ``mount`` in the manifest), zeros when none is given."""
+    device = session.streams().get(stream, {}).get("device")
+    for d in session.manifest.get("devices", []):
+        if d.get("id") == device and "mount" in d:
+            mount = np.asarray(d["mount"], float)
+            if mount.shape != (3,) or not np.all(np.isfinite(mount)):
+                raise H4loError(f"{session.path}: device {device!r} mount must be [x, y, yaw], got {d['mount']!r}")
+            return mount
+    return np.zeros(3)
+
+
 def _interp_poses(t: np.ndarray, traj: Trajectory) -> np.ndarray:
     yaw = np.unwrap(traj.poses[:, 2])
     return np.column_stack([np.interp(t, traj.t, traj.poses[:, 0]), np.interp(t, traj.t, traj.poses[:, 1]),
@@ -120,7 +133,9 @@ class GridSlam:
                             f"{params.min_range}-{params.max_range} m")
         odometry = None
         if params.use_odometry and session.has_stream("odometry"):
-            odometry = _interp_poses(t, session.read_trajectory("odometry"))
+            # the odometry moves the robot; the scans' own pose is the robot's composed with the mount
+            odometry = compose(_interp_poses(t, session.read_trajectory("odometry")),
+                               sensor_mount(session, params.scan_stream))
         imu_yaw = None
         if params.use_imu_yaw and session.has_stream("imu"):
             imu = session.read_table("imu")

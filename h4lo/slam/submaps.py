@@ -11,7 +11,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from h4lo.slam.grid import GridView, ProbabilityGrid, ray_samples, smoothed_levels
+from h4lo.slam.grid import GridView, ProbabilityGrid, smoothed_levels
+from h4lo.slam.kernels import ray_cells
 from h4lo.slam.matcher import Pyramid
 
 
@@ -36,11 +37,16 @@ class Submap:
             self._levels_inserts = len(self.nodes)
         return self._levels
 
-    def finish(self) -> None:
-        """Crop the grid and drop what matching against a finished submap does not need."""
+    def finish(self, unknown: float = 0.1) -> None:
+        """Crop the grid and drop what matching against a finished submap does not need; its
+        never observed cells count ``unknown`` from now on (loop closure wants a scan to fall on
+        what the submap saw, not into what it did not)."""
         self.grid.crop()
+        self.grid.prob[~self.grid.known] = unknown
+        self.grid.p_min = unknown
         self.grid.logodds = self.grid.logodds[:0, :0]
         self.grid.known = self.grid.known[:0, :0]
+        self.grid.stamp = self.grid.stamp[:0, :0]
         self._levels = None
         self.path_xy = np.array(self.positions)
         self.finished = True
@@ -60,7 +66,8 @@ class SubmapBuilder:
     """Inserts scans into the active submaps and finishes them in turn."""
 
     def __init__(self, resolution: float, scans_per_submap: int, hit: float = 0.55, miss: float = 0.49,
-                 miss_step: float = 2.0) -> None:
+                 miss_step: float = 2.0, unknown: float | None = None) -> None:
+        self.unknown = unknown
         self.resolution = resolution
         self.miss_step = miss_step  # cells between the miss samples along a ray
         self.scans_per_submap = scans_per_submap
@@ -75,11 +82,12 @@ class SubmapBuilder:
     def insert(self, node: int, pose: np.ndarray, points_world: np.ndarray) -> list[Submap]:
         """Insert a scan (world-frame points seen from ``pose``); returns submaps it finished."""
         if not self.active or len(self.active[-1].nodes) >= self.scans_per_submap:
-            sub = Submap(len(self.submaps), node, ProbabilityGrid(self.resolution, self.hit, self.miss))
+            sub = Submap(len(self.submaps), node, ProbabilityGrid(self.resolution, self.hit, self.miss, unknown=self.unknown))
             self.submaps.append(sub)
             self.active.append(sub)
         inv = 1.0 / self.resolution
-        free = np.floor(ray_samples(np.asarray(pose[:2], float), points_world, self.resolution * self.miss_step) * inv).astype(np.int64)
+        free = ray_cells(np.asarray(pose[:2], float), np.ascontiguousarray(points_world, float),
+                         self.resolution * self.miss_step, inv)
         hit = np.floor(points_world * inv).astype(np.int64)
         origin_cell = np.floor(np.asarray(pose[:2], float)[None, :] * inv).astype(np.int64)
         for sub in self.active:
@@ -92,6 +100,10 @@ class SubmapBuilder:
             sub.finish()
             done.append(sub)
         return done
+
+    def restart(self) -> list[Submap]:
+        """Finish the active submaps now (a new trajectory segment starts with the next scan)."""
+        return self.finish_all()
 
     def finish_all(self) -> list[Submap]:
         """Finish the active submaps (end of the run)."""
