@@ -24,81 +24,62 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from h4lo.geometry import compose, inverse, relative, transform_points, wrap_angle
+from h4lo.params import Params, param
 from h4lo.slam.grid import adaptive_voxel_filter
 from h4lo.slam.mapping import OccupancyMap, build_map
 from h4lo.slam.matcher import Pyramid, refine, search
-from h4lo.slam.submaps import Submap, SubmapBuilder
+from h4lo.slam.submaps import Submap, SubmapBuilder, SubmapParams
 
 
 PRUNE_ROUNDS = 8  # rounds of dropping the worst loops in one optimisation at most
 
 
 @dataclass
-class BackendParams:
-    """Parameters of loop closure and pose-graph optimisation (all have defaults)."""
+class BackendParams(Params):
+    """Parameters of loop closure and pose-graph optimisation (``poses.backend.<name>``)."""
 
-    close_loops: bool = True          # search loop closures (False: only the graph and the map)
-    resolution: float = 0.05          # submap cell size (m) when the back end builds submaps
-    submap_scans: int = 60            # scans per submap (each submap ends up with twice as many)
-    loop_voxel: float = 0.1           # voxel filter of the scan points used for loop search (m) ...
-    loop_max_points: int = 150        # ... grown until at most this many points remain
-    loop_every: int = 5               # search loop closures for every n-th node
-    loop_linear_window: float = 4.0   # half-size of the search window (m)
-    loop_angular_window_deg: float = 30.0  # half-size of the angular search window (deg)
-    loop_angular_step_deg: float = 0.5  # coarsest angular step of that search (refined afterwards)
-    loop_beam: int = 128              # candidates kept per level of the branch-and-bound search
-    loop_min_score: float = 0.60      # minimum match score of a loop closure (mean probability)
-    loop_max_distance: float = 3.0    # only submaps built along a path this close to the node's estimate (m)
-    loop_skip_recent: int = 2         # skip the submaps containing the last n*submap_scans nodes
-    loop_recheck_distance: float = 2.5  # after a loop to a submap, search it again only this much path later (m)
-    loop_max_correction: float = 0.5  # a loop may move its node at most this far (m) ...
-    loop_drift: float = 0.08          # ... plus this fraction of the path since the submap (front-end drift)
-    drift_through_loops: bool = False  # that path may run through one kept loop tying the submap to an
-                                      # earlier node (kiss-icp: True; grid's ACES 0.0356 -> 0.0399 m with it)
-    window_from_drift: bool = False   # search only as far as the drift gate allows (kiss-icp: True)
-    optimise_every: int = 90          # optimise after this many nodes when there are new loops ...
-    correction_distance: float = 0.3  # ... or at once when a loop moves its node this far (m) ...
-    correction_angle_deg: float = 3.0  # ... or turns it this much (deg)
-    odometry_sigma_xy: float = 0.02   # std of consecutive-scan edges (m)
-    odometry_sigma_yaw_deg: float = 0.5
-    loop_sigma_xy: float = 0.05       # std of loop edges (m)
-    loop_sigma_yaw_deg: float = 1.0
-    huber: float = 2.0                # Huber threshold on whitened loop residuals (sigmas)
-    loop_prune: float = 4.0           # after an optimisation, drop loops whose residual exceeds this (sigmas; 0: none)
-    prune_after: float = 0.0          # ... once the path has grown this much past the loop (m; the final
-                                      # optimisation judges all loops)
-    iterations: int = 20              # Gauss-Newton iterations per optimisation (maximum)
-    map_resolution: float = 0.05      # cell size of the output occupancy map (m)
-    pyramid_cache: int = 16           # finished-submap pyramids kept in memory
-    graph_stride: int = 10            # solve the graph on every n-th node (and the loops' ends); 1: every node
-    loop_max_per_query: int = 3       # stop searching a node's submaps (nearest first) after this many loops (0: all)
-
-    def __post_init__(self) -> None:
-        positive = ["resolution", "loop_voxel", "loop_linear_window", "loop_angular_window_deg",
-                    "loop_max_distance", "odometry_sigma_xy", "odometry_sigma_yaw_deg",
-                    "loop_sigma_xy", "loop_sigma_yaw_deg", "huber", "map_resolution", "loop_max_correction"]
-        for name in positive:
-            if not getattr(self, name) > 0:
-                raise ValueError(f"expected {name} > 0, got {getattr(self, name)!r}")
-        if self.loop_max_per_query < 0:
-            raise ValueError(f"expected loop_max_per_query >= 0, got {self.loop_max_per_query!r}")
-        for name in ["submap_scans", "loop_every", "optimise_every", "iterations", "pyramid_cache", "loop_max_points",
-                     "loop_beam", "graph_stride"]:
-            if int(getattr(self, name)) < 1:
-                raise ValueError(f"expected {name} >= 1, got {getattr(self, name)!r}")
-        if not (self.loop_recheck_distance >= 0 and self.loop_prune >= 0 and self.prune_after >= 0):
-            raise ValueError(f"expected loop_recheck_distance, loop_prune and prune_after >= 0, got "
-                             f"{self.loop_recheck_distance!r}, {self.loop_prune!r}, {self.prune_after!r}")
-        if not 0 < self.loop_min_score < 1:
-            raise ValueError(f"expected 0 < loop_min_score < 1, got {self.loop_min_score!r}")
-        if self.loop_skip_recent < 0:
-            raise ValueError(f"expected loop_skip_recent >= 0, got {self.loop_skip_recent!r}")
+    close_loops: bool = param(True, "search loop closures (false: only the graph and the map)")
+    loop_voxel: float = param(0.1, "voxel filter of the scan points used for loop search (m) ...", gt=0)
+    loop_max_points: int = param(150, "... grown until at most this many points remain", ge=1)
+    loop_every: int = param(10, "search loop closures for every n-th scan", ge=1)
+    loop_linear_window: float = param(4.0, "half-size of the loop search window (m)", gt=0)
+    loop_angular_window_deg: float = param(30.0, "half-size of its angular window (deg)", gt=0)
+    loop_angular_step_deg: float = param(0.5, "coarsest angular step of that search (deg; refined afterwards)", ge=0)
+    loop_beam: int = param(128, "candidates kept per level of the branch-and-bound search", ge=1)
+    loop_min_score: float = param(0.6, "minimum match score of a loop closure (mean probability)", gt=0, lt=1)
+    loop_max_distance: float = param(3.0, "only submaps built along a path this close to the scan's estimate (m)", gt=0)
+    loop_skip_recent: int = param(2, "skip the submaps holding the last n x submap_scans scans", ge=0)
+    loop_recheck_distance: float = param(2.5, "after a loop to a submap, search it again only this much path later (m)", ge=0)
+    loop_max_correction: float = param(0.5, "a loop may move its scan at most this far (m) ...", gt=0)
+    loop_drift: float = param(0.08, "... plus this fraction of the path since the submap (front-end drift)", ge=0)
+    drift_through_loops: bool = param(False, "that path may run through a kept loop tying the submap to an earlier scan")
+    window_from_drift: bool = param(False, "search only as far as the drift gate allows (within the window)")
+    wide_window: float = param(15.0, "after a segment break, search this far at most (m; the break's "
+                                     "uncertainty sets the window below it)", gt=0)
+    wide_agree: int = param(2, "a loop found beyond the usual window needs this many loops that agree "
+                               "with it (itself included) before it enters the graph", ge=1)
+    optimise_every: int = param(90, "optimise after this many scans when there are new loops ...", ge=1)
+    correction_distance: float = param(0.3, "... or at once when a loop moves its scan this far (m) ...", ge=0)
+    correction_angle_deg: float = param(3.0, "... or turns it this much (deg)", ge=0)
+    odometry_sigma_xy: float = param(0.02, "std of the front end's motion between scans (m)", gt=0)
+    odometry_sigma_yaw_deg: float = param(0.5, "the same for yaw (deg)", gt=0)
+    loop_sigma_xy: float = param(0.05, "std of loop edges (m)", gt=0)
+    loop_sigma_yaw_deg: float = param(1.0, "the same for yaw (deg)", gt=0)
+    huber: float = param(2.0, "Huber threshold on whitened loop residuals (sigmas)", gt=0)
+    loop_prune: float = param(4.0, "after an optimisation, drop loops whose residual exceeds this (sigmas; 0: none)", ge=0)
+    prune_after: float = param(0.0, "... once the path has grown this much past the loop (m; the final "
+                                    "optimisation judges all loops)", ge=0)
+    iterations: int = param(20, "Gauss-Newton iterations per optimisation (maximum)", ge=1)
+    map_resolution: float = param(0.05, "cell size of the output occupancy map (m)", gt=0)
+    pyramid_cache: int = param(16, "finished-submap pyramids kept in memory", ge=1)
+    graph_stride: int = param(10, "solve the graph on every n-th scan (and the loops' ends); 1: every scan", ge=1)
+    loop_max_per_query: int = param(3, "stop searching a scan's submaps (nearest first) after this many loops (0: all)", ge=0)
 
     @classmethod
     def shared_with(cls, params: object, **overrides) -> "BackendParams":
-        """The back end's parameters from a plugin's ``params``: every field of the same name, then
-        ``overrides`` (for fields a plugin names otherwise); the rest keep their defaults."""
-        shared = {f.name: getattr(params, f.name) for f in fields(cls) if hasattr(params, f.name)}
+        """The back end's parameters from a plugin's flat ``params``: every field of the same
+        name, then ``overrides``; the rest keep their defaults."""
+        shared = {f.name: getattr(params, f.name) for f in fields(cls) if f.init and hasattr(params, f.name)}
         return cls(**{**shared, **overrides})
 
 
@@ -230,8 +211,8 @@ def optimise_pruned(
     return x, dropped
 
 
-def _submaps_from_poses(poses: np.ndarray, scans_xy: list[np.ndarray], params: BackendParams) -> list[Submap]:
-    builder = SubmapBuilder(params.resolution, params.submap_scans)
+def _submaps_from_poses(poses: np.ndarray, scans_xy: list[np.ndarray], params: SubmapParams) -> list[Submap]:
+    builder = SubmapBuilder(params.resolution, params.scans)
     for k, (pose, pts) in enumerate(zip(poses, scans_xy)):
         if len(pts):
             builder.insert(k, pose, transform_points(pose, pts))
@@ -246,59 +227,90 @@ def close_loops_and_optimise(
     params: BackendParams | None = None,
     progress: Callable[[int, int], None] | None = None,
     submaps: list[Submap] | None = None,
+    submap_params: SubmapParams | None = None,
+    breaks: list[int] | None = None,
+    break_sigma: np.ndarray | None = None,
 ) -> BackendResult:
     """Close loops over front-end ``poses`` (N, 3) with their sensor-frame scans and optimise.
 
     ``submaps`` (finished, in the frame of ``poses``) may be passed by a front end that already
-    built them; otherwise they are built here. Returns optimised poses, graph and occupancy map.
+    built them; otherwise they are built here with ``submap_params``. ``breaks`` are the first
+    scans of new trajectory segments, joined to the scan before by a motion of standard deviation
+    ``break_sigma`` (B, 3: m, m, rad) instead of the usual odometry noise. Returns optimised
+    poses, graph and occupancy map.
     """
     params = params or BackendParams()
+    sp = submap_params or SubmapParams()
     t = np.asarray(t, float)
     poses = np.asarray(poses, float).reshape(-1, 3)
     n = len(poses)
     if len(t) != n or len(scans_xy) != n:
         raise ValueError("expected t, poses and scans_xy of the same length")
+    chain = _Chain(n, params, breaks or [], break_sigma)
     if submaps is None:
-        submaps = _submaps_from_poses(poses, scans_xy, params) if params.close_loops else []
+        submaps = _submaps_from_poses(poses, scans_xy, sp) if params.close_loops else []
     finished_at = {}  # node index after which a submap is complete -> submaps
     for sub in submaps:
         finished_at.setdefault(sub.nodes[-1], []).append(sub)
     odo_z = relative(poses[:-1], poses[1:]) if n > 1 else np.zeros((0, 3))
     loops = _Edges()
+    tentative: list[_Tentative] = []
     cache: OrderedDict[int, object] = OrderedDict()
     est = poses.copy()
     available: list[Submap] = []
     last_opt, pending, urgent = 0, 0, False
-    win_cells = int(np.ceil(params.loop_linear_window / params.resolution))
+    win_cells = int(np.ceil(max(params.loop_linear_window, params.wide_window) / sp.resolution))
     depth = max(int(np.ceil(np.log2(2 * win_cells + 1))) - 1, 0)
-    queries = rejected = 0
+    stats = {"loop_queries": 0, "loops_rejected_by_drift": 0, "wide_searches": 0, "wide_loops": 0,
+             "wide_rejected": 0}
     closed_until: dict[int, float] = {}  # submap -> path length before which it is not searched again
     path = np.r_[0.0, np.cumsum(np.hypot(*np.diff(poses[:, :2], axis=0).T))] if n > 1 else np.zeros(n)
     for k in range(n):
         if params.close_loops and k % params.loop_every == 0 and len(scans_xy[k]) and available:
             pts = adaptive_voxel_filter(scans_xy[k], params.loop_voxel, params.loop_max_points)
-            found_here = 0
-            for sub, guess in _loop_candidates(k, available, poses, est, path, closed_until, params):
+            found_here, wide_tried = 0, False
+            for sub, guess, extra, extra_yaw in _loop_candidates(k, available, poses, est, path, closed_until,
+                                                                 params, sp.scans, chain, loops):
                 if params.loop_max_per_query and found_here >= params.loop_max_per_query:
                     break
+                wide = extra > 0  # the break's uncertainty reaches beyond the usual window
+                if wide and (found_here or wide_tried):
+                    continue  # one wide search per query, and none once a usual loop is found
                 if sub.index not in cache:
                     cache[sub.index] = sub.pyramid(depth)
                     if len(cache) > params.pyramid_cache:
                         cache.popitem(last=False)
                 cache.move_to_end(sub.index)
-                queries += 1
+                stats["loop_queries"] += 1
                 since = (_drift_path(k, sub, loops, path) if params.drift_through_loops
                          else path[k] - path[sub.nodes[-1]])
-                allowed = params.loop_max_correction + params.loop_drift * since
+                allowed = params.loop_max_correction + params.loop_drift * since + extra
                 window = min(params.loop_linear_window, allowed) if params.window_from_drift \
                     else params.loop_linear_window
-                match = _match_loop(cache[sub.index], sub, pts, scans_xy[k], guess, window, params)
+                if wide:
+                    wide_tried = True
+                    stats["wide_searches"] += 1
+                    window = min(params.loop_linear_window + extra, params.wide_window)
+                match = _match_loop(cache[sub.index], sub, pts, scans_xy[k], guess, window, params,
+                                    np.radians(params.loop_angular_window_deg) + extra_yaw)
                 if match is None:
                     continue
                 pose, score = match
                 correction = np.hypot(*(pose[:2] - guess[:2]))
                 if correction > allowed:
-                    rejected += 1  # more than the front end can have drifted: an aliased place
+                    stats["loops_rejected_by_drift"] += 1  # more than the front end can have drifted
+                    continue
+                if wide:
+                    agreed = _verify(_Tentative(sub, k, relative(poses[sub.anchor], pose), score), tentative,
+                                     est, poses, path, params)
+                    if not agreed:
+                        continue
+                    for cand in agreed:
+                        loops.add(cand.sub.anchor, cand.k, cand.z, cand.score)
+                        closed_until[cand.sub.index] = path[k] + params.loop_recheck_distance
+                    stats["wide_loops"] += len(agreed)
+                    found_here += 1
+                    pending, urgent = pending + len(agreed), True
                     continue
                 found_here += 1
                 closed_until[sub.index] = path[k] + params.loop_recheck_distance
@@ -312,17 +324,92 @@ def close_loops_and_optimise(
         # the interval grows with the graph (10 % of it), so a long survey does not re-solve its
         # whole graph every few seconds: the optimisations then cost O(N log N), not O(N²)
         if pending and (urgent or k - last_opt >= max(params.optimise_every, k // 10)):
-            est = _optimise_prefix(est, poses, loops, k + 1, params, path, final=False)
+            est = _optimise_prefix(est, poses, loops, k + 1, params, path, chain, final=False)
             last_opt, pending, urgent = k, 0, False
         if progress is not None and (k % 50 == 0 or k == n - 1):
             progress(k + 1, n)
-    if loops.i:
-        est = _optimise_prefix(est, poses, loops, n, params, path, final=True)
+    if loops.i or chain.breaks.size:
+        est = _optimise_prefix(est, poses, loops, n, params, path, chain, final=True)
+    stats["wide_rejected"] = len(tentative)
     occupancy = build_map(est, scans_xy, params.map_resolution)
-    graph = _graph_json(t, est, odo_z, loops, len(submaps))
-    return BackendResult(est, graph, occupancy, {"loop_queries": queries, "loop_closures": loops.active.count(True),
-                                                        "loops_rejected_by_drift": rejected,
-                                                        "loops_pruned": loops.active.count(False)})
+    graph = _graph_json(t, est, odo_z, loops, len(submaps), chain.breaks)
+    return BackendResult(est, graph, occupancy, {**stats, "loop_closures": loops.active.count(True),
+                                                 "loops_pruned": loops.active.count(False)})
+
+
+class _Chain:
+    """The front end's motion as graph edges: the usual noise per step, a break's own standard
+    deviation where a new segment starts (``breaks[b]`` is joined to the scan before it)."""
+
+    def __init__(self, n: int, params: BackendParams, breaks: list[int], sigma: np.ndarray | None) -> None:
+        self.breaks = np.asarray(breaks, int).reshape(-1)
+        sigma = np.zeros((0, 3)) if sigma is None else np.asarray(sigma, float).reshape(-1, 3)
+        if len(sigma) != len(self.breaks) or np.any((self.breaks < 1) | (self.breaks >= max(n, 1))):
+            raise ValueError("expected one break_sigma row per break, breaks within 1..n-1")
+        self.sigma = sigma
+        var = np.tile([params.odometry_sigma_xy**2, params.odometry_sigma_xy**2,
+                       np.radians(params.odometry_sigma_yaw_deg)**2], (max(n - 1, 0), 1))
+        var[self.breaks - 1] = np.maximum(var[self.breaks - 1], sigma**2)
+        self.cum_var = np.vstack([np.zeros((1, 3)), np.cumsum(var, axis=0)])
+
+    def variance(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """Summed variance (m², m², rad²) of the motion from node a to node b (a < b)."""
+        return self.cum_var[b] - self.cum_var[a]
+
+    def open_breaks(self, lo: int, hi: int, loops: "_Edges") -> np.ndarray:
+        """Indices of the breaks after node lo up to node hi that no kept loop spans yet."""
+        inside = np.flatnonzero((self.breaks > lo) & (self.breaks <= hi))
+        if not len(inside) or not loops.i:
+            return inside
+        active = np.array(loops.active, bool)
+        li, lj = np.array(loops.i)[active], np.array(loops.j)[active]
+        spanned = [(li < self.breaks[b]) & (lj >= self.breaks[b]) for b in inside]
+        return inside[[not s.any() for s in spanned]]
+
+
+@dataclass
+class _Tentative:
+    """A loop found by a wide search, waiting for others that agree with it."""
+
+    sub: Submap
+    k: int
+    z: np.ndarray
+    score: float
+
+
+def _verify(cand: _Tentative, pool: list[_Tentative], est: np.ndarray, poses: np.ndarray, path: np.ndarray,
+            params: BackendParams) -> list[_Tentative]:
+    """Pairwise consistency of the wide-search loops: ``cand`` and the pool's loops that agree
+    with it when there are ``wide_agree`` of them (they are then taken out of the pool), else
+    nothing (``cand`` joins the pool; loops more than 50 m of path older are forgotten)."""
+    pool[:] = [c for c in pool if path[cand.k] - path[c.k] <= 50.0]
+    agree = [c for c in pool if consistent(c, cand, est, poses, path, params)]
+    # the largest group that agrees with cand and within itself (greedy: the pool is small)
+    group = [cand]
+    for c in sorted(agree, key=lambda c: -c.score):
+        if all(consistent(c, g, est, poses, path, params) for g in group):
+            group.append(c)
+    if len(group) >= params.wide_agree:
+        for c in group[1:]:
+            pool.remove(c)
+        return group
+    pool.append(cand)
+    return []
+
+
+def consistent(a: _Tentative, b: _Tentative, est: np.ndarray, poses: np.ndarray, path: np.ndarray,
+               params: BackendParams) -> bool:
+    """Whether loops a and b place their scans consistently: a's scan carried to b's along the
+    front end's motion lands where b puts it, within what the front end can drift between the two
+    scans and between the two submaps."""
+    world_a = compose(est[a.sub.anchor], a.z)
+    world_b = compose(est[b.sub.anchor], b.z)
+    predicted = compose(world_a, relative(poses[a.k], poses[b.k]))
+    off = relative(predicted, world_b)
+    drift = abs(path[b.k] - path[a.k]) + abs(path[b.sub.anchor] - path[a.sub.anchor])
+    tolerance = params.loop_max_correction + params.loop_drift * drift
+    return bool(np.hypot(off[0], off[1]) <= tolerance and
+                abs(wrap_angle(off[2])) <= np.radians(params.correction_angle_deg) + params.loop_drift * drift / 10)
 
 
 def _drift_path(k: int, sub: Submap, loops: _Edges, path: np.ndarray) -> float:
@@ -340,30 +427,38 @@ def _drift_path(k: int, sub: Submap, loops: _Edges, path: np.ndarray) -> float:
 
 
 def _loop_candidates(k: int, available: list[Submap], poses: np.ndarray, est: np.ndarray, path: np.ndarray,
-                     closed_until: dict[int, float], params: BackendParams) -> list[tuple[Submap, np.ndarray]]:
-    """Finished submaps to search for node k with the node's guessed pose in each submap's frame,
-    nearest first (by the distance from the guess to the path the submap was built along)."""
-    recent = k - params.loop_skip_recent * params.submap_scans
+                     closed_until: dict[int, float], params: BackendParams, submap_scans: int, chain: _Chain,
+                     loops: _Edges) -> list[tuple[Submap, np.ndarray, float, float]]:
+    """Finished submaps to search for node k, nearest first (by the distance from the node's
+    guessed pose to the path the submap was built along), with that guess in the submap's frame
+    and how much farther (m, rad) the segment breaks between them let the node be: three standard
+    deviations of each break no kept loop spans yet. A submap is a candidate when its path passes
+    within ``loop_max_distance`` of the guess plus that reach (at most ``wide_window``)."""
+    recent = k - params.loop_skip_recent * submap_scans
     found = []
     for sub in available:
-        if params.loop_skip_recent > 0 and sub.nodes[-1] > recent:
-            continue
+        open_ = chain.open_breaks(sub.nodes[-1], k, loops) if chain.breaks.size else ()
+        if params.loop_skip_recent > 0 and sub.nodes[-1] > recent and not len(open_):
+            continue  # (a recent submap of an earlier segment is where a new one re-attaches)
         if closed_until.get(sub.index, -1.0) > path[k]:
             continue  # just tied to this node's neighbours: another loop adds little
+        extra = extra_yaw = 0.0
+        if len(open_):
+            extra = min(3.0 * float(np.hypot(*chain.sigma[open_, :2].T).sum()), params.wide_window)
+            extra_yaw = min(3.0 * float(chain.sigma[open_, 2].sum()), np.pi - np.radians(params.loop_angular_window_deg))
         guess = compose(poses[sub.anchor], relative(est[sub.anchor], est[k]))
         near = float(np.min(np.hypot(*(sub.path_xy - guess[:2]).T)))
-        if near <= params.loop_max_distance:
-            found.append((near, sub.index, sub, guess))
+        if near <= params.loop_max_distance + extra:
+            found.append((near, sub.index, sub, guess, extra, extra_yaw))
     found.sort(key=lambda item: item[:2])
-    return [(sub, guess) for _, _, sub, guess in found]
+    return [(sub, guess, extra, extra_yaw) for _, _, sub, guess, extra, extra_yaw in found]
 
 
 def _match_loop(pyramid: Pyramid, sub: Submap, points: np.ndarray, scan: np.ndarray, guess: np.ndarray,
-                window: float, params: BackendParams) -> tuple[np.ndarray, float] | None:
+                window: float, params: BackendParams, angular_window: float) -> tuple[np.ndarray, float] | None:
     """Branch-and-bound search of the scan in the submap within ``window`` m of ``guess``, refined on
     the full scan; the pose and score, or None below ``loop_min_score``."""
-    found = search(pyramid, points, guess, window, np.radians(params.loop_angular_window_deg),
-                   params.loop_min_score, params.loop_beam, np.radians(params.loop_angular_step_deg))
+    found = search(pyramid, points, guess, window, angular_window, params.loop_min_score, params.loop_beam, np.radians(params.loop_angular_step_deg))
     if found is None:
         return None
     pose, _ = refine([sub.view()], scan, found[0], translation_weight=0.0, rotation_weight=0.0, iterations=10)
@@ -372,7 +467,7 @@ def _match_loop(pyramid: Pyramid, sub: Submap, points: np.ndarray, scan: np.ndar
 
 
 def _optimise_prefix(est: np.ndarray, poses: np.ndarray, loops: _Edges, m: int,
-                     params: BackendParams, path: np.ndarray, final: bool) -> np.ndarray:
+                     params: BackendParams, path: np.ndarray, chain: _Chain, final: bool) -> np.ndarray:
     """Optimise nodes [0, m) and carry the later nodes along with node m-1.
 
     The graph is solved on key nodes only (every ``graph_stride``-th node, the loops' ends and
@@ -381,15 +476,15 @@ def _optimise_prefix(est: np.ndarray, poses: np.ndarray, loops: _Edges, m: int,
     where the full chain's least-squares solution puts them too."""
     li, lj = np.array(loops.i, int), np.array(loops.j, int)
     keep = (li < m) & (lj < m) & np.array(loops.active, bool)
-    keys = np.unique(np.r_[np.arange(0, m, params.graph_stride), li[keep], lj[keep], m - 1])
+    cut = chain.breaks[chain.breaks < m]
+    keys = np.unique(np.r_[np.arange(0, m, params.graph_stride), li[keep], lj[keep], cut - 1, cut, m - 1])
     slot = np.searchsorted(keys, np.r_[li[keep], lj[keep]])
     n_keys, n_loops = len(keys), int(keep.sum())
     ei = np.r_[np.arange(n_keys - 1), slot[:n_loops]]
     ej = np.r_[np.arange(1, n_keys), slot[n_loops:]]
     z = np.vstack([relative(poses[keys[:-1]], poses[keys[1:]]), np.array(loops.z).reshape(-1, 3)[keep]])
-    odo_w = np.array([1 / params.odometry_sigma_xy] * 2 + [1 / np.radians(params.odometry_sigma_yaw_deg)])
     loop_w = np.array([1 / params.loop_sigma_xy] * 2 + [1 / np.radians(params.loop_sigma_yaw_deg)])
-    chain_w = odo_w[None, :] / np.sqrt(np.diff(keys))[:, None]
+    chain_w = 1.0 / np.sqrt(chain.variance(keys[:-1], keys[1:]))
     sqrt_info = np.vstack([chain_w, np.tile(loop_w, (n_loops, 1))])
     huber = np.r_[np.full(n_keys - 1, np.inf), np.full(n_loops, params.huber)]
     settled = final | (path[m - 1] - path[lj[keep]] >= params.prune_after)
@@ -417,7 +512,8 @@ def _spread_corrections(poses: np.ndarray, path: np.ndarray, keys: np.ndarray,
     return compose(c, poses)
 
 
-def _graph_json(t: np.ndarray, est: np.ndarray, odo_z: np.ndarray, loops: _Edges, n_submaps: int) -> dict:
+def _graph_json(t: np.ndarray, est: np.ndarray, odo_z: np.ndarray, loops: _Edges, n_submaps: int,
+                breaks: np.ndarray) -> dict:
     nodes = [{"id": k, "t": float(t[k]), "x": float(p[0]), "y": float(p[1]), "yaw": float(p[2])}
              for k, p in enumerate(est)]
     edges = [{"from": k, "to": k + 1, "kind": "odometry", "dx": float(z[0]), "dy": float(z[1]),
@@ -426,4 +522,5 @@ def _graph_json(t: np.ndarray, est: np.ndarray, odo_z: np.ndarray, loops: _Edges
                "dy": float(z[1]), "dyaw": float(z[2]), "score": round(float(s), 4)}
               for i, j, z, s, active in zip(loops.i, loops.j, loops.z, loops.score, loops.active)]
     return {"nodes": nodes, "edges": edges, "loop_closures": loops.active.count(True),
-            "loops_pruned": loops.active.count(False), "submaps": n_submaps}
+            "loops_pruned": loops.active.count(False), "submaps": n_submaps,
+            "segments": [0] + [int(b) for b in breaks]}

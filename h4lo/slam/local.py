@@ -9,10 +9,10 @@ known part of the submap.
 
 The front end notices its own slips: a match that disagrees with the odometry (or the IMU's yaw)
 by more than ``slip_sigmas`` times their noise, or whose score collapses below the recent scores,
-starts a new trajectory segment. The scan keeps the independent prediction (odometry or IMU when
-there is one), new submaps start from it, and the link to the previous segment is only as strong
-as that disagreement: the back end re-attaches the segment by a search as wide as the link's
-uncertainty instead of carrying a wrong turn on.
+starts a new trajectory segment. The scan keeps its best fit (a stalled odometry is as likely as
+a slipped match), new submaps start from it, and the link to the previous segment is only as
+strong as that disagreement: the back end re-attaches the segment by a search as wide as the
+link's uncertainty, so that a wrong turn is not carried on into the rest of the map.
 """
 
 from __future__ import annotations
@@ -23,38 +23,40 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from h4lo.geometry import compose, relative, transform_points, wrap_angle
+from h4lo.params import Params, param
 from h4lo.slam.grid import voxel_filter
 from h4lo.slam.matcher import Pyramid, refine, search
-from h4lo.slam.submaps import Submap, SubmapBuilder
+from h4lo.slam.submaps import Submap, SubmapBuilder, SubmapParams
 
 
 @dataclass
-class LocalParams:
-    """Parameters of the local SLAM (see ``GridSlam.Params`` for their meaning)."""
+class LocalParams(Params):
+    """Parameters of the local SLAM (``poses.local.<name>``)."""
 
-    resolution: float = 0.05
-    submap_scans: int = 60
-    levels: tuple[int, ...] = (2, 1)
-    smoothing: float = 0.5
-    refresh_every: int = 4
-    iterations: int = 6
-    coarse_iterations: int = 3
-    voxel: float = 0.05
-    match_voxel: float = 0.05
-    translation_weight: float = 5.0
-    rotation_weight: float = 1.0
-    fallback_score: float = 0.35
-    fallback_margin: float = 0.05
-    search_linear_window: float = 0.5
-    search_angular_window_deg: float = 30.0
-    unknown: float = 0.5             # probability of never observed cells in matching
-    slip_sigmas: float = 4.0         # a match this many prior standard deviations off starts a segment (0: never)
-    prior_sigma_xy: float = 0.03     # noise of the odometry's step (m) ...
-    prior_sigma_step: float = 0.1    # ... plus this fraction of the step length
-    prior_sigma_yaw_deg: float = 1.0  # noise of the odometry's / IMU's turn (deg) ...
-    prior_sigma_turn: float = 0.1    # ... plus this fraction of the turn
-    slip_score_drop: float = 0.15    # a score this far below the median of the last scans starts a segment
-    slip_window: int = 30            # scans in that median
+    voxel: float = param(0.05, "voxel filter of the points inserted into submaps (m)", gt=0)
+    match_voxel: float = param(0.05, "voxel filter of the points used for matching (m)", gt=0)
+    translation_weight: float = param(5.0, "pull of the matcher towards the predicted position", ge=0)
+    rotation_weight: float = param(1.0, "pull of the matcher towards the predicted yaw", ge=0)
+    fallback_score: float = param(0.5, "below this match score, run the correlative search", ge=0, le=1.01)
+    fallback_margin: float = param(0.05, "keep the search's pose only when it scores this much better", ge=0)
+    search_linear_window: float = param(0.5, "half-size of that search (m)", gt=0)
+    search_angular_window_deg: float = param(30.0, "half-size of that search (deg)", gt=0)
+    slip_sigmas: float = param(4.0, "a match this many prior standard deviations off the odometry / IMU "
+                                    "starts a new segment (0: never)", ge=0)
+    prior_sigma_xy: float = param(0.03, "noise of the odometry's step (m) ...", gt=0)
+    prior_sigma_step: float = param(0.1, "... plus this fraction of the step length", ge=0)
+    prior_sigma_yaw_deg: float = param(1.0, "noise of the odometry's / IMU's turn (deg) ...", gt=0)
+    prior_sigma_turn: float = param(0.1, "... plus this fraction of the turn", ge=0)
+    slip_score_drop: float = param(0.15, "a score this far below the median of the segment's last scans "
+                                         "starts a new segment", gt=0)
+    slip_window: int = param(30, "scans in that median", ge=2)
+    unknown: float = param(0.5, "probability of never observed cells in matching (0.5: neither hit nor free)",
+                           gt=0, lt=1)
+    levels: tuple[int, ...] = field(default=(2, 1), metadata={"help": "matching levels (pooling factors)"}, init=False)
+    smoothing: float = field(default=0.5, init=False)
+    refresh_every: int = field(default=4, init=False)
+    iterations: int = field(default=6, init=False)
+    coarse_iterations: int = field(default=3, init=False)
 
 
 @dataclass
@@ -75,6 +77,7 @@ def run_local_slam(
     t: np.ndarray,
     scans_xy: list[np.ndarray],
     params: LocalParams,
+    submap_params: SubmapParams,
     odometry: np.ndarray | None = None,
     imu_yaw: np.ndarray | None = None,
     progress: Callable[[int, int], None] | None = None,
@@ -83,8 +86,8 @@ def run_local_slam(
     n = len(scans_xy)
     poses = np.zeros((n, 3))
     scores = np.zeros(n)
-    builder = SubmapBuilder(params.resolution, params.submap_scans, unknown=params.unknown)
-    win = int(np.ceil(params.search_linear_window / params.resolution))
+    builder = SubmapBuilder(submap_params.resolution, submap_params.scans, unknown=params.unknown)
+    win = int(np.ceil(params.search_linear_window / submap_params.resolution))
     depth = max(int(np.ceil(np.log2(2 * win + 1))) - 1, 0)
     ang = np.radians(params.search_angular_window_deg)
     searches = 0
@@ -121,8 +124,7 @@ def run_local_slam(
                         pose, score = p2, s2
         slip = _slip(k, prev, breaks[-1] if breaks else 0, pose, score, scores, poses, odometry, imu_yaw, params) \
             if sub is not None else None
-        if slip is not None:
-            pose = guesses[0] if (odometry is not None or imu_yaw is not None) else pose
+        if slip is not None:  # the better fit is kept; loop closure decides between the two
             breaks.append(k)
             sigmas.append(slip)
             builder.restart()

@@ -6,75 +6,38 @@ from __future__ import annotations
 
 import json
 import time
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 
 import numpy as np
 
 from h4lo.errors import H4loError
 from h4lo.geometry import Trajectory, compose, format_tum, quaternion_to_yaw
-from h4lo.params import param
+from h4lo.params import Params, group, param
 from h4lo.stage import StageResult
 from h4lo.session import Scans, Session
 from h4lo.slam.backend import BackendParams, close_loops_and_optimise
 from h4lo.slam.local import LocalParams, run_local_slam
 from h4lo.slam.mapping import map_files
+from h4lo.slam.submaps import SubmapParams
 
 
 @dataclass
-class GridSlamParams:
-    """Parameters of the ``grid`` plugin (``--set poses.<name>=value``)."""
+class GridSlamParams(Params):
+    """Parameters of the ``grid`` plugin (``--set poses.<name>=value``, groups with dots:
+    ``poses.backend.loop_every=5``)."""
 
     scan_stream: str = param("lidar", "scans stream to use")
-    resolution: float = param(0.05, "submap cell size (m)")
-    submap_scans: int = param(60, "scans per submap (each submap holds twice as many)")
-    min_range: float = param(0.1, "readings closer than this are ignored (m)")
-    max_range: float = param(30.0, "readings farther than this are ignored (m)")
-    voxel: float = param(0.05, "voxel filter of the points inserted into submaps (m)")
-    match_voxel: float = param(0.05, "voxel filter of the points used for matching (m)")
-    translation_weight: float = param(5.0, "pull of the matcher towards the predicted position")
-    rotation_weight: float = param(1.0, "pull of the matcher towards the predicted yaw")
-    fallback_score: float = param(0.5, "below this match score, run the correlative search")
-    search_linear_window: float = param(0.5, "half-size of that search (m)")
-    search_angular_window_deg: float = param(30.0, "half-size of that search (deg)")
+    min_range: float = param(0.1, "readings closer than this are ignored (m)", ge=0)
+    max_range: float = param(30.0, "readings farther than this are ignored (m)", gt=0)
     use_odometry: bool = param(True, "predict from the odometry stream when present")
     use_imu_yaw: bool = param(True, "predict yaw from the imu stream's orientation when present")
-    loop_closure: bool = param(True, "search loop closures and optimise the pose graph")
-    loop_every: int = param(10, "loop-closure search for every n-th scan")
-    loop_linear_window: float = param(4.0, "half-size of the loop-closure search window (m)")
-    loop_angular_window_deg: float = param(30.0, "half-size of its angular window (deg)")
-    loop_min_score: float = param(0.6, "minimum score of a loop closure")
-    loop_max_distance: float = param(3.0, "only submaps built along a path this close to the scan's estimate (m)")
-    loop_max_per_query: int = param(3, "at most this many loops per searched scan, nearest submaps first (0: all)")
-    loop_max_correction: float = param(0.5, "a loop may move its scan at most this far (m) ...")
-    loop_drift: float = param(0.08, "... plus this fraction of the path since the submap")
-    loop_recheck_distance: float = param(2.5, "after a loop to a submap, search it again only this much path later (m)")
-    loop_prune: float = param(4.0, "drop loops whose residual after optimisation exceeds this (sigmas; 0: none)")
-    optimise_every: int = param(90, "scans between optimisations when there are new loops")
-    huber: float = param(2.0, "Huber threshold of loop edges (in standard deviations)")
-    map_resolution: float = param(0.05, "cell size of map.pgm (m)")
+    submaps: SubmapParams = group(SubmapParams, "how submaps are cut (front end and loop closure)")
+    local: LocalParams = group(LocalParams, "local SLAM: scan-to-submap matching and slip detection")
+    backend: BackendParams = group(BackendParams, "loop closure and pose graph")
 
-    def __post_init__(self) -> None:
-        for f in fields(self):
-            value = getattr(self, f.name)
-            if f.type in ("float", float) and not (isinstance(value, (int, float)) and np.isfinite(value)):
-                raise ValueError(f"expected {f.name} to be a finite number, got {value!r}")
-        positive = ["resolution", "max_range", "voxel", "match_voxel", "search_linear_window",
-                    "search_angular_window_deg", "loop_linear_window", "loop_angular_window_deg",
-                    "loop_max_distance", "huber", "map_resolution", "loop_max_correction"]
-        for name in positive:
-            if not getattr(self, name) > 0:
-                raise ValueError(f"expected {name} > 0, got {getattr(self, name)!r}")
-        if self.loop_prune < 0 or self.loop_recheck_distance < 0 or self.loop_max_per_query < 0:
-            raise ValueError("expected loop_prune, loop_recheck_distance and loop_max_per_query >= 0")
-        for name in ("submap_scans", "loop_every", "optimise_every"):
-            if int(getattr(self, name)) < 1:
-                raise ValueError(f"expected {name} >= 1, got {getattr(self, name)!r}")
-        if not 0 <= self.min_range < self.max_range:
-            raise ValueError(f"expected 0 <= min_range < max_range, got {self.min_range!r}, {self.max_range!r}")
-        if self.translation_weight < 0 or self.rotation_weight < 0:
-            raise ValueError("expected translation_weight and rotation_weight >= 0")
-        if not 0 <= self.fallback_score <= 1.01 or not 0 < self.loop_min_score < 1:
-            raise ValueError("expected 0 <= fallback_score <= 1 and 0 < loop_min_score < 1")
+    def check(self) -> None:
+        if not self.min_range < self.max_range:
+            raise ValueError(f"expected min_range < max_range, got {self.min_range!r}, {self.max_range!r}")
 
 
 def scan_points(scans: Scans, min_range: float, max_range: float) -> list[np.ndarray]:
@@ -146,16 +109,12 @@ class GridSlam:
                 yaw = np.unwrap(quaternion_to_yaw(np.column_stack([imu["qx"], imu["qy"], imu["qz"], imu["qw"]])))
                 imu_yaw = np.interp(t, imu["t"], yaw)
         n = len(t)
-        local_params = LocalParams(
-            resolution=params.resolution, submap_scans=params.submap_scans, voxel=params.voxel,
-            match_voxel=params.match_voxel, translation_weight=params.translation_weight,
-            rotation_weight=params.rotation_weight, fallback_score=params.fallback_score,
-            search_linear_window=params.search_linear_window,
-            search_angular_window_deg=params.search_angular_window_deg)
-        local = run_local_slam(t, points, local_params, odometry, imu_yaw, lambda d, _: progress(d // 2, n))
-        backend_params = BackendParams.shared_with(params, close_loops=params.loop_closure)
-        result = close_loops_and_optimise(t, local.poses, points, backend_params,
-                                          lambda d, _: progress(n // 2 + d // 2, n), submaps=local.submaps)
+        local = run_local_slam(t, points, params.local, params.submaps, odometry, imu_yaw,
+                               lambda d, _: progress(d // 2, n))
+        result = close_loops_and_optimise(t, local.poses, points, params.backend,
+                                          lambda d, _: progress(n // 2 + d // 2, n), submaps=local.submaps,
+                                          submap_params=params.submaps, breaks=local.breaks,
+                                          break_sigma=local.break_sigma)
         progress(n, n)
         files: dict[str, bytes | str] = {"trajectory.tum": format_tum(Trajectory(t, result.poses))}
         files.update(map_files(result.occupancy))
@@ -164,6 +123,7 @@ class GridSlam:
         summary = {"scans": int(len(scans)), "poses": n, "skipped_duplicate_time": duplicates,
                    "empty_scans": empty, "submaps": result.graph["submaps"],
                    "loop_closures": result.graph["loop_closures"], "correlative_searches": local.searches,
+                   "segments": len(local.breaks) + 1,
                    "odometry": odometry is not None, "imu_yaw": imu_yaw is not None,
                    "seconds": round(elapsed, 2), "scans_per_s": round(n / elapsed, 1)}
         return StageResult(files=files, summary=summary)

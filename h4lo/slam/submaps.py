@@ -11,9 +11,18 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from h4lo.params import Params, param
 from h4lo.slam.grid import GridView, ProbabilityGrid, smoothed_levels
 from h4lo.slam.kernels import ray_cells
 from h4lo.slam.matcher import Pyramid
+
+
+@dataclass
+class SubmapParams(Params):
+    """How submaps are cut (``poses.submaps.<name>``): shared by the front end and loop closure."""
+
+    resolution: float = param(0.05, "submap cell size (m)", gt=0)
+    scans: int = param(60, "scans per submap (each submap ends up holding twice as many)", ge=1)
 
 
 @dataclass

@@ -6,7 +6,7 @@ import pytest
 from h4lo.geometry import fit_se2
 from h4lo.geometry import compose, relative
 from h4lo.slam.backend import BackendParams, _drift_path, _Edges, close_loops_and_optimise
-from h4lo.slam.submaps import SubmapBuilder
+from h4lo.slam.submaps import SubmapBuilder, SubmapParams
 from tests.slam.conftest import scan_at
 
 
@@ -37,9 +37,9 @@ def test_loop_closure_removes_the_drift_of_a_loop(corridor_loop, kiss_gates):
     t, drifted, scans, truth = _drifted_corridor(corridor_loop)
     end_gap = np.hypot(*(drifted[-1, :2] - truth[-1, :2]))
     assert end_gap > 1.0  # the front end ends far from where it started
-    params = BackendParams(submap_scans=20, loop_every=3, loop_max_distance=15.0,
+    params = BackendParams(loop_every=3, loop_max_distance=15.0,
                            drift_through_loops=kiss_gates, window_from_drift=kiss_gates)
-    result = close_loops_and_optimise(t, drifted, scans, params)
+    result = close_loops_and_optimise(t, drifted, scans, params, submap_params=SubmapParams(scans=20))
     assert result.graph["loop_closures"] >= 3
     assert _ate(result.poses, truth) < 0.2 * _ate(drifted, truth)
     assert _ate(result.poses, truth) < 0.1
@@ -54,9 +54,9 @@ def test_loops_per_scan_are_capped(corridor_loop):
     t, drifted, scans, truth = _drifted_corridor(corridor_loop)
     per_node = {}
     for cap in (0, 1):
-        params = BackendParams(submap_scans=10, loop_every=3, loop_max_distance=15.0, loop_recheck_distance=0.0,
+        params = BackendParams(loop_every=3, loop_max_distance=15.0, loop_recheck_distance=0.0,
                                loop_max_per_query=cap)
-        result = close_loops_and_optimise(t, drifted, scans, params)
+        result = close_loops_and_optimise(t, drifted, scans, params, submap_params=SubmapParams(scans=10))
         loops = [e["to"] for e in result.graph["edges"] if e["kind"] in ("loop", "pruned_loop")]
         per_node[cap] = np.bincount(loops).max()
         assert _ate(result.poses, truth) < 0.1
@@ -65,8 +65,9 @@ def test_loops_per_scan_are_capped(corridor_loop):
 
 def test_the_key_node_graph_gives_the_poses_of_the_full_graph(corridor_loop):
     t, drifted, scans, truth = _drifted_corridor(corridor_loop)
-    full = close_loops_and_optimise(t, drifted, scans, BackendParams(submap_scans=20, loop_every=3, graph_stride=1))
-    keyed = close_loops_and_optimise(t, drifted, scans, BackendParams(submap_scans=20, loop_every=3, graph_stride=10))
+    twenty = SubmapParams(scans=20)
+    full = close_loops_and_optimise(t, drifted, scans, BackendParams(loop_every=3, graph_stride=1), submap_params=twenty)
+    keyed = close_loops_and_optimise(t, drifted, scans, BackendParams(loop_every=3, graph_stride=10), submap_params=twenty)
     assert full.graph["loop_closures"] >= 3
     # the summed chain variance ignores the lever arm of yaw noise, so the two least-squares
     # solutions differ a little along the loop (here < 0.1 m of a 0.8 m correction), not in accuracy

@@ -11,6 +11,7 @@ from h4lo.geometry import read_tum
 from h4lo.plugins import load_plugin
 from h4lo.session import Scans, Session
 from h4lo.slam.plugin import GridSlam, GridSlamParams
+from h4lo.slam.submaps import SubmapParams
 from h4lo.testing import check_poses_plugin
 from tests.slam.conftest import scan_at
 
@@ -68,6 +69,6 @@ def test_grid_plugin_rejects_sessions_it_cannot_use(room, tmp_path):
     with pytest.raises(H4loError, match="no scan of 'lidar' has valid returns"):
         GridSlam().run(dark, GridSlamParams(), None)
     with pytest.raises(ValueError, match="expected resolution > 0"):
-        GridSlamParams(resolution=0)
+        SubmapParams(resolution=0)
     with pytest.raises(ValueError, match="min_range < max_range"):
         GridSlamParams(min_range=5, max_range=4)

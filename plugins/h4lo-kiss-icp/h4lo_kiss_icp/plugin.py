@@ -12,6 +12,7 @@ from h4lo.stage import API_VERSION, Progress, StageResult
 from h4lo.session import Scans, Session
 from h4lo.slam.backend import close_loops_and_optimise
 from h4lo.slam.mapping import build_map, map_files
+from h4lo.slam.submaps import SubmapParams
 
 from h4lo_kiss_icp import __version__, kiss, priors
 from h4lo_kiss_icp.odometry import run_odometry
@@ -45,7 +46,8 @@ class KissIcpPoses:
         scans_xy = [_points(scans, i, params) for i in range(n)]
         if params.loop_closure:
             result = close_loops_and_optimise(
-                scans.t, odo.poses, scans_xy, params.backend(), lambda done, total: progress(n + done, 2 * n)
+                scans.t, odo.poses, scans_xy, params.backend(), lambda done, total: progress(n + done, 2 * n),
+                submap_params=SubmapParams(params.resolution, params.submap_scans),
             )
             poses, graph, occupancy = result.poses, result.graph, result.occupancy
         else:
