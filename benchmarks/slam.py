@@ -1,17 +1,27 @@
 #!/usr/bin/env python
-"""SLAM benchmark: relation error (Kümmerle et al.) of the poses plugins on the 2D laser datasets.
+"""SLAM benchmark: relation error (Kümmerle et al.) and ATE of the poses plugins, with the defaults
+and with the parameter set chosen without each dataset (leave one dataset out).
 
     benchmarks/slam.py DATASET_DIR... [--plugins grid,kiss-icp] [--variants full,6m]
+                       [--simulate-seeds 21,22] [--cache DIR] [--loo CANDIDATES.json] [--jobs 2]
 
 Every ``*.clf`` / ``*.bag`` with a ``*.relations`` beside it (``mit-csail.orig.bag`` goes with
-``mit-csail.relations``) is imported (carmen / rosbag importer) and run by each installed plugin
-(``grid``, and ``kiss-icp`` when installed), in a fresh process per run so that peak memory is
-per run. Variant ``full`` uses the plugin defaults; ``6m`` cuts ranges to 6 m and ignores odometry,
-as the helmet's RPLIDAR would see the building (run once per relations file). A ``ble-rss-robot``
-folder adds its calib3/calib4 runs, compared with the authors' poses (ATE after SE(2) alignment).
-``--simulate MINUTES`` adds a simulated helmet survey of that length (seed 16, one floor, 10 Hz
-RPLIDAR in a 13 m building, simulation not timed), compared with its ground truth: the long
-survey where every place is revisited many times. Prints one line per run and a final JSON line.
+``mit-csail.relations``) is imported (carmen / rosbag importer; with ``--cache`` once, into that
+folder) and run by each installed plugin in a fresh process per run, so that peak memory is per
+run. Relations are compared on the robot's poses (the LiDAR's pose composed with the inverse of
+its ``mount`` when the importer found one). Besides the mean over all relations, every run prints
+the mean of each time-gap class (< 5 s, 5–60 s, 60–600 s, > 600 s between the two poses): on
+Freiburg hospital the first two are its local relations (about 6 s apart) and the last two its
+revisits. Variant ``6m`` cuts ranges to 6 m and ignores odometry (the helmet's RPLIDAR view). A
+``ble-rss-robot`` folder adds calib3/calib4 (ATE against the authors' poses); ``--simulate-seeds``
+adds simulated two-minute helmet walks of those seeds (ATE against their truth; the tests use
+seeds 0–5). ``--simulate MINUTES`` adds the long survey (seed 16).
+
+``--loo FILE`` holds candidate parameter sets per plugin (``{"grid": [{}, {"local.unknown": 0.1},
+...]}``, ``{}`` = the defaults). Every candidate runs on every dataset; for each dataset the
+candidate with the smallest geometric mean of its error ratios to the defaults on *the other*
+datasets is chosen, and that dataset's figure with it is its left-out figure. Prints one line per
+run, the leave-one-out table, and a final JSON line.
 """
 
 from __future__ import annotations
@@ -19,6 +29,7 @@ from __future__ import annotations
 import argparse
 import json
 import resource
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -26,7 +37,14 @@ import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
+import numpy as np
+
 VARIANTS = {"full": {}, "6m": {"max_range": 6.0, "use_odometry": False}}
+GAPS = ((0.0, 5.0), (5.0, 60.0), (60.0, 600.0), (600.0, np.inf))
+
+
+def gap_name(lo: float, hi: float) -> str:
+    return f"{lo:g}-{hi:g}s" if np.isfinite(hi) else f">{lo:g}s"
 
 
 def find_jobs(dirs: list[Path], plugins: list[str], variants: list[str]) -> list[dict]:
@@ -57,48 +75,104 @@ def find_jobs(dirs: list[Path], plugins: list[str], variants: list[str]) -> list
     return jobs
 
 
+def _session(job: dict, tmp: Path, cache: Path | None):
+    """The job's session: imported (or simulated) into ``tmp``, or taken from / put into ``cache``;
+    returns it and the seconds the import took (0 when cached or simulated)."""
+    from h4lo.params import make_params
+    from h4lo.plugins import load_plugin
+    from h4lo.session import Session
+
+    key = f"{Path(job['source']).name or 'sim'}-{job['importer']}-" + \
+        "-".join(f"{k}{v}" for k, v in sorted(job["import_params"].items()))
+    if cache is not None and (cache / key / "session.toml").is_file():
+        return Session.open(cache / key), 0.0
+    out = tmp / "s"
+    t0 = time.perf_counter()
+    if job["importer"] == "simulate":
+        from h4lo.simulate import simulate_session
+
+        session, took = simulate_session(out, **job["import_params"]), 0.0  # the simulation is not timed
+    else:
+        importer = load_plugin("importers", job["importer"])
+        session = importer.import_session(Path(job["source"]), out,
+                                          make_params(importer, job["import_params"], "import"))
+        took = time.perf_counter() - t0
+    if cache is not None:
+        cache.mkdir(parents=True, exist_ok=True)
+        part = cache / f".{key}.{time.time_ns()}"
+        shutil.copytree(out, part)
+        try:
+            part.rename(cache / key)
+        except OSError:  # another run cached it first
+            shutil.rmtree(part)
+    return session, took
+
+
 def run_job(job: dict) -> dict:
     """Import, run the plugin and measure (inside the child process)."""
     from h4lo.evaluate.slam import ate, read_relations, relation_errors
-    from h4lo.geometry import read_tum
+    from h4lo.geometry import Trajectory, compose, inverse, read_tum
     from h4lo.params import make_params
     from h4lo.plugins import load_plugin
+    from h4lo.slam.plugin import sensor_mount
     from h4lo.stage import no_progress
 
-    simulated = job["importer"] == "simulate"
     with tempfile.TemporaryDirectory(prefix="h4lo-bench-") as tmp:
-        if simulated:  # the simulation is not timed
-            from h4lo.simulate import simulate_session
-
-            session = simulate_session(Path(tmp) / "s", **job["import_params"])
-        t0, c0 = time.perf_counter(), time.process_time()
-        if not simulated:
-            importer = load_plugin("importers", job["importer"])
-            session = importer.import_session(Path(job["source"]), Path(tmp) / "s",
-                                              make_params(importer, job["import_params"], "import"))
-        t_import = time.perf_counter() - t0
+        cache = Path(job["cache"]) if job.get("cache") else None
+        c0 = time.process_time()
+        session, t_import = _session(job, Path(tmp), cache)
+        c_import = time.process_time() - c0 if t_import else 0.0
         plugin = load_plugin("poses", job["plugin"])
         params = make_params(plugin, {**job.get("set", {}), **VARIANTS[job["variant"]]}, "poses")
         t1, c1 = time.perf_counter(), time.process_time()
         result = plugin.run(session, params, no_progress)
         t_run, c_run = time.perf_counter() - t1, time.process_time() - c1
-        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+        wall, cpu = t_import + t_run, c_import + c_run  # a cached session counts as a free import
         path = Path(tmp) / "trajectory.tum"
         path.write_text(result.files["trajectory.tum"])
         traj = read_tum(path)
         out = {**{k: job[k] for k in ("dataset", "plugin", "variant")}, "set": job.get("set", {}), "scans": len(traj),
                "import_s": round(t_import, 2), "run_s": round(t_run, 2), "run_cpu_s": round(c_run, 2),
-               "scans_per_s": round(len(traj) / wall, 1), "scans_per_cpu_s": round(len(traj) / cpu, 1),
-               "loop_closures": result.summary.get("loop_closures"),
+               "scans_per_s": round(len(traj) / wall, 1), "scans_per_cpu_s": round(len(traj) / max(cpu, 1e-9), 1),
+               "loop_closures": result.summary.get("loop_closures"), "segments": result.summary.get("segments", 1),
                "peak_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1)}
         if job["relations"]:
-            res = relation_errors(traj, read_relations(Path(job["relations"])), 1e-3, job["relations"])
+            mount = sensor_mount(session, "lidar")  # relations are the robot's motion, not the LiDAR's
+            robot = Trajectory(traj.t, compose(traj.poses, inverse(mount)))
+            relations = read_relations(Path(job["relations"]))
+            res = relation_errors(robot, relations, 1e-3, job["relations"])
             out.update({k: round(res[k], 4) for k in ("trans_mean", "trans_std", "rot_mean_deg", "rot_std_deg",
                                                       "trans_median")})
+            gap = relations[:, 1] - relations[:, 0]
+            out["gaps"] = {gap_name(lo, hi): [int(m.sum()), round(float(res["trans"][m].mean()), 4),
+                                              round(float(res["rot_deg"][m].mean()), 3)]
+                           for lo, hi in GAPS if (m := (gap >= lo) & (gap < hi)).any()}
+            out["error"] = out["trans_mean"]
         else:
+            simulated = job["importer"] == "simulate"
             res = ate(traj, session.read_trajectory("ground_truth") if simulated else session.poses())
             out.update({"ate_rmse": round(res["rmse"], 4), "ate_median": round(res["median"], 4), "ate_n": res["n"]})
+            out["error"] = out["ate_rmse"]
         return out
+
+
+def leave_one_out(results: list[dict], candidates: list[dict]) -> list[dict]:
+    """Per dataset: its error with the defaults (candidate 0) and with the candidate chosen on the
+    other datasets (smallest geometric mean of error ratios to the defaults)."""
+    table: dict[str, dict[int, float]] = {}
+    for res in results:
+        if "error" in res and res.get("candidate") is not None:
+            table.setdefault(res["dataset"], {})[res["candidate"]] = res["error"]
+    datasets = [d for d, row in table.items() if len(row) == len(candidates)]
+    rows = []
+    for left in datasets:
+        others = [d for d in datasets if d != left]
+        score = [np.exp(np.mean([np.log(table[d][c] / table[d][0]) for d in others])) if others else 1.0
+                 for c in range(len(candidates))]
+        chosen = int(np.argmin(score))
+        rows.append({"dataset": left, "default": table[left][0], "chosen": candidates[chosen],
+                     "left_out": table[left][chosen], "others_ratio": round(float(score[chosen]), 3)})
+    return rows
 
 
 def main() -> None:
@@ -108,10 +182,13 @@ def main() -> None:
     parser.add_argument("--variants", default="full,6m")
     parser.add_argument("--jobs", type=int, default=1, help="runs in parallel (timings then share the CPU)")
     parser.add_argument("--simulate", type=float, default=0.0, metavar="MINUTES",
-                        help="add a simulated helmet survey of this many minutes")
+                        help="add a simulated helmet survey of this many minutes (seed 16)")
+    parser.add_argument("--simulate-seeds", default="", help="add two-minute simulated walks of these seeds")
+    parser.add_argument("--cache", type=Path, help="keep imported sessions in this folder")
+    parser.add_argument("--loo", type=Path, help="JSON candidate parameter sets per plugin (leave one dataset out)")
     parser.add_argument("--only", default="", help="only datasets whose name contains this")
     parser.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
-                        help="extra grid parameter for every run (repeatable)")
+                        help="extra parameter of the plugins for every run (repeatable)")
     parser.add_argument("--one", help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.one:
@@ -126,17 +203,33 @@ def main() -> None:
         jobs += [{"dataset": f"simulated-{args.simulate:g}min", "source": "", "importer": "simulate",
                   "import_params": {"seed": 16, "floors": 1, "minutes": args.simulate}, "plugin": plugin,
                   "variant": "full", "relations": None} for plugin in plugins]
+    for seed in filter(None, args.simulate_seeds.split(",")):
+        jobs += [{"dataset": f"simulated-seed{seed}", "source": "", "importer": "simulate",
+                  "import_params": {"seed": int(seed), "floors": 1, "minutes": 2.0}, "plugin": plugin,
+                  "variant": "full", "relations": None} for plugin in plugins]
     jobs = [j for j in jobs if args.only in j["dataset"]]
     extra = dict(item.split("=", 1) for item in args.set)
+    candidates = json.loads(args.loo.read_text()) if args.loo else {}
+    runs = []
     for job in jobs:
-        job["set"] = extra if job["plugin"] == "grid" else {}
+        job["cache"] = str(args.cache) if args.cache else ""
+        sets = candidates.get(job["plugin"], [{}]) if job["variant"] == "full" else [{}]
+        for c, cand in enumerate(sets):
+            runs.append({**job, "set": {**extra, **cand}, "candidate": c if args.loo else None})
     results = []
     with ThreadPoolExecutor(max(args.jobs, 1)) as pool:
-        for res in pool.map(_child, jobs):
+        for res in pool.map(_child, runs):
             results.append(res)
             _print(res)
+    loo = {}
+    for plugin, cands in candidates.items():
+        rows = leave_one_out([r for r in results if r.get("plugin") == plugin and r.get("variant") == "full"], cands)
+        loo[plugin] = rows
+        for row in rows:
+            print(f"LOO {plugin:9} {row['dataset']:30} defaults {row['default']:.4f}  left out {row['left_out']:.4f} "
+                  f"with {json.dumps(row['chosen'])} (others' ratio {row['others_ratio']})", flush=True)
     print(json.dumps({"benchmark": "slam", "date": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-                      "jobs": args.jobs, "set": extra, "results": results}))
+                      "jobs": args.jobs, "set": extra, "results": results, "leave_one_out": loo}))
 
 
 def _child(job: dict) -> dict:
@@ -144,23 +237,26 @@ def _child(job: dict) -> dict:
     proc = subprocess.run([sys.executable, __file__, "--one", json.dumps(job)], capture_output=True, text=True)
     if proc.returncode != 0:
         tail = (proc.stderr.strip().splitlines() or ["?"])[-1]
-        return {**{k: job[k] for k in ("dataset", "plugin", "variant")}, "error": tail}
-    return json.loads(proc.stdout.strip().splitlines()[-1])
+        return {**{k: job[k] for k in ("dataset", "plugin", "variant")}, "failed": tail}
+    return {**json.loads(proc.stdout.strip().splitlines()[-1]), "candidate": job.get("candidate")}
 
 
 def _print(res: dict) -> None:
     """One line of figures per run."""
-    head = f"{res['dataset']:22} {res['plugin']:9} {res['variant']:5}"
-    if "error" in res:
-        print(f"{head} FAILED: {res['error']}", flush=True)
-    elif "trans_mean" in res:
-        print(f"{head} trans {res['trans_mean']:.4f} ± {res['trans_std']:.4f} m  rot {res['rot_mean_deg']:.3f} ± "
-              f"{res['rot_std_deg']:.3f} deg  {res['scans_per_s']:6.1f} scans/s ({res['scans_per_cpu_s']:.1f}/cpu-s)  "
-              f"loops {res['loop_closures']}  peak {res['peak_mb']:.0f} MB", flush=True)
+    head = f"{res['dataset']:30} {res['plugin']:9} {res['variant']:5}"
+    if "failed" in res:
+        print(f"{head} FAILED: {res['failed']}", flush=True)
+        return
+    sets = f"  {json.dumps(res['set'])}" if res.get("set") else ""
+    speed = (f"{res['scans_per_s']:6.1f} scans/s ({res['scans_per_cpu_s']:.1f}/cpu-s)  loops {res['loop_closures']}  "
+             f"segments {res['segments']}  peak {res['peak_mb']:.0f} MB")
+    if "trans_mean" in res:
+        gaps = "  ".join(f"{name} {v[1]:.3f} (n={v[0]})" for name, v in res["gaps"].items())
+        print(f"{head} trans {res['trans_mean']:.4f} ± {res['trans_std']:.4f} m  rot {res['rot_mean_deg']:.3f} deg  "
+              f"[{gaps}]  {speed}{sets}", flush=True)
     else:
         print(f"{head} ATE rmse {res['ate_rmse']:.3f} m (median {res['ate_median']:.3f}, {res['ate_n']} poses)  "
-              f"{res['scans_per_s']:6.1f} scans/s ({res['scans_per_cpu_s']:.1f}/cpu-s)  peak {res['peak_mb']:.0f} MB",
-              flush=True)
+              f"{speed}{sets}", flush=True)
 
 
 if __name__ == "__main__":

@@ -273,9 +273,6 @@ def close_loops_and_optimise(
                                                                  params, sp.scans, chain, loops):
                 if params.loop_max_per_query and found_here >= params.loop_max_per_query:
                     break
-                wide = extra > 0  # the break's uncertainty reaches beyond the usual window
-                if wide and (found_here or wide_tried):
-                    continue  # one wide search per query, and none once a usual loop is found
                 if sub.index not in cache:
                     cache[sub.index] = sub.pyramid(depth)
                     if len(cache) > params.pyramid_cache:
@@ -284,33 +281,33 @@ def close_loops_and_optimise(
                 stats["loop_queries"] += 1
                 since = (_drift_path(k, sub, loops, path) if params.drift_through_loops
                          else path[k] - path[sub.nodes[-1]])
-                allowed = params.loop_max_correction + params.loop_drift * since + extra
-                window = min(params.loop_linear_window, allowed) if params.window_from_drift \
+                gate = params.loop_max_correction + params.loop_drift * since
+                window = min(params.loop_linear_window, gate + extra) if params.window_from_drift \
                     else params.loop_linear_window
-                if wide:
+                angular = np.radians(params.loop_angular_window_deg) + extra_yaw
+                match = _match_loop(cache[sub.index], sub, pts, scans_xy[k], guess, window, params, angular)
+                if match is None and extra > 0 and not (found_here or wide_tried):
+                    # an unspanned segment break lets the scan be farther: one wide search per query
                     wide_tried = True
                     stats["wide_searches"] += 1
                     window = min(params.loop_linear_window + extra, params.wide_window)
-                match = _match_loop(cache[sub.index], sub, pts, scans_xy[k], guess, window, params,
-                                    np.radians(params.loop_angular_window_deg) + extra_yaw)
+                    match = _match_loop(cache[sub.index], sub, pts, scans_xy[k], guess, window, params, angular)
                 if match is None:
                     continue
                 pose, score = match
                 correction = np.hypot(*(pose[:2] - guess[:2]))
-                if correction > allowed:
+                if correction > gate + extra:
                     stats["loops_rejected_by_drift"] += 1  # more than the front end can have drifted
                     continue
-                if wide:
+                if correction > gate:  # only a break explains it: it waits for loops that agree
                     agreed = _verify(_Tentative(sub, k, relative(poses[sub.anchor], pose), score), tentative,
                                      est, poses, path, params)
-                    if not agreed:
-                        continue
                     for cand in agreed:
                         loops.add(cand.sub.anchor, cand.k, cand.z, cand.score)
                         closed_until[cand.sub.index] = path[k] + params.loop_recheck_distance
                     stats["wide_loops"] += len(agreed)
-                    found_here += 1
-                    pending, urgent = pending + len(agreed), True
+                    found_here += bool(agreed)
+                    pending, urgent = pending + len(agreed), urgent or bool(agreed)
                     continue
                 found_here += 1
                 closed_until[sub.index] = path[k] + params.loop_recheck_distance

@@ -145,7 +145,10 @@ def _slip(k: int, prev: int, start: int, pose: np.ndarray, score: float, scores:
         return None
     recent = scores[max(prev - params.slip_window + 1, start) : prev + 1]  # this segment's
     recent = recent[recent > 0]
-    collapsed = len(recent) >= params.slip_window // 2 and score < np.median(recent) - params.slip_score_drop
+    # a scan in unseen space scores about ``unknown``; below it (and well below the recent scores)
+    # its points lie where the submap saw free space: the match contradicts the map
+    collapsed = len(recent) >= params.slip_window // 2 and \
+        score < min(np.median(recent) - params.slip_score_drop, params.unknown - params.slip_score_drop / 3)
     off_xy = off_yaw = 0.0
     if odometry is not None:
         step = relative(odometry[prev], odometry[k])

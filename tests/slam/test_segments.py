@@ -1,0 +1,98 @@
+"""Loop closure after a slip, on a real excerpt: MIT CSAIL scans 650–1050, where the robot passes
+scan 712's place again at scans 1017–1023 (relations of the dataset, 300 s apart).
+
+A slip is injected after scan 800 (the rest of the excerpt is moved by 4.9 m and turned by 8°, as
+a front end that took a wrong turn would carry it on). Told the break and its uncertainty, the
+back end re-attaches the segment by a wide search and the revisit's relations come back to a few
+centimetres; wrong loops among the wide-search candidates are refused by pairwise consistency.
+"""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from h4lo.evaluate.slam import relation_errors
+from h4lo.geometry import Trajectory, compose, relative, transform_points
+from h4lo.importers.carmen import CarmenImporter, CarmenParams
+from h4lo.slam.backend import BackendParams, _Tentative, _verify, close_loops_and_optimise
+from h4lo.slam.local import LocalParams, run_local_slam
+from h4lo.slam.plugin import scan_points
+from h4lo.slam.submaps import SubmapBuilder, SubmapParams
+
+FIRST, LAST, BREAK = 650, 1050, 150  # the excerpt's scans and the slip (excerpt index)
+SLIP = np.array([4.5, -2.0, np.radians(8.0)])
+
+
+@pytest.fixture(scope="module")
+def excerpt(datasets_dir: Path, tmp_path_factory):
+    src = datasets_dir / "slam-2d"
+    lines = (src / "mit-csail.clf").read_text().splitlines(keepends=True)
+    header = [ln for ln in lines[:10] if ln.startswith("#")]
+    body = [ln for ln in lines if ln.startswith("FLASER")][FIRST:LAST]
+    clf = tmp_path_factory.mktemp("mit") / "excerpt.clf"
+    clf.write_text("".join(header + body))
+    session = CarmenImporter().import_session(clf, clf.parent / "s", CarmenParams())
+    scans = session.read_scans("lidar")
+    points = scan_points(scans, 0.1, 30.0)
+    odometry = session.read_trajectory("odometry").poses
+    local = run_local_slam(scans.t, points, LocalParams(slip_sigmas=0), SubmapParams(), odometry)
+    rel = np.loadtxt(src / "mit-csail.relations")
+    inside = (rel[:, 0] >= scans.t[0] - 1e-3) & (rel[:, 1] <= scans.t[-1] + 1e-3)
+    revisit = rel[inside & (rel[:, 1] - rel[:, 0] > 60)]
+    assert len(revisit) >= 3
+    return scans.t, local.poses, points, revisit
+
+
+def _slipped(poses: np.ndarray) -> np.ndarray:
+    out = poses.copy()
+    out[BREAK:] = compose(compose(poses[BREAK - 1], SLIP), relative(poses[BREAK - 1], poses[BREAK:]))
+    return out
+
+
+def _revisit_error(t, poses, revisit) -> float:
+    return relation_errors(Trajectory(t, poses), revisit, 1e-3)["trans_mean"]
+
+
+def test_a_revisit_after_a_slip_of_metres_closes(excerpt):
+    t, poses, points, revisit = excerpt
+    assert _revisit_error(t, poses, revisit) < 0.3  # the front end alone drifts a little
+    slipped = _slipped(poses)
+    assert _revisit_error(t, slipped, revisit) > 2.0
+    sigma = np.array([[1.5, 1.5, np.radians(5.0)]])
+    told = close_loops_and_optimise(t, slipped, points, BackendParams(), breaks=[BREAK], break_sigma=sigma)
+    print(told.stats, _revisit_error(t, told.poses, revisit))
+    assert told.stats["wide_loops"] >= 2
+    assert told.graph["segments"] == [0, BREAK]
+    assert _revisit_error(t, told.poses, revisit) < 0.25
+    untold = close_loops_and_optimise(t, slipped, points, BackendParams())
+    print(untold.stats, _revisit_error(t, untold.poses, revisit))
+    assert _revisit_error(t, untold.poses, revisit) > 1.0  # the usual 4 m window never sees it
+
+
+def test_wide_search_loops_that_disagree_are_refused(excerpt):
+    """Three right loops of one revisit agree with each other; loops slid 2 m along the corridor
+    or turned 8° (a look-alike place) agree with none and never enter the graph."""
+    t, poses, points, _ = excerpt
+    builder = SubmapBuilder(0.05, 60)
+    for k in range(0, 120):
+        builder.insert(k, poses[k], transform_points(poses[k], points[k]))
+    sub = builder.finish_all()[0]
+    path = np.r_[0.0, np.cumsum(np.hypot(*np.diff(poses[:, :2], axis=0).T))]
+    est = poses.copy()
+    params = BackendParams(wide_agree=2)
+
+    def loop(k: int, wrong: np.ndarray | None = None) -> _Tentative:
+        z = relative(poses[sub.anchor], poses[k])
+        return _Tentative(sub, k, z if wrong is None else compose(z, wrong), 0.7)
+
+    pool: list[_Tentative] = []
+    wrong = [loop(300, np.array([2.0, 0.0, 0.0])), loop(305, np.array([0.0, 0.0, np.radians(8.0)])),
+             loop(310, np.array([-2.0, 0.3, 0.0]))]
+    for cand in wrong:
+        assert _verify(cand, pool, est, poses, path, params) == []
+    accepted = _verify(loop(315), pool, est, poses, path, params)
+    assert accepted == []  # a right loop alone waits for another
+    accepted = _verify(loop(320), pool, est, poses, path, params)
+    assert sorted(c.k for c in accepted) == [315, 320]
+    assert all(c.k in (300, 305, 310) for c in pool)
