@@ -17,7 +17,7 @@ from __future__ import annotations
 
 from collections import OrderedDict
 from collections.abc import Callable
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.sparse as sp
@@ -74,13 +74,6 @@ class BackendParams(Params):
     pyramid_cache: int = param(16, "finished-submap pyramids kept in memory", ge=1)
     graph_stride: int = param(10, "solve the graph on every n-th scan (and the loops' ends); 1: every scan", ge=1)
     loop_max_per_query: int = param(3, "stop searching a scan's submaps (nearest first) after this many loops (0: all)", ge=0)
-
-    @classmethod
-    def shared_with(cls, params: object, **overrides) -> "BackendParams":
-        """The back end's parameters from a plugin's flat ``params``: every field of the same
-        name, then ``overrides``; the rest keep their defaults."""
-        shared = {f.name: getattr(params, f.name) for f in fields(cls) if f.init and hasattr(params, f.name)}
-        return cls(**{**shared, **overrides})
 
 
 @dataclass

@@ -1,6 +1,6 @@
 """Benchmark of the kiss-icp poses plugin on the Freiburg 2D SLAM benchmark logs (slam-2d).
 
-For each bag: KISS-ICP alone (loop_closure = false) and with h4lo's loop closure back end; the
+For each bag: KISS-ICP alone (backend.close_loops = false) and with h4lo's loop closure back end; the
 relation metric of Kümmerle et al. 2009 (mean ± std translational error in m, absolute rotational
 error in deg) and the odometry's scans per second. Prints the figures, then one JSON line.
 
@@ -102,7 +102,7 @@ def main() -> int:
             session = bag_session(args.datasets / f"{name}.orig.bag", Path(tmp) / name)
             row = {}
             for label, lc in (("kiss_icp_alone", "false"), ("with_loop_closure", "true")):
-                result, seconds = run(session, {**values, "loop_closure": lc})
+                result, seconds = run(session, {**values, "backend.close_loops": lc})
                 out = (args.keep or Path(tmp)) / f"{name}-{label}.tum"
                 out.write_text(result.files["trajectory.tum"])
                 errors = relation_errors(read_tum(out), args.datasets / f"{name}.relations")

@@ -5,8 +5,32 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, fields
 
-from h4lo.params import param
+from h4lo.params import group, param
 from h4lo.slam.backend import BackendParams
+from h4lo.slam.submaps import SubmapParams
+
+
+@dataclass
+class KissBackendParams(BackendParams):
+    """The shared back end with kiss-icp's defaults where they differ from grid's."""
+
+    loop_every: int = param(5, "search loop closures for every n-th scan", ge=1)
+    loop_min_score: float = param(0.65, "minimum match score of a loop (above grid's 0.6 against false "
+                                        "loops of the wider window)", gt=0, lt=1)
+    loop_linear_window: float = param(8.0, "half-size of the loop search window (m; KISS-ICP drifts more "
+                                           "than grid between revisits: twice grid's 4 m)", gt=0)
+    loop_angular_window_deg: float = param(60.0, "half-size of the angular loop search window (deg; twice "
+                                                 "grid's: KISS-ICP's yaw drifts more)", gt=0)
+    loop_max_distance: float = param(8.0, "only submaps built along a path this close to the scan's estimate "
+                                          "are searched (m; grid's is 3)", gt=0)
+    prune_after: float = param(20.0, "drop a loop only once the path has grown this much past it (m; KISS-ICP's "
+                                     "motion can break by 40 deg where wheel odometry stalls, and the loops that "
+                                     "repair it need time to outnumber it; the final optimisation judges all)", ge=0)
+    drift_through_loops: bool = param(True, "a loop's allowed correction grows with the path since its submap, "
+                                            "or since a kept loop that already ties it (ACES: 0.32 -> 0.05 m)")
+    window_from_drift: bool = param(True, "search loops only as far as that drift allows (within the window)")
+    correction_distance: float = param(1.0, "a loop that moves its scan this far is optimised at once (m) ...", ge=0)
+    correction_angle_deg: float = param(5.0, "... or one that turns it this much (deg; grid: 0.3 m, 3 deg)", ge=0)
 
 
 @dataclass
@@ -42,44 +66,20 @@ class Params:
     use_odometry: bool = param(True, "use the odometry trajectory's motion as the initial guess")
     odometry: str = param("odometry", "trajectory stream of a wheel odometry (imported datasets)")
     threads: int = param(1, "kiss-icp worker threads (0 = all cores)")
-    loop_closure: bool = param(True, "False = KISS-ICP alone (odometry, no pose graph)")
-    resolution: float = param(0.05, "m per cell of map.pgm and of the loop-closure submaps")
-    submap_scans: int = param(60, "scans per loop-closure submap")
-    loop_every: int = param(5, "search loop closures for every n-th scan")
-    loop_min_score: float = param(0.65, "minimum match score (mean hit probability) of a loop; above")
-                                        # grid's 0.6 against false loops of the wider window
-    loop_linear_window: float = param(8.0, "m: half-size of the loop search window (KISS-ICP drifts")
-                                        # more than grid between revisits: twice grid's 4 m)
-    loop_angular_window_deg: float = param(60.0, "deg: half-size of the angular loop search window (twice")
-                                        # grid's: KISS-ICP's yaw drifts more between revisits)
-    loop_max_distance: float = param(8.0, "m: only submaps built along a path this close to the scan's")
-                                        # estimate are searched (the loop window: grid's is 3 m)
-    loop_recheck_distance: float = param(2.5, "m: after a loop to a submap, search it again only this much path later")
-    loop_prune: float = param(4.0, "drop loops whose residual after an optimisation exceeds this (sigmas;")
-                                        # 0: keep all) ...
-    prune_after: float = param(20.0, "m: ... once the path has grown this much past them (the final")
-                                        # optimisation judges all). grid uses 0: KISS-ICP's own motion can
-                                        # break (40 deg on MIT CSAIL where the wheel odometry stalls) and the
-                                        # loops that repair it need time to outnumber that motion
-    drift_through_loops: bool = param(True, "a loop's allowed correction grows with the path since its submap,")
-                                        # or since a kept loop that already ties that submap (ACES: 0.32 -> 0.05 m)
-    window_from_drift: bool = param(True, "search loops only as far as that drift allows (within the window)")
-    correction_distance: float = param(1.0, "m: a loop that moves its scan this far is optimised at once ...")
-    correction_angle_deg: float = param(5.0, "deg: ... or one that turns it this much (grid: 0.3 m, 3 deg)")
-    odometry_sigma_xy: float = param(0.02, "m: std of the KISS-ICP motion between scans in the graph")
-    odometry_sigma_yaw_deg: float = param(0.5, "deg: the same for yaw")
+    submaps: SubmapParams = group(SubmapParams, "how loop-closure submaps are cut")
+    backend: KissBackendParams = group(KissBackendParams, "loop closure and pose graph (h4lo's back end)")
 
     def __post_init__(self) -> None:
         for f in fields(self):
             value = getattr(self, f.name)
             if f.type in ("float", float) and not (isinstance(value, (int, float)) and math.isfinite(value)):
                 raise ValueError(f"expected {f.name} to be a finite number, got {value!r}")
-        positive = ("max_range", "voxel_size", "initial_threshold", "convergence", "resolution")
+        positive = ("max_range", "voxel_size", "initial_threshold", "convergence")
         for name in positive:
             if not float(getattr(self, name)) > 0:
                 raise ValueError(f"expected {name} > 0, got {getattr(self, name)!r}")
         for name in ("min_range", "min_motion", "fixed_threshold", "scan_duration", "source_voxel",
-                     "second_guess_deg", "correction_distance", "correction_angle_deg"):
+                     "second_guess_deg"):
             if not float(getattr(self, name)) >= 0:
                 raise ValueError(f"expected {name} >= 0, got {getattr(self, name)!r}")
         if self.min_range >= self.max_range:
@@ -91,11 +91,3 @@ class Params:
             raise ValueError(f"expected threads >= 0, got {self.threads!r}")
         if not self.scans or not self.imu or not self.odometry:
             raise ValueError("expected non-empty stream names for scans, imu and odometry")
-        self.backend()  # the loop-closure fields are checked by the back end's own parameters
-
-    def backend(self) -> BackendParams:
-        """The shared back end's parameters taken from these fields."""
-        try:
-            return BackendParams.shared_with(self, map_resolution=self.resolution)
-        except TypeError as exc:
-            raise ValueError(f"expected numbers for the loop-closure parameters ({exc})") from None

@@ -7,12 +7,12 @@ import json
 import numpy as np
 
 from h4lo.errors import H4loError
-from h4lo.geometry import Trajectory, format_tum, relative
+from h4lo.geometry import Trajectory, compose, format_tum, relative
 from h4lo.stage import API_VERSION, Progress, StageResult
 from h4lo.session import Scans, Session
 from h4lo.slam.backend import close_loops_and_optimise
+from h4lo.slam.plugin import sensor_mount
 from h4lo.slam.mapping import build_map, map_files
-from h4lo.slam.submaps import SubmapParams
 
 from h4lo_kiss_icp import __version__, kiss, priors
 from h4lo_kiss_icp.odometry import run_odometry
@@ -36,7 +36,7 @@ class KissIcpPoses:
         """trajectory.tum, map.pgm/map.yaml and graph.json from the session's scans."""
         scans = _read_scans(session, params.scans)
         n = len(scans)
-        stages = 2 if params.loop_closure else 1
+        stages = 2 if params.backend.close_loops else 1
         yaw = _imu_yaw(session, params, scans.t)
         prior = _odometry(session, params, scans.t)
         odo = run_odometry(
@@ -44,15 +44,15 @@ class KissIcpPoses:
             yaw=yaw, prior=prior, progress=lambda done, total: progress(done, stages * n),
         )
         scans_xy = [_points(scans, i, params) for i in range(n)]
-        if params.loop_closure:
+        if params.backend.close_loops:
             result = close_loops_and_optimise(
-                scans.t, odo.poses, scans_xy, params.backend(), lambda done, total: progress(n + done, 2 * n),
-                submap_params=SubmapParams(params.resolution, params.submap_scans),
+                scans.t, odo.poses, scans_xy, params.backend, lambda done, total: progress(n + done, 2 * n),
+                submap_params=params.submaps,
             )
             poses, graph, occupancy = result.poses, result.graph, result.occupancy
         else:
             poses, graph = odo.poses, odometry_graph(scans.t, odo.poses)
-            occupancy = build_map(poses, scans_xy, params.resolution)
+            occupancy = build_map(poses, scans_xy, params.backend.map_resolution)
         files: dict[str, bytes | str] = {
             "trajectory.tum": format_tum(Trajectory(scans.t, poses)),
             "graph.json": json.dumps(graph),
@@ -63,7 +63,7 @@ class KissIcpPoses:
             "registered": int(odo.registered.sum()),
             "odometry_scans_per_second": round(odo.scans_per_second, 1),
             "odometry_scans_per_cpu_second": round(odo.scans_per_cpu_second, 1),
-            "loop_closure": params.loop_closure,
+            "loop_closure": params.backend.close_loops,
             "loop_closures": int(graph["loop_closures"]),
             "submaps": int(graph["submaps"]),
             "deskewed": odo.deskewed,
@@ -116,5 +116,6 @@ def _odometry(session: Session, params: Params, t: np.ndarray) -> np.ndarray | N
     if not params.use_odometry or not session.has_stream(params.odometry):
         return None
     traj = session.read_trajectory(params.odometry)
-    prior = priors.poses_at(t, traj.t, traj.poses)
+    # the odometry moves the robot; the LiDAR rides on it at its mount
+    prior = compose(priors.poses_at(t, traj.t, traj.poses), sensor_mount(session, params.scans))
     return prior if np.isfinite(prior).all(axis=1).any() else None

@@ -64,7 +64,7 @@ def test_kiss_icp_alone_has_no_loops(tmp_path):
     simulate_session(tmp_path / "s", seed=2, floors=1, minutes=0.25)
     session = Session.open(tmp_path / "s")
     plugin = KissIcpPoses()
-    params = make_params(plugin, {"loop_closure": "false"}, "--set poses")
+    params = make_params(plugin, {"backend.close_loops": "false"}, "--set poses")
     result = check_poses_plugin(plugin, session, tmp_path / "out", params)
     graph = json.loads(result.files["graph.json"])
     assert graph["loop_closures"] == 0 and all(e["kind"] == "odometry" for e in graph["edges"])
@@ -97,7 +97,7 @@ def test_too_few_scans_is_an_error(tmp_path):
     ({"voxel_size": "0"}, "voxel_size > 0"),
     ({"max_range": "-1"}, "max_range > 0"),
     ({"min_range": "30"}, "min_range < max_range"),
-    ({"loop_min_score": "1.5"}, "loop_min_score"),
+    ({"backend.loop_min_score": "1.5"}, "loop_min_score"),
     ({"threads": "-2"}, "threads >= 0"),
     ({"voxel_size": "inf"}, "voxel_size to be a finite number"),
     ({"max_range": "nan"}, "max_range to be a finite number"),
