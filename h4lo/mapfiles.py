@@ -1,5 +1,6 @@
-"""Occupancy maps in the ROS map_server convention (``map.yaml`` + an 8-bit binary PGM), read
-and validated: every problem raises ``H4loError`` naming the file and the line or byte."""
+"""Occupancy maps in the ROS map_server convention (``map.yaml`` + an 8-bit binary PGM): written by
+``map_files``, read and validated by ``read_map`` (every problem raises ``H4loError`` naming the
+file and the line or byte)."""
 
 from __future__ import annotations
 
@@ -9,6 +10,10 @@ from pathlib import Path
 import numpy as np
 
 from h4lo.errors import H4loError
+
+OCCUPIED, FREE, UNKNOWN = 0, 254, 205  # pixel values
+OCCUPIED_THRESH = 0.65  # probabilities above are drawn occupied ...
+FREE_THRESH = 0.196     # ... below free
 
 
 @dataclass
@@ -25,6 +30,32 @@ class OccupancyMap:
         h, w = self.image.shape
         x0, y0 = self.origin
         return (x0, x0 + w * self.resolution, y0, y0 + h * self.resolution)
+
+
+    @classmethod
+    def from_probabilities(cls, probability: np.ndarray, known: np.ndarray, resolution: float,
+                           origin: np.ndarray) -> "OccupancyMap":
+        """The map of occupancy probabilities (rows = +y) with their observed mask."""
+        img = np.full(probability.shape, UNKNOWN, np.uint8)
+        img[known & (probability > OCCUPIED_THRESH)] = OCCUPIED
+        img[known & (probability < FREE_THRESH)] = FREE
+        return cls(img[::-1].copy(), float(resolution), (float(origin[0]), float(origin[1])))
+
+
+def map_files(occupancy: OccupancyMap, stem: str = "map") -> dict[str, bytes | str]:
+    """``<stem>.pgm`` (P5) and ``<stem>.yaml`` as map_server reads them (what ``read_map`` reads)."""
+    h, w = occupancy.image.shape
+    pgm = f"P5\n# h4lo occupancy map\n{w} {h}\n255\n".encode() + occupancy.image.astype(np.uint8).tobytes()
+    ox, oy = occupancy.origin
+    yaml = (
+        f"image: {stem}.pgm\n"
+        f"resolution: {occupancy.resolution:g}\n"
+        f"origin: [{ox:.6f}, {oy:.6f}, 0.0]\n"
+        "negate: 0\n"
+        f"occupied_thresh: {OCCUPIED_THRESH}\n"
+        f"free_thresh: {FREE_THRESH}\n"
+    )
+    return {f"{stem}.pgm": pgm, f"{stem}.yaml": yaml}
 
 
 def read_map(yaml_path: Path) -> OccupancyMap:

@@ -26,7 +26,7 @@ import scipy.sparse.linalg as spla
 from h4lo.geometry import compose, inverse, relative, transform_points, wrap_angle
 from h4lo.params import Params, param
 from h4lo.slam.grid import adaptive_voxel_filter
-from h4lo.slam.mapping import OccupancyMap, build_map
+from h4lo.slam.mapping import ProbabilityMap, build_map
 from h4lo.slam.matcher import Pyramid, refine, search
 from h4lo.slam.submaps import Submap, SubmapBuilder, SubmapParams
 
@@ -82,7 +82,7 @@ class BackendResult:
 
     poses: np.ndarray
     graph: dict
-    occupancy: OccupancyMap
+    occupancy: ProbabilityMap
     stats: dict = field(default_factory=dict)
 
 

@@ -17,7 +17,7 @@ from h4lo.stage import StageResult
 from h4lo.session import Scans, Session
 from h4lo.slam.backend import BackendParams, close_loops_and_optimise
 from h4lo.slam.local import LocalParams, run_local_slam
-from h4lo.slam.mapping import map_files
+from h4lo.mapfiles import map_files
 from h4lo.slam.submaps import SubmapParams
 
 
@@ -117,7 +117,7 @@ class GridSlam:
                                           break_sigma=local.break_sigma)
         progress(n, n)
         files: dict[str, bytes | str] = {"trajectory.tum": format_tum(Trajectory(t, result.poses))}
-        files.update(map_files(result.occupancy))
+        files.update(map_files(result.occupancy.occupancy()))
         files["graph.json"] = json.dumps(result.graph)
         elapsed = time.perf_counter() - started
         summary = {"scans": int(len(scans)), "poses": n, "skipped_duplicate_time": duplicates,

@@ -3,6 +3,8 @@
 import json
 
 import numpy as np
+
+from h4lo.mapfiles import read_map
 import pytest
 
 from h4lo.errors import H4loError
@@ -30,6 +32,10 @@ def test_grid_plugin_meets_the_poses_contract_and_follows_the_truth(h4lo_session
     w, h = (int(v) for v in pgm.split(b"\n")[2].split())
     assert len(pgm) - pgm.index(b"255\n") - 4 == w * h
     assert result.summary["poses"] == len(scans)
+    # the map files read back (one module writes and reads them) as the map they were written from
+    occ = read_map(tmp_path / "poses" / "map.yaml")
+    assert occ.image.shape == (h, w) and set(np.unique(occ.image)) <= {0, 205, 254}
+    assert (occ.image == 0).sum() > 100 and (occ.image == 254).sum() > (occ.image == 0).sum()
 
 
 def _room_session(path, room, times, empty=()):

@@ -12,7 +12,8 @@ from h4lo.stage import API_VERSION, Progress, StageResult
 from h4lo.session import Scans, Session
 from h4lo.slam.backend import close_loops_and_optimise
 from h4lo.slam.plugin import sensor_mount
-from h4lo.slam.mapping import build_map, map_files
+from h4lo.mapfiles import map_files
+from h4lo.slam.mapping import build_map
 
 from h4lo_kiss_icp import __version__, kiss, priors
 from h4lo_kiss_icp.odometry import run_odometry
@@ -56,7 +57,7 @@ class KissIcpPoses:
         files: dict[str, bytes | str] = {
             "trajectory.tum": format_tum(Trajectory(scans.t, poses)),
             "graph.json": json.dumps(graph),
-            **map_files(occupancy),
+            **map_files(occupancy.occupancy()),
         }
         summary = {
             "scans": n,
