@@ -81,3 +81,29 @@ def test_wrong_loops_that_pull_the_right_ones_off_are_pruned_alone():
     first_loop = len(ei) - int(is_loop.sum())
     assert (np.flatnonzero(pruned) - first_loop).tolist() == [n_right, n_right + 1, n_right + 2, n_right + 3]
     assert _error(x, consistent) < 0.01
+
+
+def test_the_own_solver_reaches_gtsams_solution():
+    """GTSAM's Levenberg-Marquardt on the same factors (BetweenFactorPose2, Huber on the loops, node
+    0 held) finds the same poses: the own solver, 3-15x faster on the benchmark graphs
+    (docs/benchmarks/slam.md), is kept because it does not give up accuracy for it."""
+    import gtsam
+
+    x0, ei, ej, z, sqrt_info, huber, _ = _graph(_square_walk(), wrong_loop=True)
+    own = optimise_graph(x0, ei, ej, z, sqrt_info, huber, iterations=50)
+    graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
+    for k, p in enumerate(x0):
+        values.insert(k, gtsam.Pose2(*p))
+    graph.add(gtsam.PriorFactorPose2(0, gtsam.Pose2(*x0[0]), gtsam.noiseModel.Isotropic.Sigma(3, 1e-6)))
+    for i, j, zz, w, k in zip(ei, ej, z, sqrt_info, huber):
+        noise = gtsam.noiseModel.Diagonal.Sigmas(1.0 / w)
+        if np.isfinite(k):
+            noise = gtsam.noiseModel.Robust.Create(gtsam.noiseModel.mEstimator.Huber.Create(k), noise)
+        graph.add(gtsam.BetweenFactorPose2(int(i), int(j), gtsam.Pose2(*zz), noise))
+    lm = gtsam.LevenbergMarquardtParams()
+    lm.setMaxIterations(50)
+    ref = gtsam.LevenbergMarquardtOptimizer(graph, values, lm).optimize()
+    ref = np.array([[ref.atPose2(k).x(), ref.atPose2(k).y(), ref.atPose2(k).theta()] for k in range(len(x0))])
+    assert np.abs(own[:, :2] - x0[:, :2]).max() > 0.5  # the loops did move the poses
+    assert np.abs(own[:, :2] - ref[:, :2]).max() < 2e-3
+    assert np.abs(np.angle(np.exp(1j * (own[:, 2] - ref[:, 2])))).max() < np.radians(0.05)
