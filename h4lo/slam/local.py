@@ -8,8 +8,9 @@ count 0.5 (neither hit nor free), so a scan moving into unseen space is not pull
 known part of the submap.
 
 The front end notices its own slips: a match that disagrees with the odometry (or the IMU's yaw)
-by more than ``slip_sigmas`` times their noise, or whose score collapses below the recent scores,
-starts a new trajectory segment. The scan keeps its best fit (a stalled odometry is as likely as
+by more than ``slip_sigmas`` times their noise while it scores below the segment's recent matches,
+or whose score collapses below them and below what unseen space scores, starts a new trajectory
+segment (a good match that disagrees means the odometry slipped: MIT CSAIL's stalls and jumps). The scan keeps its best fit (a stalled odometry is as likely as
 a slipped match), new submaps start from it, and the link to the previous segment is only as
 strong as that disagreement: the back end re-attaches the segment by a search as wide as the
 link's uncertainty, so that a wrong turn is not carried on into the rest of the map.
@@ -162,7 +163,10 @@ def _slip(k: int, prev: int, start: int, pose: np.ndarray, score: float, scores:
         turn = wrap_angle(imu_yaw[k] - imu_yaw[prev])
         sigma_yaw = np.radians(params.prior_sigma_yaw_deg) + params.prior_sigma_turn * abs(turn)
         off_yaw = abs(wrap_angle(pose[2] - poses[prev][2] - turn)) / sigma_yaw
-    if not collapsed and max(off_xy, off_yaw) <= params.slip_sigmas:
+    # a prior that disagrees with a match as good as the recent ones has itself slipped (wheel
+    # odometry stalls, then jumps): only a disagreement with a weaker match is the front end's
+    weaker = len(recent) >= params.slip_window // 2 and score < np.median(recent) - params.slip_score_drop / 3
+    if not collapsed and not (weaker and max(off_xy, off_yaw) > params.slip_sigmas):
         return None
     # the link is as uncertain as the disagreement (at least the prior's noise, a few times over)
     worst = max(off_xy, off_yaw, params.slip_sigmas)
