@@ -10,7 +10,8 @@
   ``rssi`` (dBm; 0 = "not heard" is dropped and counted);
 - ``odometry`` from the robot's motion commands, integrated at 0.285 m/s and 0.96 rad/s per
   0.15 motor setting (the median speeds of the authors' trajectories during those commands);
-- ``lidar`` from ``*_scan.txt`` where present (calib3, calib4; angles counter-clockwise);
+- ``lidar`` from ``*_scan.txt`` where present (calib3, calib4; angles counter-clockwise, one
+  revolution per record, stamped at its end: ``t`` = the stamp, ``point_dt`` <= 0 along the turn);
 - the authors' LiDAR SLAM poses as the poses stage (``derived/poses/trajectory.tum``) and the
   tag's trajectory as ``ground_truth``, both in the layout frame
   ``p = R(179°)·p_slam + (0.4608, 6.3429)``; the tag sits at (-0.14, 0.01) m in the robot frame
@@ -185,7 +186,25 @@ def parse_scans(path: Path) -> Scans:
     order = np.argsort(stamps[:n], kind="stable")
     if np.any(order != np.arange(n)):
         raise H4loError(f"{path}: scan timestamps are not in order")
-    return Scans(np.asarray(stamps[:n]), offsets, angle, rng, np.zeros(len(rng), np.uint8))
+    stamp = np.asarray(stamps[:n], float)
+    period = float(np.median(np.diff(stamp))) if n > 1 else 0.0
+    return Scans(stamp, offsets, angle, rng, np.zeros(len(rng), np.uint8),
+                 point_dt=_sweep_point_dt(period, offsets, angle))
+
+
+def _sweep_point_dt(period: float, offsets: np.ndarray, angle: np.ndarray) -> np.ndarray:
+    """When each point was measured relative to its record's stamp (s, <= 0). A record holds one
+    revolution (calib3: 619 of 621 records run up counter-clockwise from their first angle without
+    wrapping, 359° in the median) and is stamped when it ends, the time the authors' poses use:
+    a point was measured (360° - the angle turned since the first point) / 360° of the median
+    record interval (0.515 s) before it. Motion-compensated that way, grid's ATE against the
+    authors' poses is 0.51 / 0.61 m (calib3 / calib4); taking the stamp as the revolution's start
+    gives 1.74 / 0.47 m, the stamp minus one interval as the start 0.75 / 1.26 m."""
+    if len(angle) == 0 or period <= 0:
+        return np.zeros(len(angle), np.float32)
+    first = np.repeat(angle[offsets[:-1]], np.diff(offsets))
+    turned = np.mod(angle - first, 2 * np.pi)
+    return ((turned / (2 * np.pi) - 1.0) * period).astype(np.float32)
 
 
 def parse_authors_poses(path: Path) -> Trajectory:

@@ -72,6 +72,7 @@ class LocalResult:
     searches: int
     breaks: list[int] = field(default_factory=list)
     break_sigma: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    scans: list[np.ndarray] = field(default_factory=list)  # the scans as matched (motion-compensated)
 
 
 def run_local_slam(
@@ -82,8 +83,14 @@ def run_local_slam(
     odometry: np.ndarray | None = None,
     imu_yaw: np.ndarray | None = None,
     progress: Callable[[int, int], None] | None = None,
+    point_dt: list[np.ndarray] | None = None,
 ) -> LocalResult:
-    """Poses (N, 3) of sensor-frame scans by scan-to-submap matching; empty scans are carried."""
+    """Poses (N, 3) of sensor-frame scans by scan-to-submap matching; empty scans are carried.
+
+    With ``point_dt`` (each point's delay after its scan's time, s) every scan is first motion
+    compensated: a point measured τ later is moved by τ times the predicted motion per second, so
+    a slow LiDAR that turns with the robot (2 Hz: 15° of turn within one revolution) is matched as
+    the shape it saw, not smeared along the turn."""
     n = len(scans_xy)
     poses = np.zeros((n, 3))
     scores = np.zeros(n)
@@ -95,9 +102,12 @@ def run_local_slam(
     breaks: list[int] = []
     sigmas: list[np.ndarray] = []
     prev = -1  # index of the last scan with a pose from matching
+    out_scans = list(scans_xy)
     for k in range(n):
         scan = scans_xy[k]
         guesses = _predict(k, prev, t, poses, odometry, imu_yaw)
+        if point_dt is not None and prev >= 0 and len(scan) and t[k] > t[prev]:
+            scan = out_scans[k] = deskew(scan, point_dt[k], relative(poses[prev], guesses[0]) / (t[k] - t[prev]))
         sub = builder.matching()
         if len(scan) == 0 or (sub is None and prev >= 0):
             poses[k] = guesses[0]
@@ -135,7 +145,16 @@ def run_local_slam(
         if progress is not None and k % 100 == 0:
             progress(k, n)
     builder.finish_all()
-    return LocalResult(poses, scores, builder.submaps, searches, breaks, np.array(sigmas).reshape(-1, 3))
+    return LocalResult(poses, scores, builder.submaps, searches, breaks, np.array(sigmas).reshape(-1, 3), out_scans)
+
+
+def deskew(points: np.ndarray, dt: np.ndarray, rate: np.ndarray) -> np.ndarray:
+    """Sensor-frame points measured ``dt`` s after the scan's time, moved into the frame of that
+    time under a steady motion ``rate`` (dx, dy, dyaw per second in the sensor frame)."""
+    step = np.asarray(dt, float)[:, None] * np.asarray(rate, float)[None, :]
+    c, s = np.cos(step[:, 2]), np.sin(step[:, 2])
+    x, y = points[:, 0], points[:, 1]
+    return np.column_stack([step[:, 0] + c * x - s * y, step[:, 1] + s * x + c * y])
 
 
 def _slip(k: int, prev: int, start: int, pose: np.ndarray, score: float, scores: np.ndarray, poses: np.ndarray,

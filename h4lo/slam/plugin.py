@@ -42,13 +42,23 @@ class GridSlamParams(Params):
 
 def scan_points(scans: Scans, min_range: float, max_range: float) -> list[np.ndarray]:
     """Sensor-frame (K, 2) points of every scan with ranges in [min_range, max_range]."""
+    return _per_scan(scans, min_range, max_range, lambda r, a: np.column_stack([r * np.cos(a), r * np.sin(a)]))
+
+
+def scan_point_delays(scans: Scans, min_range: float, max_range: float) -> list[np.ndarray] | None:
+    """Each kept point's delay after its scan's time (``point_dt``), None when the stream has none."""
+    if scans.point_dt is None:
+        return None
+    return _per_scan(scans, min_range, max_range, lambda r, a: scans.point_dt.astype(np.float64))
+
+
+def _per_scan(scans: Scans, min_range: float, max_range: float, value) -> list[np.ndarray]:
     r = scans.range.astype(np.float64)
     a = scans.angle.astype(np.float64)
     ok = np.isfinite(r) & (r >= max(min_range, 1e-6)) & (r <= max_range)
-    xy = np.column_stack([r * np.cos(a), r * np.sin(a)])
     scan_of = np.repeat(np.arange(len(scans)), np.diff(scans.offsets))
     counts = np.bincount(scan_of[ok], minlength=len(scans))
-    return np.split(xy[ok], np.cumsum(counts)[:-1])
+    return np.split(value(r, a)[ok], np.cumsum(counts)[:-1])
 
 
 def sensor_mount(session: Session, stream: str) -> np.ndarray:
@@ -92,8 +102,12 @@ class GridSlam:
         duplicates = int((~keep).sum())
         t = scans.t[keep]
         points = [p for p, k in zip(scan_points(scans, params.min_range, params.max_range), keep) if k]
+        delays = scan_point_delays(scans, params.min_range, params.max_range)
+        delays = None if delays is None else [d for d, k in zip(delays, keep) if k]
         empty = sum(1 for p in points if len(p) < 3)
         points = [p if len(p) >= 3 else p[:0] for p in points]
+        if delays is not None:
+            delays = [d if len(d) >= 3 else d[:0] for d in delays]
         if empty == len(points):
             raise H4loError(f"{session.path}: no scan of {params.scan_stream!r} has valid returns within "
                             f"{params.min_range}-{params.max_range} m")
@@ -110,8 +124,8 @@ class GridSlam:
                 imu_yaw = np.interp(t, imu["t"], yaw)
         n = len(t)
         local = run_local_slam(t, points, params.local, params.submaps, odometry, imu_yaw,
-                               lambda d, _: progress(d // 2, n))
-        result = close_loops_and_optimise(t, local.poses, points, params.backend,
+                               lambda d, _: progress(d // 2, n), delays)
+        result = close_loops_and_optimise(t, local.poses, local.scans, params.backend,
                                           lambda d, _: progress(n // 2 + d // 2, n), submaps=local.submaps,
                                           submap_params=params.submaps, breaks=local.breaks,
                                           break_sigma=local.break_sigma)
