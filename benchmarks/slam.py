@@ -60,8 +60,10 @@ def find_jobs(dirs: list[Path], plugins: list[str], variants: list[str]) -> list
             continue
         seen_relations: set[str] = set()
         for source in sorted(list(folder.glob("*.clf")) + list(folder.glob("*.bag"))):
-            relations = folder / (source.name.split(".")[0] + ".relations")
-            if not relations.is_file():
+            stem = source.name.split(".")[0]  # fr-clinic_robotlaser.orig.bag goes with fr-clinic.relations
+            relations = next((folder / f"{name}.relations" for name in (stem, stem.split("_")[0])
+                              if (folder / f"{name}.relations").is_file()), None)
+            if relations is None:
                 continue
             for variant in variants:
                 if variant != "full" and str(relations) in seen_relations:
