@@ -6,15 +6,19 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import ClassVar
 
 import numpy as np
 
 from h4lo.errors import H4loError
 from h4lo.evaluate.localisation import error_stats, position_errors
 from h4lo.fingerprint.data import (RX_SEP, ap_positions, bin_states, ground_truth_at, labels_with_rx,
-                                   read_labels, read_states, receiver_channels, session_rss, steps)
+                                   read_labels, read_states, receiver_channels, steps)
 from h4lo.fingerprint.model import Observations, RadioMap, bin_observations, load_model, model_files, train_radio_map
 from h4lo.frame import frame_id
+from h4lo.params import params_dict
+from h4lo.rss import read_rss
+from h4lo.stage import PluginBase, Progress, StageResult, no_progress
 from h4lo.states.files import States
 from h4lo.tables import format_csv_table
 
@@ -40,11 +44,11 @@ def evaluation(cols: dict, extra: dict) -> dict:
     return {**error_stats(cols["error"]), **extra}
 
 
-class FingerprintPlugin:
-    """Shared ``run`` / ``train`` / ``localise``; subclasses define ``Params`` and ``infer``."""
+class FingerprintPlugin(PluginBase):
+    """Shared ``run`` / ``train`` / ``localise``; a subclass declares its ``name`` (a class
+    keyword) and defines ``Params`` and ``infer``."""
 
-    name = "?"
-    api_version = 1
+    name: ClassVar[str]
 
     def infer(self, rss, dt, new_seq, rm: RadioMap, params) -> dict:  # pragma: no cover
         raise NotImplementedError
@@ -70,15 +74,12 @@ class FingerprintPlugin:
                                aps, params.std_floor, params.shrinkage, ap_pos)
 
     def _meta(self, params, states: States, sessions: list, n_obs: int) -> dict:
-        from h4lo.params import params_dict
         return {"plugin": self.name, "params": params_dict(params), "frame": states.frame,
                 "state_size": float(states.size[0]), "sessions": [str(s.manifest.get("name")) for s in sessions],
                 "sessions_paths": [str(s.path) for s in sessions], "n_observations": int(n_obs)}
 
-    def train(self, sessions: list, params, progress=lambda d, t: None):
+    def train(self, sessions: list, params, progress: Progress = no_progress):
         """A model from several sessions labelled with one shared state set."""
-        from h4lo.stage import StageResult
-
         states = read_states(sessions[0])
         rss_all, st_all, aps_all = [], [], set()
         per = []
@@ -136,14 +137,12 @@ class FingerprintPlugin:
     def localise(self, model_dir: Path, session, params):
         """Estimates for every RSS sample of ``session`` (``estimates.csv``, and
         ``evaluation.json`` when the session has ground truth)."""
-        from h4lo.stage import StageResult
-
         rm, meta = load_model(model_dir)
         fid = frame_id(session)
         if fid != meta.get("frame"):
             raise H4loError(f"{session.path}: in frame {fid!r}, the model {model_dir} in {meta.get('frame')!r}; "
                             f"put the session into the model's frame with 'h4lo frame'")
-        rows = session_rss(session)
+        rows, _ = read_rss(session)
         obs, est, ok, unknown = self.localise_rows(rows, rm, params, str(session.stream_path("rss")))
         truth = ground_truth_at(session, rows["t"])
         cols = estimates_table(rows["t"], obs.row_bin, est, ok, truth)
@@ -159,12 +158,10 @@ class FingerprintPlugin:
         return StageResult(files=files, summary=summary)
 
     # -- pipeline stage: train on this session + time-blocked self-evaluation -------------
-    def run(self, session, params, progress=lambda d, t: None):
+    def run(self, session, params, progress: Progress = no_progress):
         """Model from this session's labels, and its held-out error by time-blocked
         cross-validation (``params.folds`` contiguous blocks; truth = ``ground_truth`` stream
         when present, else the labels' positions)."""
-        from h4lo.stage import StageResult
-
         states = read_states(session)
         labels, obs, state, aps = self.labelled_observations(session, params)
         ap_pos = ap_positions(session, aps)

@@ -9,10 +9,12 @@ from typing import TYPE_CHECKING, Any, ClassVar
 import numpy as np
 
 from h4lo.errors import H4loError
-from h4lo.frame import building_pose, frame_id
+from h4lo.frame import building_pose, frame_id, to_building
+from h4lo.geometry import interpolate_poses
 from h4lo.lever_arm import apply_lever_arm, tag_lever_arm
 from h4lo.params import Params, param
-from h4lo.stage import API_VERSION, Progress, StageResult, no_progress
+from h4lo.rss import read_rss
+from h4lo.stage import PluginBase, Progress, StageResult, no_progress
 from h4lo.states.discretise import Cutting, assign, make_states
 from h4lo.states.files import states_json
 from h4lo.tables import format_csv_table
@@ -36,20 +38,10 @@ class SessionPaths:
 
 def session_paths(session, lever: tuple[float, float], max_gap: float) -> SessionPaths:
     """Tag path and RSS positions of a session, on the session clock and in the building frame."""
-    from h4lo.clocks import stream_clock
-    from h4lo.geometry import compose, interpolate_poses
-    from h4lo.rss import check_rss
-
     traj = session.poses()
-    poses = compose(np.broadcast_to(building_pose(session), traj.poses.shape), traj.poses)
-    rss = session.read_table("rss")
-    for col in ("ap", "tag", "rssi"):
-        if col not in rss:
-            raise H4loError(f"{session.stream_path('rss')}:1: missing column {col!r}")
-    clock, clock_report = stream_clock(session, "rss")
-    t = clock.to_session(rss["t"])
-    check_rss(t, rss["ap"], rss["tag"], rss["rssi"], str(session.stream_path("rss")), tuple(rss[c] for c in ("rx", "packet") if c in rss))
-    rss = {**rss, "t": t}
+    poses = to_building(session, traj.poses)
+    rss, clock_report = read_rss(session)
+    t = rss["t"]
     at, valid = interpolate_poses(traj.t, poses, t, max_gap)
     z = np.interp(t, traj.t, traj.z) if len(traj) else np.zeros(len(t))
     xy = np.full((len(t), 2), np.nan)
@@ -125,15 +117,14 @@ class LabelParams(Params):
     fill: bool = param(False, "also cover the layout polygon where the path never went")
 
 
-class PathStates:
+class PathStates(PluginBase):
     """Base of the states plugins that cut the walked path into square states.
 
-    A subclass sets ``name`` and ``Params`` (a :class:`LabelParams`) and says how it cuts in
-    :meth:`cutting`; labelling the sessions' RSS samples is shared."""
+    A subclass declares its ``name`` (a class keyword), sets ``Params`` (a :class:`LabelParams`)
+    and says how it cuts in :meth:`cutting`; labelling the sessions' RSS samples is shared."""
 
     name: ClassVar[str]
     Params: ClassVar[type[LabelParams]]
-    api_version: ClassVar[int] = API_VERSION
 
     def cutting(self, params: Any) -> Cutting:
         """How these parameters cut a path into states."""
