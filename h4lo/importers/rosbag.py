@@ -17,12 +17,8 @@ from pathlib import Path
 import numpy as np
 
 from h4lo.errors import H4loError
-<<<<<<< HEAD
 from h4lo.geometry import Trajectory, compose, quaternion_to_yaw
-=======
-from h4lo.geometry import Trajectory, quaternion_to_yaw
 from h4lo.importers.base import SessionImporter
->>>>>>> main
 from h4lo.params import Params, param
 from h4lo.session import Scans, Session, nominal_rate
 

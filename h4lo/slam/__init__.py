@@ -6,6 +6,9 @@ change without notice.
 """
 
 from h4lo.slam.backend import BackendParams, BackendResult, close_loops_and_optimise
-from h4lo.slam.mapping import OccupancyMap, build_map, map_files
+from h4lo.slam.mapping import ProbabilityMap, build_map
+from h4lo.slam.plugin import sensor_mount
+from h4lo.slam.submaps import SubmapParams
 
-__all__ = ["BackendParams", "BackendResult", "OccupancyMap", "build_map", "close_loops_and_optimise", "map_files"]
+__all__ = ["BackendParams", "BackendResult", "ProbabilityMap", "SubmapParams", "build_map",
+           "close_loops_and_optimise", "sensor_mount"]

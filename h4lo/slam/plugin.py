@@ -11,15 +11,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from h4lo.errors import H4loError
-<<<<<<< HEAD
 from h4lo.geometry import Trajectory, compose, format_tum, quaternion_to_yaw
 from h4lo.params import Params, group, param
-from h4lo.stage import StageResult
-=======
-from h4lo.params import param
-from h4lo.geometry import Trajectory, format_tum, quaternion_to_yaw
 from h4lo.stage import API_VERSION, Progress, StageResult, no_progress
->>>>>>> main
 from h4lo.session import Scans, Session
 from h4lo.slam.backend import BackendParams, close_loops_and_optimise
 from h4lo.slam.local import LocalParams, run_local_slam

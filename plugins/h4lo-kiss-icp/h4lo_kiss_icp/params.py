@@ -5,10 +5,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, fields
 
-<<<<<<< HEAD
 from h4lo.params import group, param
-from h4lo.slam.backend import BackendParams
-from h4lo.slam.submaps import SubmapParams
+from h4lo.slam import BackendParams, SubmapParams
 
 
 @dataclass
@@ -32,10 +30,6 @@ class KissBackendParams(BackendParams):
     window_from_drift: bool = param(True, "search loops only as far as that drift allows (within the window)")
     correction_distance: float = param(1.0, "a loop that moves its scan this far is optimised at once (m) ...", ge=0)
     correction_angle_deg: float = param(5.0, "... or one that turns it this much (deg; grid: 0.3 m, 3 deg)", ge=0)
-=======
-from h4lo.params import param
-from h4lo.slam import BackendParams
->>>>>>> main
 
 
 @dataclass

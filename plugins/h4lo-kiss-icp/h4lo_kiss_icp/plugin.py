@@ -10,14 +10,8 @@ from h4lo.errors import H4loError
 from h4lo.geometry import Trajectory, compose, format_tum, relative
 from h4lo.stage import API_VERSION, Progress, StageResult
 from h4lo.session import Scans, Session
-<<<<<<< HEAD
-from h4lo.slam.backend import close_loops_and_optimise
-from h4lo.slam.plugin import sensor_mount
 from h4lo.mapfiles import map_files
-from h4lo.slam.mapping import build_map
-=======
-from h4lo.slam import build_map, close_loops_and_optimise, map_files
->>>>>>> main
+from h4lo.slam import build_map, close_loops_and_optimise, sensor_mount
 
 from h4lo_kiss_icp import __version__, kiss, priors
 from h4lo_kiss_icp.odometry import run_odometry
