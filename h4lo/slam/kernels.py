@@ -86,24 +86,21 @@ def update_cells(logodds: np.ndarray, prob: np.ndarray, known: np.ndarray, stamp
     """One scan's update of a log-odds grid (2D arrays, rows = +y, global cells offset by ``cell0``):
     a hit per ``hit`` cell, then a miss per ``free`` cell not hit; each cell at most once per
     scan (``stamp`` holds the scan number that last touched a cell)."""
-    w = logodds.shape[1]
-    flat_lo, flat_p = logodds.reshape(-1), prob.reshape(-1)
-    flat_k, flat_s = known.reshape(-1), stamp.reshape(-1)
-    for i in range(hit.shape[0]):
-        idx = (hit[i, 1] - cell0[1]) * w + (hit[i, 0] - cell0[0])
-        if flat_s[idx] == scan:
+    flat = (logodds.reshape(-1), prob.reshape(-1), known.reshape(-1), stamp.reshape(-1))
+    _update(flat, logodds.shape[1], scan, cell0, hit, l_hit, l_min, l_max)
+    _update(flat, logodds.shape[1], scan, cell0, free, l_miss, l_min, l_max)
+
+
+@numba.njit(cache=True)
+def _update(flat, w: int, scan: int, cell0: np.ndarray, cells: np.ndarray, step: float, low: float,
+            high: float) -> None:
+    lo, p, kn, st = flat
+    for i in range(cells.shape[0]):
+        idx = (cells[i, 1] - cell0[1]) * w + (cells[i, 0] - cell0[0])
+        if st[idx] == scan:
             continue
-        flat_s[idx] = scan
-        v = min(flat_lo[idx] + l_hit, l_max)
-        flat_lo[idx] = v
-        flat_p[idx] = 1.0 / (1.0 + np.exp(-v))
-        flat_k[idx] = True
-    for i in range(free.shape[0]):
-        idx = (free[i, 1] - cell0[1]) * w + (free[i, 0] - cell0[0])
-        if flat_s[idx] == scan:
-            continue
-        flat_s[idx] = scan
-        v = max(flat_lo[idx] + l_miss, l_min)
-        flat_lo[idx] = v
-        flat_p[idx] = 1.0 / (1.0 + np.exp(-v))
-        flat_k[idx] = True
+        st[idx] = scan
+        v = min(max(lo[idx] + step, low), high)
+        lo[idx] = v
+        p[idx] = 1.0 / (1.0 + np.exp(-v))
+        kn[idx] = True
