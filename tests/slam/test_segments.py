@@ -3,8 +3,8 @@ scan 712's place again at scans 1017–1023 (relations of the dataset, 300 s apa
 
 A slip is injected after scan 800 (the rest of the excerpt is moved by 4.9 m and turned by 8°, as
 a front end that took a wrong turn would carry it on). Told the break and its uncertainty, the
-back end re-attaches the segment by a wide search and the revisit's relations come back to a few
-centimetres; wrong loops among the wide-search candidates are refused by pairwise consistency.
+back end re-attaches the segment by a wide search and the revisit's relations come back from 6 m
+to 0.18 m (0.05 m without the slip); wrong loops among the wide-search candidates are refused by pairwise consistency.
 """
 
 from pathlib import Path
@@ -61,12 +61,10 @@ def test_a_revisit_after_a_slip_of_metres_closes(excerpt):
     assert _revisit_error(t, slipped, revisit) > 2.0
     sigma = np.array([[1.5, 1.5, np.radians(5.0)]])
     told = close_loops_and_optimise(t, slipped, points, BackendParams(), breaks=[BREAK], break_sigma=sigma)
-    print(told.stats, _revisit_error(t, told.poses, revisit))
     assert told.stats["wide_loops"] >= 2
     assert told.graph["segments"] == [0, BREAK]
     assert _revisit_error(t, told.poses, revisit) < 0.25
     untold = close_loops_and_optimise(t, slipped, points, BackendParams())
-    print(untold.stats, _revisit_error(t, untold.poses, revisit))
     assert _revisit_error(t, untold.poses, revisit) > 1.0  # the usual 4 m window never sees it
 
 
