@@ -292,7 +292,7 @@ def close_loops_and_optimise(
                 if correction > gate + extra:
                     stats["loops_rejected_by_drift"] += 1  # more than the front end can have drifted
                     continue
-                if correction > gate:  # only a break explains it: it waits for loops that agree
+                if correction > gate or extra > 0:  # across an unspanned break: wait for loops that agree
                     agreed = _verify(_Tentative(sub, k, relative(poses[sub.anchor], pose), score), tentative,
                                      est, poses, path, params)
                     for cand in agreed:
