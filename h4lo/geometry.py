@@ -6,6 +6,7 @@ works on a single pose or on a stack of them.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -19,10 +20,19 @@ def wrap_angle(a: np.ndarray | float) -> np.ndarray:
     return np.pi - np.mod(np.pi - np.asarray(a, dtype=float), 2 * np.pi)
 
 
+def _wrap1(a: float) -> float:
+    """``wrap_angle`` of one float."""
+    return math.pi - (math.pi - a) % (2 * math.pi)
+
+
 def compose(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Return a ⊕ b: pose b expressed in the frame of which a is the pose."""
     a = np.asarray(a, dtype=float)
     b = np.asarray(b, dtype=float)
+    if a.shape == (3,) and b.shape == (3,):  # one pose: plain floats (the front end's per-scan calls)
+        (ax, ay, ath), (bx, by, bth) = a.tolist(), b.tolist()
+        c, s = math.cos(ath), math.sin(ath)
+        return np.array([ax + c * bx - s * by, ay + s * bx + c * by, _wrap1(ath + bth)])
     c, s = np.cos(a[..., 2]), np.sin(a[..., 2])
     x = a[..., 0] + c * b[..., 0] - s * b[..., 1]
     y = a[..., 1] + s * b[..., 0] + c * b[..., 1]
@@ -32,6 +42,10 @@ def compose(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 def inverse(a: np.ndarray) -> np.ndarray:
     """Return ⊖a, so that compose(a, inverse(a)) is the identity."""
     a = np.asarray(a, dtype=float)
+    if a.shape == (3,):
+        ax, ay, ath = a.tolist()
+        c, s = math.cos(ath), math.sin(ath)
+        return np.array([-c * ax - s * ay, s * ax - c * ay, _wrap1(-ath)])
     c, s = np.cos(a[..., 2]), np.sin(a[..., 2])
     x = -c * a[..., 0] - s * a[..., 1]
     y = s * a[..., 0] - c * a[..., 1]

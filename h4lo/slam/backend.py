@@ -15,6 +15,7 @@ corrected poses. The occupancy map is rebuilt from the final poses.
 
 from __future__ import annotations
 
+import time
 from collections import OrderedDict
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -29,6 +30,7 @@ from h4lo.slam.grid import adaptive_voxel_filter
 from h4lo.slam.mapping import ProbabilityMap, build_map
 from h4lo.slam.matcher import Pyramid, refine, search
 from h4lo.slam.submaps import Submap, SubmapBuilder, SubmapParams
+from h4lo.slam.uncertainty import Uncertainty
 
 
 PRUNE_ROUNDS = 8  # rounds of dropping the worst loops in one optimisation at most
@@ -45,7 +47,6 @@ class BackendParams(Params):
     loop_linear_window: float = param(4.0, "half-size of the loop search window (m)", gt=0)
     loop_angular_window_deg: float = param(30.0, "half-size of its angular window (deg)", gt=0)
     loop_angular_step_deg: float = param(0.5, "coarsest angular step of that search (deg; refined afterwards)", ge=0)
-    loop_beam: int = param(128, "candidates kept per level of the branch-and-bound search", ge=1)
     loop_min_score: float = param(0.6, "minimum match score of a loop closure (mean probability)", gt=0, lt=1)
     loop_max_distance: float = param(3.0, "only submaps built along a path this close to the scan's estimate (m)", gt=0)
     loop_skip_recent: int = param(2, "skip the submaps holding the last n x submap_scans scans", ge=0)
@@ -54,10 +55,15 @@ class BackendParams(Params):
     loop_drift: float = param(0.08, "... plus this fraction of the path since the submap (front-end drift)", ge=0)
     drift_through_loops: bool = param(False, "that path may run through a kept loop tying the submap to an earlier scan")
     window_from_drift: bool = param(False, "search only as far as the drift gate allows (within the window)")
-    wide_window: float = param(15.0, "after a segment break, search this far at most (m; the break's "
-                                     "uncertainty sets the window below it)", gt=0)
-    wide_agree: int = param(2, "a loop found beyond the usual window needs this many loops that agree "
-                               "with it (itself included) before it enters the graph", ge=1)
+    drift_xy: float = param(0.02, "the front end's position noise: std (m) after 1 m of path (a random walk)", ge=0)
+    drift_yaw_deg: float = param(0.3, "... its yaw noise: std (deg) after 1 m of path ...", ge=0)
+    drift_turn: float = param(0.02, "... plus this fraction of every turn", ge=0)
+    search_sigmas: float = param(3.0, "a loop may lie this many standard deviations of the propagated "
+                                      "uncertainty from its guess", gt=0)
+    wide_window: float = param(20.0, "when the usual search finds nothing and that reach exceeds its window, "
+                                     "one search this wide at most (m) per query", gt=0)
+    wide_agree: int = param(2, "a loop beyond the drift gate needs this many loops that agree pairwise "
+                               "(itself included) before it enters the graph", ge=1)
     optimise_every: int = param(90, "optimise after this many scans when there are new loops ...", ge=1)
     correction_distance: float = param(0.3, "... or at once when a loop moves its scan this far (m) ...", ge=0)
     correction_angle_deg: float = param(3.0, "... or turns it this much (deg)", ge=0)
@@ -204,9 +210,15 @@ def optimise_pruned(
     return x, dropped
 
 
-def _submaps_from_poses(poses: np.ndarray, scans_xy: list[np.ndarray], params: SubmapParams) -> list[Submap]:
+def _submaps_from_poses(poses: np.ndarray, scans_xy: list[np.ndarray], params: SubmapParams,
+                        breaks: np.ndarray) -> list[Submap]:
+    """Submaps along the front end's poses, new ones from every segment break on (as the front
+    end starts them: a submap straddling a break would hold both segments' frames)."""
     builder = SubmapBuilder(params.resolution, params.scans)
+    starts = set(np.asarray(breaks, int).tolist())
     for k, (pose, pts) in enumerate(zip(poses, scans_xy)):
+        if k in starts:
+            builder.restart()
         if len(pts):
             builder.insert(k, pose, transform_points(pose, pts))
     builder.finish_all()
@@ -241,86 +253,110 @@ def close_loops_and_optimise(
         raise ValueError("expected t, poses and scans_xy of the same length")
     chain = _Chain(n, params, breaks or [], break_sigma)
     if submaps is None:
-        submaps = _submaps_from_poses(poses, scans_xy, sp) if params.close_loops else []
+        submaps = _submaps_from_poses(poses, scans_xy, sp, chain.breaks) if params.close_loops else []
     finished_at = {}  # node index after which a submap is complete -> submaps
     for sub in submaps:
         finished_at.setdefault(sub.nodes[-1], []).append(sub)
     odo_z = relative(poses[:-1], poses[1:]) if n > 1 else np.zeros((0, 3))
     loops = _Edges()
     tentative: list[_Tentative] = []
-    cache: OrderedDict[int, object] = OrderedDict()
+    cache: OrderedDict[int, Pyramid] = OrderedDict()
     est = poses.copy()
+    unc = Uncertainty(poses, est, params.drift_xy, np.radians(params.drift_yaw_deg), params.drift_turn,
+                      chain.breaks, chain.sigma)
+    loop_var = (2 * params.loop_sigma_xy**2, np.radians(params.loop_sigma_yaw_deg) ** 2)
     available: list[Submap] = []
     last_opt, pending, urgent = 0, 0, False
-    win_cells = int(np.ceil(max(params.loop_linear_window, params.wide_window) / sp.resolution))
+    win_cells = int(np.ceil(params.loop_linear_window / sp.resolution))  # wide searches start coarser
     depth = max(int(np.ceil(np.log2(2 * win_cells + 1))) - 1, 0)
     stats = {"loop_queries": 0, "loops_rejected_by_drift": 0, "wide_searches": 0, "wide_loops": 0,
-             "wide_rejected": 0}
+             "verified_loops": 0, "unverified_left": 0, "wide_search_s": 0.0}
     closed_until: dict[int, float] = {}  # submap -> path length before which it is not searched again
+    wide_until: dict[int, float] = {}  # the same for wide searches
     path = np.r_[0.0, np.cumsum(np.hypot(*np.diff(poses[:, :2], axis=0).T))] if n > 1 else np.zeros(n)
+
+    def pyramid(sub: Submap) -> Pyramid:
+        if sub.index not in cache:
+            cache[sub.index] = sub.pyramid(depth)
+            if len(cache) > params.pyramid_cache:
+                cache.popitem(last=False)
+        cache.move_to_end(sub.index)
+        return cache[sub.index]
+
+    def accept(cand: _Candidate, k: int, pose: np.ndarray, score: float, gate: float) -> int:
+        """Loops entered into the graph by this match: within the drift gate at once, within the
+        propagated uncertainty once enough loops agree, beyond it none."""
+        nonlocal pending, urgent
+        correction = float(np.hypot(*(pose[:2] - cand.guess[:2])))
+        if correction > max(gate, cand.reach):
+            stats["loops_rejected_by_drift"] += 1  # more than the front end can have drifted
+            return 0
+        if correction <= gate:
+            group = [_Tentative(cand.sub, k, relative(poses[cand.sub.anchor], pose), score)]
+        else:
+            group = _verify(_Tentative(cand.sub, k, relative(poses[cand.sub.anchor], pose), score), tentative,
+                            est, poses, path, unc, params)
+            stats["verified_loops"] += len(group)
+        for loop in group:
+            loops.add(loop.sub.anchor, loop.k, loop.z, loop.score)
+            closed_until[loop.sub.index] = path[k] + params.loop_recheck_distance
+        pending += len(group)
+        if group and (correction > params.correction_distance or
+                      abs(wrap_angle(pose[2] - cand.guess[2])) > np.radians(params.correction_angle_deg)):
+            urgent = True
+        return len(group)
+
     for k in range(n):
         if params.close_loops and k % params.loop_every == 0 and len(scans_xy[k]) and available:
             pts = adaptive_voxel_filter(scans_xy[k], params.loop_voxel, params.loop_max_points)
-            found_here, wide_tried = 0, False
-            for sub, guess, extra, extra_yaw in _loop_candidates(k, available, poses, est, path, closed_until,
-                                                                 params, sp.scans, chain, loops):
+            cands = _loop_candidates(k, available, poses, est, path, params, sp.scans, unc, loops, loop_var)
+            found_here = 0
+            for cand in cands:
                 if params.loop_max_per_query and found_here >= params.loop_max_per_query:
                     break
-                if sub.index not in cache:
-                    cache[sub.index] = sub.pyramid(depth)
-                    if len(cache) > params.pyramid_cache:
-                        cache.popitem(last=False)
-                cache.move_to_end(sub.index)
+                if cand.near > params.loop_max_distance or closed_until.get(cand.sub.index, -1.0) > path[k]:
+                    continue
                 stats["loop_queries"] += 1
-                since = (_drift_path(k, sub, loops, path) if params.drift_through_loops
-                         else path[k] - path[sub.nodes[-1]])
+                since = (_drift_path(k, cand.sub, loops, path) if params.drift_through_loops
+                         else path[k] - path[cand.sub.nodes[-1]])
                 gate = params.loop_max_correction + params.loop_drift * since
-                window = min(params.loop_linear_window, gate + extra) if params.window_from_drift \
+                window = min(params.loop_linear_window, gate) if params.window_from_drift \
                     else params.loop_linear_window
-                angular = np.radians(params.loop_angular_window_deg) + extra_yaw
-                match = _match_loop(cache[sub.index], sub, pts, scans_xy[k], guess, window, params, angular)
-                if match is None and extra > 0 and not (found_here or wide_tried):
-                    # an unspanned segment break lets the scan be farther: one wide search per query
-                    wide_tried = True
-                    stats["wide_searches"] += 1
-                    window = min(params.loop_linear_window + extra, params.wide_window)
-                    match = _match_loop(cache[sub.index], sub, pts, scans_xy[k], guess, window, params, angular)
-                if match is None:
-                    continue
-                pose, score = match
-                correction = np.hypot(*(pose[:2] - guess[:2]))
-                if correction > gate + extra:
-                    stats["loops_rejected_by_drift"] += 1  # more than the front end can have drifted
-                    continue
-                if correction > gate or extra > 0:  # across an unspanned break: wait for loops that agree
-                    agreed = _verify(_Tentative(sub, k, relative(poses[sub.anchor], pose), score), tentative,
-                                     est, poses, path, params)
-                    for cand in agreed:
-                        loops.add(cand.sub.anchor, cand.k, cand.z, cand.score)
-                        closed_until[cand.sub.index] = path[k] + params.loop_recheck_distance
-                    stats["wide_loops"] += len(agreed)
-                    found_here += bool(agreed)
-                    pending, urgent = pending + len(agreed), urgent or bool(agreed)
-                    continue
-                found_here += 1
-                closed_until[sub.index] = path[k] + params.loop_recheck_distance
-                loops.add(sub.anchor, k, relative(poses[sub.anchor], pose), score)
-                pending += 1
-                if correction > params.correction_distance or \
-                        abs(wrap_angle(pose[2] - guess[2])) > np.radians(params.correction_angle_deg):
-                    urgent = True
+                match = _match_loop(pyramid(cand.sub), cand.sub, pts, scans_xy[k], cand.guess, window, params,
+                                    np.radians(params.loop_angular_window_deg))
+                if match is not None:
+                    found_here += accept(cand, k, *match, gate)
+            # the usual window found nothing and the scan may be farther: one wide search, the most
+            # likely submap first (fewest standard deviations away)
+            wide = [c for c in cands if c.reach > params.loop_linear_window and wide_until.get(c.sub.index, -1.0) <= path[k]
+                    and c.near <= params.loop_max_distance + min(c.reach, params.wide_window)]
+            if not found_here and wide:
+                cand = min(wide, key=lambda c: c.near / max(c.reach, 1e-9))
+                stats["wide_searches"] += 1
+                wide_until[cand.sub.index] = path[k] + params.loop_recheck_distance
+                window = min(cand.reach + params.loop_max_distance, params.wide_window)
+                angular = max(np.radians(params.loop_angular_window_deg), min(cand.yaw_reach, np.pi))
+                started = time.process_time()
+                match = _match_loop(pyramid(cand.sub), cand.sub, pts, scans_xy[k], cand.guess, window, params,
+                                    angular)
+                stats["wide_search_s"] += time.process_time() - started
+                if match is not None:
+                    gate = params.loop_max_correction + params.loop_drift * (path[k] - path[cand.sub.nodes[-1]])
+                    stats["wide_loops"] += accept(cand, k, *match, gate)
         for sub in finished_at.get(k, []):
             available.append(sub)
         # the interval grows with the graph (10 % of it), so a long survey does not re-solve its
         # whole graph every few seconds: the optimisations then cost O(N log N), not O(N²)
         if pending and (urgent or k - last_opt >= max(params.optimise_every, k // 10)):
             est = _optimise_prefix(est, poses, loops, k + 1, params, path, chain, final=False)
+            unc.update(est)
             last_opt, pending, urgent = k, 0, False
         if progress is not None and (k % 50 == 0 or k == n - 1):
             progress(k + 1, n)
     if loops.i or chain.breaks.size:
         est = _optimise_prefix(est, poses, loops, n, params, path, chain, final=True)
-    stats["wide_rejected"] = len(tentative)
+    stats["unverified_left"] = len(tentative)
+    stats["wide_search_s"] = round(stats["wide_search_s"], 2)
     occupancy = build_map(est, scans_xy, params.map_resolution)
     graph = _graph_json(t, est, odo_z, loops, len(submaps), chain.breaks)
     return BackendResult(est, graph, occupancy, {**stats, "loop_closures": loops.active.count(True),
@@ -346,16 +382,6 @@ class _Chain:
         """Summed variance (m², m², rad²) of the motion from node a to node b (a < b)."""
         return self.cum_var[b] - self.cum_var[a]
 
-    def open_breaks(self, lo: int, hi: int, loops: "_Edges") -> np.ndarray:
-        """Indices of the breaks after node lo up to node hi that no kept loop spans yet."""
-        inside = np.flatnonzero((self.breaks > lo) & (self.breaks <= hi))
-        if not len(inside) or not loops.i:
-            return inside
-        active = np.array(loops.active, bool)
-        li, lj = np.array(loops.i)[active], np.array(loops.j)[active]
-        spanned = [(li < self.breaks[b]) & (lj >= self.breaks[b]) for b in inside]
-        return inside[[not s.any() for s in spanned]]
-
 
 @dataclass
 class _Tentative:
@@ -367,17 +393,30 @@ class _Tentative:
     score: float
 
 
+@dataclass
+class _Candidate:
+    """A submap to search for a scan: the scan's guessed pose in the submap's frame, the distance
+    from it to the submap's path, and how far (m, rad) the scan may be from the guess
+    (``search_sigmas`` standard deviations of the propagated uncertainty)."""
+
+    sub: Submap
+    guess: np.ndarray
+    near: float
+    reach: float
+    yaw_reach: float
+
+
 def _verify(cand: _Tentative, pool: list[_Tentative], est: np.ndarray, poses: np.ndarray, path: np.ndarray,
-            params: BackendParams) -> list[_Tentative]:
-    """Pairwise consistency of the wide-search loops: ``cand`` and the pool's loops that agree
-    with it when there are ``wide_agree`` of them (they are then taken out of the pool), else
-    nothing (``cand`` joins the pool; loops more than 50 m of path older are forgotten)."""
+            unc: Uncertainty, params: BackendParams) -> list[_Tentative]:
+    """Pairwise consistency of the loops beyond the drift gate (as PCM): ``cand`` and the pool's
+    loops that agree with it and with each other when there are ``wide_agree`` of them (they are
+    then taken out of the pool), else nothing (``cand`` joins the pool; loops more than 50 m of
+    path older are forgotten)."""
     pool[:] = [c for c in pool if path[cand.k] - path[c.k] <= 50.0]
-    agree = [c for c in pool if consistent(c, cand, est, poses, path, params)]
-    # the largest group that agrees with cand and within itself (greedy: the pool is small)
-    group = [cand]
+    agree = [c for c in pool if consistent(c, cand, est, poses, unc, params)]
+    group = [cand]  # the largest group that agrees with cand and within itself (greedy: the pool is small)
     for c in sorted(agree, key=lambda c: -c.score):
-        if all(consistent(c, g, est, poses, path, params) for g in group):
+        if all(consistent(c, g, est, poses, unc, params) for g in group):
             group.append(c)
     if len(group) >= params.wide_agree:
         for c in group[1:]:
@@ -387,19 +426,20 @@ def _verify(cand: _Tentative, pool: list[_Tentative], est: np.ndarray, poses: np
     return []
 
 
-def consistent(a: _Tentative, b: _Tentative, est: np.ndarray, poses: np.ndarray, path: np.ndarray,
+def consistent(a: _Tentative, b: _Tentative, est: np.ndarray, poses: np.ndarray, unc: Uncertainty,
                params: BackendParams) -> bool:
     """Whether loops a and b place their scans consistently: a's scan carried to b's along the
-    front end's motion lands where b puts it, within what the front end can drift between the two
-    scans and between the two submaps."""
+    front end's motion lands where b puts it, within ``search_sigmas`` standard deviations of the
+    cycle they close (the chain between the two scans, between the two submaps, both loops)."""
     world_a = compose(est[a.sub.anchor], a.z)
     world_b = compose(est[b.sub.anchor], b.z)
-    predicted = compose(world_a, relative(poses[a.k], poses[b.k]))
-    off = relative(predicted, world_b)
-    drift = abs(path[b.k] - path[a.k]) + abs(path[b.sub.anchor] - path[a.sub.anchor])
-    tolerance = params.loop_max_correction + params.loop_drift * drift
-    return bool(np.hypot(off[0], off[1]) <= tolerance and
-                abs(wrap_angle(off[2])) <= np.radians(params.correction_angle_deg) + params.loop_drift * drift / 10)
+    off = relative(compose(world_a, relative(poses[a.k], poses[b.k])), world_b)
+    scans_xy, scans_yaw = unc.chain(np.array(a.k), np.array(b.k), est[b.k, :2])
+    subs_xy, subs_yaw = unc.chain(np.array(a.sub.anchor), np.array(b.sub.anchor), est[b.k, :2])
+    var_xy = float(scans_xy + subs_xy) + 2 * params.loop_sigma_xy**2
+    var_yaw = float(scans_yaw + subs_yaw) + 2 * np.radians(params.loop_sigma_yaw_deg) ** 2
+    k2 = params.search_sigmas**2
+    return bool(off[0] ** 2 + off[1] ** 2 <= k2 * var_xy and wrap_angle(off[2]) ** 2 <= k2 * var_yaw)
 
 
 def _drift_path(k: int, sub: Submap, loops: _Edges, path: np.ndarray) -> float:
@@ -417,38 +457,44 @@ def _drift_path(k: int, sub: Submap, loops: _Edges, path: np.ndarray) -> float:
 
 
 def _loop_candidates(k: int, available: list[Submap], poses: np.ndarray, est: np.ndarray, path: np.ndarray,
-                     closed_until: dict[int, float], params: BackendParams, submap_scans: int, chain: _Chain,
-                     loops: _Edges) -> list[tuple[Submap, np.ndarray, float, float]]:
+                     params: BackendParams, submap_scans: int, unc: Uncertainty, loops: _Edges,
+                     loop_var: tuple[float, float]) -> list[_Candidate]:
     """Finished submaps to search for node k, nearest first (by the distance from the node's
-    guessed pose to the path the submap was built along), with that guess in the submap's frame
-    and how much farther (m, rad) the segment breaks between them let the node be: three standard
-    deviations of each break no kept loop spans yet. A submap is a candidate when its path passes
-    within ``loop_max_distance`` of the guess plus that reach (at most ``wide_window``)."""
-    recent = k - params.loop_skip_recent * submap_scans
-    found = []
-    for sub in available:
-        open_ = chain.open_breaks(sub.nodes[-1], k, loops) if chain.breaks.size else ()
-        if params.loop_skip_recent > 0 and sub.nodes[-1] > recent and not len(open_):
-            continue  # (a recent submap of an earlier segment is where a new one re-attaches)
-        if closed_until.get(sub.index, -1.0) > path[k]:
-            continue  # just tied to this node's neighbours: another loop adds little
-        extra = extra_yaw = 0.0
-        if len(open_):
-            extra = min(3.0 * float(np.hypot(*chain.sigma[open_, :2].T).sum()), params.wide_window)
-            extra_yaw = min(3.0 * float(chain.sigma[open_, 2].sum()), np.pi - np.radians(params.loop_angular_window_deg))
-        guess = compose(poses[sub.anchor], relative(est[sub.anchor], est[k]))
-        near = float(np.min(np.hypot(*(sub.path_xy - guess[:2]).T)))
-        if near <= params.loop_max_distance + extra:
-            found.append((near, sub.index, sub, guess, extra, extra_yaw))
-    found.sort(key=lambda item: item[:2])
-    return [(sub, guess, extra, extra_yaw) for _, _, sub, guess, extra, extra_yaw in found]
+    guessed pose to the path the submap was built along), each with its reach: a submap is a
+    candidate when its path passes within ``loop_max_distance`` of the guess plus that reach (at
+    most ``wide_window``). The most recent submaps are skipped unless the scan may be far from them
+    (a new segment re-attaches there)."""
+    subs = [s for s in available if not (params.loop_skip_recent > 0 and
+                                         s.nodes[-1] > k - params.loop_skip_recent * submap_scans)]
+    recent = [s for s in available if s not in subs]
+    subs += recent
+    if not subs:
+        return []
+    anchors = np.array([s.anchor for s in subs])
+    active = np.array(loops.active, bool)
+    kept = list(zip(np.array(loops.i, int)[active].tolist(), np.array(loops.j, int)[active].tolist())) \
+        if loops.i else []
+    var_xy, var_yaw = unc.to_nodes(k, anchors, kept, loop_var)
+    reach = params.search_sigmas * np.sqrt(var_xy)
+    yaw_reach = params.search_sigmas * np.sqrt(var_yaw)
+    guesses = compose(poses[anchors], relative(est[anchors], est[k][None, :]))
+    sizes = [len(s.path_xy) for s in subs]
+    owner = np.repeat(np.arange(len(subs)), sizes)
+    d = np.hypot(*(np.vstack([s.path_xy for s in subs]) - guesses[owner, :2]).T)
+    near = np.minimum.reduceat(d, np.r_[0, np.cumsum(sizes)[:-1]])
+    is_recent = np.arange(len(subs)) >= len(subs) - len(recent)
+    ok = (near <= params.loop_max_distance + np.minimum(reach, params.wide_window)) & \
+        (~is_recent | (reach > params.loop_linear_window))
+    order = sorted(np.flatnonzero(ok), key=lambda i: (near[i], subs[i].index))
+    return [_Candidate(subs[i], guesses[i], float(near[i]), float(reach[i]), float(yaw_reach[i])) for i in order]
 
 
 def _match_loop(pyramid: Pyramid, sub: Submap, points: np.ndarray, scan: np.ndarray, guess: np.ndarray,
                 window: float, params: BackendParams, angular_window: float) -> tuple[np.ndarray, float] | None:
     """Branch-and-bound search of the scan in the submap within ``window`` m of ``guess``, refined on
     the full scan; the pose and score, or None below ``loop_min_score``."""
-    found = search(pyramid, points, guess, window, angular_window, params.loop_min_score, params.loop_beam, np.radians(params.loop_angular_step_deg))
+    found = search(pyramid, points, guess, window, angular_window, params.loop_min_score,
+                   np.radians(params.loop_angular_step_deg))
     if found is None:
         return None
     pose, _ = refine([sub.view()], scan, found[0], translation_weight=0.0, rotation_weight=0.0, iterations=10)

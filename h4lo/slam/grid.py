@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from h4lo.slam.kernels import ray_cells, update_cells
+from h4lo.slam.kernels import insert_scan, pool2, smooth
 
 
 def logit(p: float) -> float:
@@ -38,16 +38,14 @@ def adaptive_voxel_filter(points: np.ndarray, size: float, max_points: int) -> n
 
 
 class GridView:
-    """Probabilities on a regular grid (rows = +y) for matching, with a border of ``p_min``
-    at least two cells wide so that look-ups clip into it instead of being masked."""
-
-    BORDER = 2
+    """Probabilities on a regular grid (rows = +y) for matching. Look-ups outside clip to the
+    border cells, which must hold ``p_min``: a growing grid keeps a margin of unobserved cells
+    around what it saw, a cropped one a cell, and pooled levels get a border of their own."""
 
     def __init__(self, resolution: float, origin: np.ndarray, prob: np.ndarray, p_min: float) -> None:
-        b = self.BORDER
         self.resolution = float(resolution)
-        self.origin = np.asarray(origin, float) - b * self.resolution
-        self.prob = np.pad(prob.astype(np.float32), b, constant_values=p_min)
+        self.origin = np.asarray(origin, float)
+        self.prob = np.ascontiguousarray(prob, np.float32)
         self.flat = self.prob.reshape(-1)
         self.p_min = float(p_min)
 
@@ -56,33 +54,33 @@ class GridView:
         return self.prob.shape  # type: ignore[return-value]
 
 
-def _pool2(prob: np.ndarray, fill: float) -> np.ndarray:
-    """Max over 2 x 2 blocks (odd sizes padded with ``fill``)."""
-    h, w = prob.shape
-    if h % 2 or w % 2:
-        prob = np.pad(prob, ((0, h % 2), (0, w % 2)), constant_values=fill)
-    return np.maximum(np.maximum(prob[0::2, 0::2], prob[1::2, 0::2]), np.maximum(prob[0::2, 1::2], prob[1::2, 1::2]))
-
-
 def smoothed_levels(grid: "ProbabilityGrid", factors: tuple[int, ...], sigma: float) -> list[GridView]:
     """Views of ``grid`` for coarse-to-fine matching, largest factor first: max-pooled by each
-    factor (powers of two) and Gaussian-smoothed by ``sigma`` cells to widen the basin of
-    convergence; the finest level (factor 1) is left sharp so the final pose has no smoothing bias."""
-    from scipy.ndimage import gaussian_filter
-
+    factor (powers of two) and Gaussian-smoothed by ``sigma`` cells (kernel cut at two sigmas) to
+    widen the basin of convergence; the finest level (factor 1) is the grid itself, sharp, so the
+    final pose has no smoothing bias."""
     pooled = {1: grid.prob}
     prob, f = grid.prob, 1
     while f < max(factors):
-        prob, f = _pool2(prob, grid.p_min), f * 2
+        prob, f = pool2(prob, grid.p_min), f * 2
         pooled[f] = prob
+    radius = int(2.0 * sigma + 0.5)
+    weights = np.exp(-0.5 * (np.arange(radius + 1) / sigma) ** 2) if sigma > 0 else np.ones(1)
+    weights /= weights[0] + 2 * weights[1:].sum()
     out = []
     for f in sorted(factors, reverse=True):
         if f not in pooled:
             raise ValueError(f"expected matching levels that are powers of two, got {f}")
         prob = pooled[f]
-        if sigma > 0 and f > 1:
-            prob = gaussian_filter(prob, sigma, mode="constant", cval=grid.p_min, truncate=2.0)
-        out.append(GridView(grid.resolution * f, grid.origin, prob, grid.p_min))
+        if f > 1:
+            border = radius + 1
+            prob = np.pad(prob, border, constant_values=grid.p_min)
+            if sigma > 0:
+                prob = smooth(prob, weights, grid.p_min)
+            origin = grid.origin - border * grid.resolution * f
+        else:
+            origin = grid.origin
+        out.append(GridView(grid.resolution * f, origin, prob, grid.p_min))
     return out
 
 
@@ -110,9 +108,13 @@ class ProbabilityGrid:
         self.cell0 = np.zeros(2, np.int64)
         self.logodds = np.zeros((0, 0), np.float32)
         self.prob = np.zeros((0, 0), np.float32)
-        self.known = np.zeros((0, 0), bool)
-        self.stamp = np.zeros((0, 0), np.int32)  # the insert that last touched a cell
+        self.stamp = np.zeros((0, 0), np.int32)  # the insert that last touched a cell (0: never observed)
         self.inserts = 0
+
+    @property
+    def known(self) -> np.ndarray:
+        """The observed cells (bool, the grid's shape)."""
+        return self.stamp > 0
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -140,40 +142,37 @@ class ProbabilityGrid:
         new_w, new_h = (int(v) for v in new1 - new0)
         logodds = np.zeros((new_h, new_w), np.float32)
         prob = np.full((new_h, new_w), self.p_min, np.float32)
-        known = np.zeros((new_h, new_w), bool)
         stamp = np.zeros((new_h, new_w), np.int32)
         if h and w:
             c0, r0 = (int(v) for v in self.cell0 - new0)
             logodds[r0 : r0 + h, c0 : c0 + w] = self.logodds
             prob[r0 : r0 + h, c0 : c0 + w] = self.prob
-            known[r0 : r0 + h, c0 : c0 + w] = self.known
             stamp[r0 : r0 + h, c0 : c0 + w] = self.stamp
-        self.cell0, self.logodds, self.prob, self.known, self.stamp = new0, logodds, prob, known, stamp
+        self.cell0, self.logodds, self.prob, self.stamp = new0, logodds, prob, stamp
 
-    def insert(self, origin: np.ndarray, points_world: np.ndarray) -> None:
-        """Insert one scan seen from ``origin``: hits at the points, misses along the rays."""
-        if len(points_world):
-            inv = 1.0 / self.resolution
-            origin = np.asarray(origin, float)[:2]
-            free = ray_cells(origin, np.ascontiguousarray(points_world, float), self.resolution, inv)
-            self.insert_cells(self.cells(origin[None, :]), self.cells(points_world), free)
+    def reserve(self, lo_xy: np.ndarray, hi_xy: np.ndarray) -> None:
+        """Size the grid for world points within lo_xy..hi_xy at once (no growing on the way)."""
+        self._ensure(self.cells(np.asarray(lo_xy, float)[None])[0], self.cells(np.asarray(hi_xy, float)[None])[0])
 
-    def insert_cells(self, origin_cell: np.ndarray, hit: np.ndarray, free: np.ndarray) -> None:
-        """Insert one scan given as global cells: a hit per ``hit`` cell, a miss per ``free`` cell,
-        each cell updated at most once per scan (a hit wins over a miss)."""
-        if len(hit) == 0:
+    def insert(self, origin: np.ndarray, points_world: np.ndarray, miss_step: float = 1.0) -> None:
+        """Insert one scan seen from ``origin``: a hit at each point, misses every ``miss_step``
+        cells along the rays; each cell updated at most once per scan (a hit wins over a miss)."""
+        if len(points_world) == 0:
             return
-        allc = hit if not len(free) else np.vstack([hit, origin_cell])
-        self._ensure(allc.min(0), allc.max(0))
+        origin = np.asarray(origin, float)[:2]
+        pts = np.ascontiguousarray(points_world, float)
+        self._ensure(self.cells(np.minimum(pts.min(0), origin)[None])[0],
+                     self.cells(np.maximum(pts.max(0), origin)[None])[0])
         self.inserts += 1
-        update_cells(self.logodds, self.prob, self.known, self.stamp, self.inserts, self.cell0,
-                     np.ascontiguousarray(hit, np.int64), np.ascontiguousarray(free, np.int64).reshape(-1, 2),
-                     self.l_hit, self.l_miss, self.l_min, self.l_max)
+        insert_scan(self.logodds, self.prob, self.stamp, self.inserts, self.cell0, origin, pts,
+                    self.resolution * miss_step, 1.0 / self.resolution, self.l_hit, self.l_miss, self.l_min,
+                    self.l_max)
 
     def crop(self) -> None:
         """Shrink the grid to its observed cells plus one cell (call on a finished grid)."""
-        rows = np.flatnonzero(self.known.any(1))
-        cols = np.flatnonzero(self.known.any(0))
+        known = self.known
+        rows = np.flatnonzero(known.any(1))
+        cols = np.flatnonzero(known.any(0))
         if len(rows) == 0:
             return
         r0, r1 = max(rows[0] - 1, 0), min(rows[-1] + 2, self.shape[0])
@@ -181,7 +180,6 @@ class ProbabilityGrid:
         self.cell0 = self.cell0 + np.array([c0, r0])
         self.logodds = self.logodds[r0:r1, c0:c1].copy()
         self.prob = self.prob[r0:r1, c0:c1].copy()
-        self.known = self.known[r0:r1, c0:c1].copy()
         self.stamp = self.stamp[r0:r1, c0:c1].copy()
 
     def score(self, xy: np.ndarray) -> float:

@@ -1,6 +1,8 @@
-"""Compiled inner loops of the grid SLAM (numba): the matcher's cost terms and the ray casting of
-scan insertion. A profile of MIT CSAIL put 70 % of the run in these two (numpy's temporaries per
-point and per ray sample); compiled they take a few percent. ``cache=True`` keeps the machine code
+"""Compiled inner loops of the grid SLAM (numba): the matcher's cost terms and its
+Levenberg-Marquardt iterations, the exact branch-and-bound of the correlative search, and the
+ray casting with the cell update of scan insertion. Profiles of MIT CSAIL and ACES put most of
+a run in these (numpy's temporaries per point, per candidate and per ray sample, Python's
+overhead per iteration). ``cache=True`` keeps the machine code
 between runs (``__pycache__``), so only the first run pays the compile (a few seconds)."""
 
 from __future__ import annotations
@@ -57,50 +59,222 @@ def match_terms(flat: np.ndarray, h: int, w: int, ox: float, oy: float, inv: flo
 
 
 @numba.njit(cache=True)
-def ray_cells(origin: np.ndarray, ends: np.ndarray, step: float, inv: float) -> np.ndarray:
-    """Global cells (K, 2) of the samples every ``step`` along each ray origin → end, stopping one
-    step short of the end, floored by ``inv`` = 1/resolution."""
-    n_total = 0
-    counts = np.empty(ends.shape[0], np.int64)
-    for i in range(ends.shape[0]):
-        length = np.hypot(ends[i, 0] - origin[0], ends[i, 1] - origin[1])
-        counts[i] = max(int(np.floor(length / step)) - 1, 0)
-        n_total += counts[i]
-    out = np.empty((n_total, 2), np.int64)
-    k = 0
-    for i in range(ends.shape[0]):
-        dx, dy = ends[i, 0] - origin[0], ends[i, 1] - origin[1]
-        length = np.hypot(dx, dy)
-        for j in range(counts[i]):
-            frac = (j + 0.5) * step / length
-            out[k, 0] = int(np.floor((origin[0] + frac * dx) * inv))
-            out[k, 1] = int(np.floor((origin[1] + frac * dy) * inv))
-            k += 1
+def _prior_terms(pose: np.ndarray, prior: np.ndarray, weights: np.ndarray):
+    """The prior's cost, normal matrix and gradient (weights: the 3 x 3 square root of its information)."""
+    dp = pose - prior
+    dp[2] = (dp[2] + np.pi) % (2 * np.pi) - np.pi
+    rp = weights @ dp
+    return rp @ rp, weights.T @ weights, weights.T @ rp
+
+
+@numba.njit(cache=True)
+def _solve3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Solve a 3 x 3 symmetric system in closed form (zeros when singular)."""
+    c00 = a[1, 1] * a[2, 2] - a[1, 2] * a[1, 2]
+    c01 = a[0, 2] * a[1, 2] - a[0, 1] * a[2, 2]
+    c02 = a[0, 1] * a[1, 2] - a[0, 2] * a[1, 1]
+    det = a[0, 0] * c00 + a[0, 1] * c01 + a[0, 2] * c02
+    out = np.zeros(3)
+    if abs(det) < 1e-300:
+        return out
+    c11 = a[0, 0] * a[2, 2] - a[0, 2] * a[0, 2]
+    c12 = a[0, 1] * a[0, 2] - a[0, 0] * a[1, 2]
+    c22 = a[0, 0] * a[1, 1] - a[0, 1] * a[0, 1]
+    out[0] = (c00 * b[0] + c01 * b[1] + c02 * b[2]) / det
+    out[1] = (c01 * b[0] + c11 * b[1] + c12 * b[2]) / det
+    out[2] = (c02 * b[0] + c12 * b[1] + c22 * b[2]) / det
     return out
 
 
 @numba.njit(cache=True)
-def update_cells(logodds: np.ndarray, prob: np.ndarray, known: np.ndarray, stamp: np.ndarray, scan: int,
-                 cell0: np.ndarray, hit: np.ndarray, free: np.ndarray, l_hit: float, l_miss: float,
-                 l_min: float, l_max: float) -> None:
-    """One scan's update of a log-odds grid (2D arrays, rows = +y, global cells offset by ``cell0``):
-    a hit per ``hit`` cell, then a miss per ``free`` cell not hit; each cell at most once per
-    scan (``stamp`` holds the scan number that last touched a cell)."""
-    flat = (logodds.reshape(-1), prob.reshape(-1), known.reshape(-1), stamp.reshape(-1))
-    _update(flat, logodds.shape[1], scan, cell0, hit, l_hit, l_min, l_max)
-    _update(flat, logodds.shape[1], scan, cell0, free, l_miss, l_min, l_max)
+def refine_level(flat: np.ndarray, h: int, w: int, ox: float, oy: float, inv: float, px: np.ndarray,
+                 py: np.ndarray, pose: np.ndarray, prior: np.ndarray, weights: np.ndarray, w_occ: float,
+                 iterations: int, tol: float):
+    """Levenberg-Marquardt on one grid view (see ``match_terms``) with a quadratic prior; returns
+    the pose and the mean probability of the points there."""
+    pose = pose.copy()
+    lam = 1e-3
+    cost, jtj, jtr, value = match_terms(flat, h, w, ox, oy, inv, px, py, pose[0], pose[1], pose[2], w_occ)
+    pc, ph, pg = _prior_terms(pose, prior, weights)
+    cost, jtj, jtr = cost + pc, jtj + ph, jtr + pg
+    res = 1.0 / inv
+    for _ in range(iterations):
+        accepted = False
+        step = np.zeros(3)
+        t_cost, t_jtj, t_jtr, t_value = cost, jtj, jtr, value
+        for _ in range(5):
+            damped = jtj.copy()
+            for i in range(3):
+                damped[i, i] += lam * (jtj[i, i] + 1e-9)
+            step = -_solve3(damped, jtr)
+            trial = pose + step
+            t_cost, t_jtj, t_jtr, t_value = match_terms(flat, h, w, ox, oy, inv, px, py, trial[0], trial[1],
+                                                        trial[2], w_occ)
+            pc, ph, pg = _prior_terms(trial, prior, weights)
+            t_cost, t_jtj, t_jtr = t_cost + pc, t_jtj + ph, t_jtr + pg
+            if t_cost < cost:
+                accepted = True
+                break
+            lam *= 10.0
+        if not accepted:
+            break
+        pose = pose + step
+        cost, jtj, jtr, value = t_cost, t_jtj, t_jtr, t_value
+        lam = max(lam * 0.1, 1e-7)
+        if abs(step[0]) + abs(step[1]) < tol * res and abs(step[2]) < tol * 0.1:
+            break
+    return pose, value
 
 
 @numba.njit(cache=True)
-def _update(flat, w: int, scan: int, cell0: np.ndarray, cells: np.ndarray, step: float, low: float,
-            high: float) -> None:
-    lo, p, kn, st = flat
-    for i in range(cells.shape[0]):
-        idx = (cells[i, 1] - cell0[1]) * w + (cells[i, 0] - cell0[0])
-        if st[idx] == scan:
-            continue
-        st[idx] = scan
-        v = min(max(lo[idx] + step, low), high)
-        lo[idx] = v
-        p[idx] = 1.0 / (1.0 + np.exp(-v))
-        kn[idx] = True
+def _bnb_score(levels: np.ndarray, level: int, cx: np.ndarray, cy: np.ndarray, a: int, ox: int, oy: int) -> int:
+    """Sum of the level's values (0-255) under the points at angle a shifted by (ox, oy) cells."""
+    h, w = levels.shape[1], levels.shape[2]
+    total = 0
+    for p in range(cx.shape[1]):
+        r = min(max(cy[a, p] + oy, 0), h - 1)
+        c = min(max(cx[a, p] + ox, 0), w - 1)
+        total += levels[level, r, c]
+    return total
+
+
+@numba.njit(cache=True)
+def branch_and_bound(levels: np.ndarray, cx: np.ndarray, cy: np.ndarray, win: int, depth: int, min_total: int,
+                     max_nodes: int):
+    """Exact branch-and-bound (Cartographer's) over angles and cell offsets within ±win: level k of
+    ``levels`` (K, H, W) holds at cell i the maximum over cells [i, i + 2^k), so a candidate's score
+    there bounds every offset it covers. Depth first, best child first; a branch is cut once its
+    bound is no better than the best leaf so far. Returns (angle, ox, oy, total) of the best leaf
+    whose total reaches ``min_total`` (total -1 when none), after at most ``max_nodes`` scores."""
+    n_ang = cx.shape[0]
+    step = 1 << depth
+    n_off = (2 * win) // step + 1
+    n_top = n_ang * n_off * n_off
+    top_a = np.empty(n_top, np.int64)
+    top_x = np.empty(n_top, np.int64)
+    top_y = np.empty(n_top, np.int64)
+    top_s = np.empty(n_top, np.int64)
+    k = 0
+    for a in range(n_ang):
+        for i in range(n_off):
+            for j in range(n_off):
+                top_a[k], top_x[k], top_y[k] = a, -win + i * step, -win + j * step
+                top_s[k] = _bnb_score(levels, depth, cx, cy, a, top_x[k], top_y[k])
+                k += 1
+    order = np.argsort(-top_s)
+    best, best_a, best_x, best_y = min_total - 1, -1, 0, 0
+    nodes = n_top
+    cap = 4 * (depth + 1) + 1
+    st_a = np.empty(cap, np.int64)
+    st_x = np.empty(cap, np.int64)
+    st_y = np.empty(cap, np.int64)
+    st_l = np.empty(cap, np.int64)
+    st_s = np.empty(cap, np.int64)
+    kid_x = np.empty(4, np.int64)
+    kid_y = np.empty(4, np.int64)
+    kid_s = np.empty(4, np.int64)
+    for t in order:
+        if top_s[t] <= best or nodes >= max_nodes:
+            break
+        sp = 0
+        st_a[0], st_x[0], st_y[0], st_l[0], st_s[0] = top_a[t], top_x[t], top_y[t], depth, top_s[t]
+        sp = 1
+        while sp > 0:
+            sp -= 1
+            a, x, y, lvl, s = st_a[sp], st_x[sp], st_y[sp], st_l[sp], st_s[sp]
+            if s <= best:
+                continue
+            if lvl == 0:
+                best, best_a, best_x, best_y = s, a, x, y
+                continue
+            half = 1 << (lvl - 1)
+            n_kids = 0
+            for dx in (0, half):
+                for dy in (0, half):
+                    if x + dx <= win and y + dy <= win:
+                        kid_x[n_kids], kid_y[n_kids] = x + dx, y + dy
+                        kid_s[n_kids] = _bnb_score(levels, lvl - 1, cx, cy, a, x + dx, y + dy)
+                        n_kids += 1
+            nodes += n_kids
+            for i in np.argsort(kid_s[:n_kids]):  # ascending: the best child is popped first
+                if kid_s[i] > best:
+                    st_a[sp], st_x[sp], st_y[sp], st_l[sp], st_s[sp] = a, kid_x[i], kid_y[i], lvl - 1, kid_s[i]
+                    sp += 1
+    return best_a, best_x, best_y, best if best_a >= 0 else -1
+
+
+@numba.njit(cache=True)
+def insert_scan(logodds: np.ndarray, prob: np.ndarray, stamp: np.ndarray, scan: int, cell0: np.ndarray,
+                origin: np.ndarray, ends: np.ndarray, step: float, inv: float, l_hit: float, l_miss: float,
+                l_min: float, l_max: float) -> None:
+    """One scan's update of a log-odds grid (rows = +y, global cells offset by ``cell0``): a hit at
+    every end point, then a miss at the samples every ``step`` along each ray origin → end (stopping
+    one step short of the end) not hit; each cell at most once per scan (``stamp`` holds the scan
+    number that last touched a cell; 0 = never observed)."""
+    w = logodds.shape[1]
+    lo, p, st = logodds.reshape(-1), prob.reshape(-1), stamp.reshape(-1)
+    for i in range(ends.shape[0]):
+        _touch(lo, p, st, w, scan, int(np.floor(ends[i, 0] * inv)) - cell0[0],
+               int(np.floor(ends[i, 1] * inv)) - cell0[1], l_hit, l_min, l_max)
+    for i in range(ends.shape[0]):
+        dx, dy = ends[i, 0] - origin[0], ends[i, 1] - origin[1]
+        length = np.hypot(dx, dy)
+        for j in range(max(int(np.floor(length / step)) - 1, 0)):
+            frac = (j + 0.5) * step / length
+            _touch(lo, p, st, w, scan, int(np.floor((origin[0] + frac * dx) * inv)) - cell0[0],
+                   int(np.floor((origin[1] + frac * dy) * inv)) - cell0[1], l_miss, l_min, l_max)
+
+
+@numba.njit(cache=True, inline="always")
+def _touch(lo, p, st, w: int, scan: int, col: int, row: int, change: float, low: float, high: float) -> None:
+    idx = row * w + col
+    if st[idx] == scan:
+        return
+    st[idx] = scan
+    v = min(max(lo[idx] + change, low), high)
+    lo[idx] = v
+    p[idx] = 1.0 / (1.0 + np.exp(-v))
+
+
+@numba.njit(cache=True)
+def pool2(prob: np.ndarray, fill: float) -> np.ndarray:
+    """Maximum over 2 x 2 blocks (an odd last row or column padded with ``fill``)."""
+    h, w = prob.shape
+    oh, ow = (h + 1) // 2, (w + 1) // 2
+    out = np.empty((oh, ow), np.float32)
+    for r in range(oh):
+        for c in range(ow):
+            m = fill
+            for dr in range(2):
+                for dc in range(2):
+                    rr, cc = 2 * r + dr, 2 * c + dc
+                    v = prob[rr, cc] if rr < h and cc < w else fill
+                    m = max(m, v) if (dr or dc) else v
+            out[r, c] = m
+    return out
+
+
+@numba.njit(cache=True)
+def smooth(prob: np.ndarray, weights: np.ndarray, fill: float) -> np.ndarray:
+    """Separable convolution with the symmetric kernel ``weights`` (centre first), ``fill`` outside."""
+    h, w = prob.shape
+    radius = weights.shape[0] - 1
+    tmp = np.empty((h, w), np.float32)
+    for r in range(h):
+        for c in range(w):
+            acc = weights[0] * prob[r, c]
+            for k in range(1, radius + 1):
+                left = prob[r, c - k] if c - k >= 0 else fill
+                right = prob[r, c + k] if c + k < w else fill
+                acc += weights[k] * (left + right)
+            tmp[r, c] = acc
+    out = np.empty((h, w), np.float32)
+    for r in range(h):
+        for c in range(w):
+            acc = weights[0] * tmp[r, c]
+            for k in range(1, radius + 1):
+                down = tmp[r - k, c] if r - k >= 0 else fill
+                up = tmp[r + k, c] if r + k < h else fill
+                acc += weights[k] * (down + up)
+            out[r, c] = acc
+    return out

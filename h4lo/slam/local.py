@@ -167,8 +167,9 @@ def _slip(k: int, prev: int, start: int, pose: np.ndarray, score: float, scores:
     recent = recent[recent > 0]
     # a scan in unseen space scores about ``unknown``; below it (and well below the recent scores)
     # its points lie where the submap saw free space: the match contradicts the map
-    collapsed = len(recent) >= params.slip_window // 2 and \
-        score < min(np.median(recent) - params.slip_score_drop, params.unknown - params.slip_score_drop / 3)
+    enough = len(recent) >= params.slip_window // 2
+    typical = float(np.median(recent)) if enough else 0.0
+    collapsed = enough and score < min(typical - params.slip_score_drop, params.unknown - params.slip_score_drop / 3)
     off_xy = off_yaw = 0.0
     if odometry is not None:
         step = relative(odometry[prev], odometry[k])
@@ -184,7 +185,7 @@ def _slip(k: int, prev: int, start: int, pose: np.ndarray, score: float, scores:
         off_yaw = abs(wrap_angle(pose[2] - poses[prev][2] - turn)) / sigma_yaw
     # a prior that disagrees with a match as good as the recent ones has itself slipped (wheel
     # odometry stalls, then jumps): only a disagreement with a weaker match is the front end's
-    weaker = len(recent) >= params.slip_window // 2 and score < np.median(recent) - params.slip_score_drop / 3
+    weaker = enough and score < typical - params.slip_score_drop / 3
     if not collapsed and not (weaker and max(off_xy, off_yaw) > params.slip_sigmas):
         return None
     # the link is as uncertain as the disagreement (at least the prior's noise, a few times over)

@@ -33,9 +33,11 @@ def build_map(
     min_distance: float = 0.2,
     min_angle: float = np.radians(5.0),
 ) -> ProbabilityMap:
-    """Insert the scans at their poses (skipping scans that barely moved) into one grid."""
+    """Insert the scans at their poses (skipping scans that barely moved) into one grid, sized
+    once for all of them."""
     grid = ProbabilityGrid(resolution, hit=0.55, miss=0.49, p_min=0.12, p_max=0.97, margin=1.0)
     last = None
+    chosen = []
     for pose, pts in zip(poses, scans_xy):
         if len(pts) == 0:
             continue
@@ -44,7 +46,12 @@ def build_map(
             turned = abs(np.arctan2(np.sin(pose[2] - last[2]), np.cos(pose[2] - last[2])))
             if moved < min_distance and turned < min_angle:
                 continue
-        grid.insert(pose[:2], transform_points(pose, pts))
+        chosen.append((pose, transform_points(pose, pts)))
         last = pose
+    if chosen:
+        every = np.vstack([np.vstack([pts, pose[None, :2]]) for pose, pts in chosen])
+        grid.reserve(every.min(0), every.max(0))
+    for pose, pts in chosen:
+        grid.insert(pose[:2], pts)
     prob = 1.0 / (1.0 + np.exp(-grid.logodds))
     return ProbabilityMap(resolution, grid.origin.copy(), prob.astype(np.float32), grid.known.copy())

@@ -13,7 +13,6 @@ import numpy as np
 
 from h4lo.params import Params, param
 from h4lo.slam.grid import GridView, ProbabilityGrid, smoothed_levels
-from h4lo.slam.kernels import ray_cells
 from h4lo.slam.matcher import Pyramid
 
 
@@ -54,7 +53,6 @@ class Submap:
         self.grid.prob[~self.grid.known] = unknown
         self.grid.p_min = unknown
         self.grid.logodds = self.grid.logodds[:0, :0]
-        self.grid.known = self.grid.known[:0, :0]
         self.grid.stamp = self.grid.stamp[:0, :0]
         self._levels = None
         self.path_xy = np.array(self.positions)
@@ -94,13 +92,8 @@ class SubmapBuilder:
             sub = Submap(len(self.submaps), node, ProbabilityGrid(self.resolution, self.hit, self.miss, unknown=self.unknown))
             self.submaps.append(sub)
             self.active.append(sub)
-        inv = 1.0 / self.resolution
-        free = ray_cells(np.asarray(pose[:2], float), np.ascontiguousarray(points_world, float),
-                         self.resolution * self.miss_step, inv)
-        hit = np.floor(points_world * inv).astype(np.int64)
-        origin_cell = np.floor(np.asarray(pose[:2], float)[None, :] * inv).astype(np.int64)
         for sub in self.active:
-            sub.grid.insert_cells(origin_cell, hit, free)
+            sub.grid.insert(pose[:2], points_world, self.miss_step)
             sub.nodes.append(node)
             sub.positions.append(np.asarray(pose[:2], float))
         done = []

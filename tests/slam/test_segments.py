@@ -1,10 +1,11 @@
-"""Loop closure after a slip, on a real excerpt: MIT CSAIL scans 650–1050, where the robot passes
-scan 712's place again at scans 1017–1023 (relations of the dataset, 300 s apart).
+"""Loop closure after a slip or after drift, on a real excerpt: MIT CSAIL scans 650–1050, where
+the robot passes scan 712's place again at scans 1017–1023 (relations of the dataset, 300 s apart).
 
 A slip is injected after scan 800 (the rest of the excerpt is moved by 4.9 m and turned by 8°, as
 a front end that took a wrong turn would carry it on). Told the break and its uncertainty, the
-back end re-attaches the segment by a wide search and the revisit's relations come back from 6 m
-to 0.18 m (0.05 m without the slip); wrong loops among the wide-search candidates are refused by pairwise consistency.
+back end re-attaches the segment by a wide search. A front end that drifts instead (a yaw bias on
+every step) is re-attached by the uncertainty its path accumulates, with no break told. Wrong
+loops among the candidates beyond the drift gate are refused by pairwise consistency.
 """
 
 from pathlib import Path
@@ -16,6 +17,7 @@ from h4lo.evaluate.slam import relation_errors
 from h4lo.geometry import Trajectory, compose, relative, transform_points
 from h4lo.importers.carmen import CarmenImporter, CarmenParams
 from h4lo.slam.backend import BackendParams, _Tentative, _verify, close_loops_and_optimise
+from h4lo.slam.uncertainty import Uncertainty
 from h4lo.slam.local import LocalParams, run_local_slam
 from h4lo.slam.plugin import scan_points
 from h4lo.slam.submaps import SubmapBuilder, SubmapParams
@@ -61,16 +63,34 @@ def test_a_revisit_after_a_slip_of_metres_closes(excerpt):
     assert _revisit_error(t, slipped, revisit) > 2.0
     sigma = np.array([[1.5, 1.5, np.radians(5.0)]])
     told = close_loops_and_optimise(t, slipped, points, BackendParams(), breaks=[BREAK], break_sigma=sigma)
-    assert told.stats["wide_loops"] >= 2
+    assert told.stats["verified_loops"] >= 2
     assert told.graph["segments"] == [0, BREAK]
     assert _revisit_error(t, told.poses, revisit) < 0.25
-    untold = close_loops_and_optimise(t, slipped, points, BackendParams())
-    assert _revisit_error(t, untold.poses, revisit) > 1.0  # the usual 4 m window never sees it
+
+
+def test_a_revisit_after_metres_of_drift_closes_without_a_break(excerpt):
+    """A yaw bias of 0.07° per scan puts the revisit 4.4 m off; the defaults close it, and with a
+    usual window of only 2 m the uncertainty propagated along the path (no break told) opens the
+    wider search that finds it, while a search bounded to a tenth of a sigma never does."""
+    t, poses, points, revisit = excerpt
+    steps = relative(poses[:-1], poses[1:])
+    steps[:, 2] += np.radians(0.07)
+    drifted = [poses[0]]
+    for d in steps:
+        drifted.append(compose(drifted[-1], d))
+    drifted = np.array(drifted)
+    assert _revisit_error(t, drifted, revisit) > 4.0
+    assert _revisit_error(t, close_loops_and_optimise(t, drifted, points, BackendParams()).poses, revisit) < 0.25
+    wide = close_loops_and_optimise(t, drifted, points, BackendParams(loop_linear_window=2.0))
+    assert wide.stats["wide_searches"] >= 1 and wide.stats["wide_loops"] >= 1
+    assert _revisit_error(t, wide.poses, revisit) < 0.25
+    narrow = close_loops_and_optimise(t, drifted, points, BackendParams(loop_linear_window=2.0, search_sigmas=0.1))
+    assert narrow.stats["wide_searches"] == 0 and _revisit_error(t, narrow.poses, revisit) > 1.0
 
 
 def test_wide_search_loops_that_disagree_are_refused(excerpt):
-    """Three right loops of one revisit agree with each other; loops slid 2 m along the corridor
-    or turned 8° (a look-alike place) agree with none and never enter the graph."""
+    """Right loops of one revisit agree with each other; loops slid 2 m along the corridor or
+    turned 8° (a look-alike place) agree with none and never enter the graph."""
     t, poses, points, _ = excerpt
     builder = SubmapBuilder(0.05, 60)
     for k in range(0, 120):
@@ -79,6 +99,8 @@ def test_wide_search_loops_that_disagree_are_refused(excerpt):
     path = np.r_[0.0, np.cumsum(np.hypot(*np.diff(poses[:, :2], axis=0).T))]
     est = poses.copy()
     params = BackendParams(wide_agree=2)
+    unc = Uncertainty(poses, est, params.drift_xy, np.radians(params.drift_yaw_deg), params.drift_turn,
+                      np.zeros(0, int), np.zeros((0, 3)))
 
     def loop(k: int, wrong: np.ndarray | None = None) -> _Tentative:
         z = relative(poses[sub.anchor], poses[k])
@@ -88,9 +110,9 @@ def test_wide_search_loops_that_disagree_are_refused(excerpt):
     wrong = [loop(300, np.array([2.0, 0.0, 0.0])), loop(305, np.array([0.0, 0.0, np.radians(8.0)])),
              loop(310, np.array([-2.0, 0.3, 0.0]))]
     for cand in wrong:
-        assert _verify(cand, pool, est, poses, path, params) == []
-    accepted = _verify(loop(315), pool, est, poses, path, params)
+        assert _verify(cand, pool, est, poses, path, unc, params) == []
+    accepted = _verify(loop(315), pool, est, poses, path, unc, params)
     assert accepted == []  # a right loop alone waits for another
-    accepted = _verify(loop(320), pool, est, poses, path, params)
+    accepted = _verify(loop(320), pool, est, poses, path, unc, params)
     assert sorted(c.k for c in accepted) == [315, 320]
     assert all(c.k in (300, 305, 310) for c in pool)
