@@ -26,6 +26,7 @@ COMMANDS: dict[str, tuple[str, str, str]] = {
     "frame": ("h4lo.frame_cli", "frame", "Put a session into the building frame."),
     "eval": ("h4lo.cli", "eval_group", "Measure errors: relations, ATE, localisation."),
     "report": ("h4lo.report.cli", "report", "Render the HTML report of a session or model."),
+    "export": ("h4lo.export.cli", "export", "Write a session or model in an exchange format."),
 }
 
 EVAL_COMMANDS: dict[str, tuple[str, str, str]] = {
@@ -40,6 +41,11 @@ def _available(module: str) -> bool:
         return importlib.util.find_spec(module) is not None
     except ModuleNotFoundError:
         return False
+
+
+def one_line(message: str) -> str:
+    """A message on one line (a library's error text may hold line breaks)."""
+    return " ".join(part.strip() for part in message.splitlines() if part.strip())
 
 
 class LazyGroup(click.Group):
@@ -68,7 +74,7 @@ class LazyGroup(click.Group):
         try:
             return super().invoke(ctx)
         except H4loError as exc:
-            click.echo(f"error: {exc}", err=True)
+            click.echo(f"error: {one_line(str(exc))}", err=True)
             sys.exit(2)
 
 
