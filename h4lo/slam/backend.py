@@ -34,6 +34,8 @@ from h4lo.slam.uncertainty import Uncertainty
 
 
 PRUNE_ROUNDS = 8  # rounds of dropping the worst loops in one optimisation at most
+REJECT_SPAN_S = 2.0  # a rejected loop also rejects that submap for the scans this close in time (s):
+                     # the neighbouring searches see the same aliased place
 
 
 @dataclass
@@ -80,6 +82,17 @@ class BackendParams(Params):
     pyramid_cache: int = param(16, "finished-submap pyramids kept in memory", ge=1)
     graph_stride: int = param(10, "solve the graph on every n-th scan (and the loops' ends); 1: every scan", ge=1)
     loop_max_per_query: int = param(3, "stop searching a scan's submaps (nearest first) after this many loops (0: all)", ge=0)
+    rejected_loops: list[list[float]] = param([], "loops a user rejected: [t_submap, t_scan] pairs of graph.json times "
+                                                  "(the submap's anchor scan and the matched scan): no loop from that "
+                                                  "submap to a scan within 2 s of t_scan is made")
+
+    def check(self) -> None:
+        try:
+            pairs = np.array(self.rejected_loops, dtype=float).reshape(-1, 2)
+        except (TypeError, ValueError):
+            raise ValueError(f"expected rejected_loops as [t_submap, t_scan] pairs, got {self.rejected_loops!r}") from None
+        if not np.isfinite(pairs).all():
+            raise ValueError(f"expected finite times in rejected_loops, got {self.rejected_loops!r}")
 
 
 @dataclass
@@ -271,6 +284,7 @@ def close_loops_and_optimise(
     depth = max(int(np.ceil(np.log2(2 * win_cells + 1))) - 1, 0)
     stats = {"loop_queries": 0, "loops_rejected_by_drift": 0, "wide_searches": 0, "wide_loops": 0,
              "verified_loops": 0, "unverified_left": 0, "wide_search_s": 0.0}
+    refused = _refused_pairs(t, params.rejected_loops)
     closed_until: dict[int, float] = {}  # submap -> path length before which it is not searched again
     wide_until: dict[int, float] = {}  # the same for wide searches
     path = np.r_[0.0, np.cumsum(np.hypot(*np.diff(poses[:, :2], axis=0).T))] if n > 1 else np.zeros(n)
@@ -314,7 +328,8 @@ def close_loops_and_optimise(
             for cand in cands:
                 if params.loop_max_per_query and found_here >= params.loop_max_per_query:
                     break
-                if cand.near > params.loop_max_distance or closed_until.get(cand.sub.index, -1.0) > path[k]:
+                if cand.near > params.loop_max_distance or closed_until.get(cand.sub.index, -1.0) > path[k] \
+                        or (cand.sub.anchor, k) in refused:
                     continue
                 stats["loop_queries"] += 1
                 since = (_drift_path(k, cand.sub, loops, path) if params.drift_through_loops
@@ -329,7 +344,8 @@ def close_loops_and_optimise(
             # the usual window found nothing and the scan may be farther: one wide search, the most
             # likely submap first (fewest standard deviations away)
             wide = [c for c in cands if c.reach > params.loop_linear_window and wide_until.get(c.sub.index, -1.0) <= path[k]
-                    and c.near <= params.loop_max_distance + min(c.reach, params.wide_window)]
+                    and c.near <= params.loop_max_distance + min(c.reach, params.wide_window)
+                    and (c.sub.anchor, k) not in refused]
             if not found_here and wide:
                 cand = min(wide, key=lambda c: c.near / max(c.reach, 1e-9))
                 stats["wide_searches"] += 1
@@ -440,6 +456,18 @@ def consistent(a: _Tentative, b: _Tentative, est: np.ndarray, poses: np.ndarray,
     var_yaw = float(scans_yaw + subs_yaw) + 2 * np.radians(params.loop_sigma_yaw_deg) ** 2
     k2 = params.search_sigmas**2
     return bool(off[0] ** 2 + off[1] ** 2 <= k2 * var_xy and wrap_angle(off[2]) ** 2 <= k2 * var_yaw)
+
+
+def _refused_pairs(t: np.ndarray, rejected: list) -> set[tuple[int, int]]:
+    """(anchor node, scan node) pairs of the user's ``rejected`` [t_submap, t_scan] loops: the node
+    at t_submap (to a millisecond) with every node within ``REJECT_SPAN_S`` of t_scan."""
+    pairs = np.array(rejected, dtype=float).reshape(-1, 2)
+    out: set[tuple[int, int]] = set()
+    for ta, tb in pairs:
+        anchor = np.flatnonzero(np.abs(t - ta) <= 1e-3)
+        scans = np.flatnonzero(np.abs(t - tb) <= REJECT_SPAN_S)
+        out.update((int(a), int(b)) for a in anchor for b in scans)
+    return out
 
 
 def _drift_path(k: int, sub: Submap, loops: _Edges, path: np.ndarray) -> float:

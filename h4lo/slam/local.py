@@ -70,9 +70,56 @@ class LocalResult:
     scores: np.ndarray
     submaps: list[Submap]
     searches: int
+    inserted: np.ndarray  # (N,) bool: the scans inserted into the submaps (at their pose)
     breaks: list[int] = field(default_factory=list)
     break_sigma: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     scans: list[np.ndarray] = field(default_factory=list)  # the scans as matched (motion-compensated)
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """Everything but the submaps and the matched scans, which :func:`rebuild` makes again
+        from these exactly."""
+        return {"poses": self.poses, "scores": self.scores, "searches": np.array(self.searches),
+                "inserted": self.inserted, "breaks": np.array(self.breaks, np.int64).reshape(-1),
+                "break_sigma": np.asarray(self.break_sigma, float).reshape(-1, 3)}
+
+
+def rebuild(arrays: dict[str, np.ndarray], t: np.ndarray, scans_xy: list[np.ndarray], params: LocalParams,
+            submap_params: SubmapParams, odometry: np.ndarray | None = None, imu_yaw: np.ndarray | None = None,
+            point_dt: list[np.ndarray] | None = None) -> LocalResult:
+    """The local SLAM's result from its :meth:`LocalResult.arrays` and the same inputs: the scans
+    are motion-compensated and inserted as the matching did (new submaps at every segment break)."""
+    poses = np.asarray(arrays["poses"], float)
+    inserted = np.asarray(arrays["inserted"], bool)
+    breaks = [int(b) for b in arrays["breaks"]]
+    starts = set(breaks)
+    builder = SubmapBuilder(submap_params.resolution, submap_params.scans, unknown=params.unknown)
+    out_scans = list(scans_xy)
+    prev = -1
+    for k in range(len(scans_xy)):
+        out_scans[k] = _compensated(k, prev, t, scans_xy[k], poses, odometry, imu_yaw, point_dt)
+        if not inserted[k]:
+            continue
+        if k in starts:
+            builder.restart()
+        _insert(builder, k, poses[k], out_scans[k], params)
+        prev = k
+    builder.finish_all()
+    return LocalResult(poses, np.asarray(arrays["scores"], float), builder.submaps, int(arrays["searches"]),
+                       inserted, breaks, np.asarray(arrays["break_sigma"], float).reshape(-1, 3), out_scans)
+
+
+def _compensated(k: int, prev: int, t: np.ndarray, scan: np.ndarray, poses: np.ndarray, odometry: np.ndarray | None,
+                 imu_yaw: np.ndarray | None, point_dt: list[np.ndarray] | None) -> np.ndarray:
+    """Scan k motion-compensated by the motion predicted from the last matched scan ``prev``
+    (unchanged without point delays)."""
+    if point_dt is None or prev < 0 or not len(scan) or t[k] <= t[prev]:
+        return scan
+    guess = _predict(k, prev, t, poses, odometry, imu_yaw)[0]
+    return deskew(scan, point_dt[k], relative(poses[prev], guess) / (t[k] - t[prev]))
+
+
+def _insert(builder: SubmapBuilder, k: int, pose: np.ndarray, scan: np.ndarray, params: LocalParams) -> None:
+    builder.insert(k, pose, transform_points(pose, voxel_filter(scan, params.voxel)))
 
 
 def run_local_slam(
@@ -94,6 +141,7 @@ def run_local_slam(
     n = len(scans_xy)
     poses = np.zeros((n, 3))
     scores = np.zeros(n)
+    inserted = np.zeros(n, bool)
     builder = SubmapBuilder(submap_params.resolution, submap_params.scans, unknown=params.unknown)
     win = int(np.ceil(params.search_linear_window / submap_params.resolution))
     depth = max(int(np.ceil(np.log2(2 * win + 1))) - 1, 0)
@@ -106,8 +154,7 @@ def run_local_slam(
     for k in range(n):
         scan = scans_xy[k]
         guesses = _predict(k, prev, t, poses, odometry, imu_yaw)
-        if point_dt is not None and prev >= 0 and len(scan) and t[k] > t[prev]:
-            scan = out_scans[k] = deskew(scan, point_dt[k], relative(poses[prev], guesses[0]) / (t[k] - t[prev]))
+        scan = out_scans[k] = _compensated(k, prev, t, scan, poses, odometry, imu_yaw, point_dt)
         sub = builder.matching()
         if len(scan) == 0 or (sub is None and prev >= 0):
             poses[k] = guesses[0]
@@ -141,11 +188,12 @@ def run_local_slam(
             builder.restart()
         poses[k], scores[k] = pose, score
         prev = k
-        builder.insert(k, pose, transform_points(pose, voxel_filter(scan, params.voxel)))
+        _insert(builder, k, pose, scan, params)
+        inserted[k] = True
         if progress is not None and k % 100 == 0:
             progress(k, n)
     builder.finish_all()
-    return LocalResult(poses, scores, builder.submaps, searches, breaks, np.array(sigmas).reshape(-1, 3), out_scans)
+    return LocalResult(poses, scores, builder.submaps, searches, inserted, breaks, np.array(sigmas).reshape(-1, 3), out_scans)
 
 
 def deskew(points: np.ndarray, dt: np.ndarray, rate: np.ndarray) -> np.ndarray:

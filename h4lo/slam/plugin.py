@@ -4,20 +4,24 @@ optimisation (``h4lo.slam.backend``); writes ``trajectory.tum``, ``map.pgm``/``m
 
 from __future__ import annotations
 
+import hashlib
+import io
 import json
 import time
+import zipfile
 from dataclasses import dataclass
 
 import numpy as np
 
 from h4lo.errors import H4loError
 from h4lo.geometry import Trajectory, compose, format_tum, quaternion_to_yaw
-from h4lo.params import Params, group, param
+from h4lo.params import Params, group, param, params_dict
 from h4lo.stage import API_VERSION, Progress, StageResult, no_progress
 from h4lo.session import Scans, Session
 from h4lo.slam.backend import BackendParams, close_loops_and_optimise
-from h4lo.slam.local import LocalParams, run_local_slam
+from h4lo import __version__
 from h4lo.mapfiles import map_files
+from h4lo.slam.local import LocalParams, rebuild, run_local_slam
 from h4lo.slam.memory import check_grid_memory
 from h4lo.slam.submaps import SubmapParams
 
@@ -73,6 +77,49 @@ def sensor_mount(session: Session, stream: str) -> np.ndarray:
                 raise H4loError(f"{session.path}: device {device!r} mount must be [x, y, yaw], got {d['mount']!r}")
             return mount
     return np.zeros(3)
+
+
+FRONTEND = "frontend.npz"  # the local SLAM's result, reused when only the back end's inputs change
+
+
+def frontend(session: Session, t: np.ndarray, points: list[np.ndarray], delays: list[np.ndarray] | None,
+             params: GridSlamParams, odometry: np.ndarray | None, imu_yaw: np.ndarray | None, progress: Progress):
+    """The local SLAM of these scans: the previous run's (``derived/poses/frontend.npz``) when it
+    had the same inputs (scans, point delays, odometry through the mount, IMU yaw) and front-end
+    parameters (``local``, ``submaps``; a rejected loop only re-runs the back end), else run now.
+    Returns the result, the key of its inputs and whether it was reused."""
+    settings = [__version__, params_dict(params.local), params_dict(params.submaps)]
+    digest = hashlib.sha256(json.dumps(settings, sort_keys=True, default=str).encode())
+    for a in (t, np.concatenate(points) if points else np.zeros((0, 2)), np.array([len(p) for p in points]),
+              None if delays is None else (np.concatenate(delays) if delays else np.zeros(0)), odometry, imu_yaw):
+        digest.update(b"-" if a is None else np.ascontiguousarray(a, np.float64).tobytes())
+    key = digest.hexdigest()
+    arrays = _read_frontend(session.derived_dir("poses") / FRONTEND, len(t))
+    if arrays is not None and str(arrays["key"]) == key:
+        return rebuild(arrays, t, points, params.local, params.submaps, odometry, imu_yaw, delays), key, True
+    return run_local_slam(t, points, params.local, params.submaps, odometry, imu_yaw, progress, delays), key, False
+
+
+def _read_frontend(path, n: int) -> dict[str, np.ndarray] | None:
+    """A saved front end of ``n`` scans, None when absent or not of that shape (then it runs again)."""
+    if not path.is_file():
+        return None
+    try:
+        with np.load(path, allow_pickle=False) as saved:
+            arrays = {k: saved[k] for k in ("key", "poses", "scores", "searches", "inserted", "breaks", "break_sigma")}
+    except (OSError, ValueError, KeyError, zipfile.BadZipFile):
+        return None
+    ok = (arrays["poses"].shape == (n, 3) and np.isfinite(arrays["poses"]).all() and arrays["scores"].shape == (n,)
+          and arrays["inserted"].shape == (n,) and arrays["inserted"].dtype == bool and arrays["searches"].shape == ()
+          and arrays["breaks"].ndim == 1 and arrays["break_sigma"].shape == (len(arrays["breaks"]), 3)
+          and bool(np.all((arrays["breaks"] >= 1) & (arrays["breaks"] < n))))
+    return arrays if ok else None
+
+
+def _npz(arrays: dict[str, np.ndarray]) -> bytes:
+    buffer = io.BytesIO()
+    np.savez(buffer, **arrays)
+    return buffer.getvalue()
 
 
 def imu_yaw_at(imu: dict[str, np.ndarray], t: np.ndarray) -> np.ndarray | None:
@@ -135,8 +182,8 @@ class GridSlam:
                                   "backend.map_resolution": params.backend.map_resolution},
                           params.min_range, params.max_range)
         n = len(t)
-        local = run_local_slam(t, points, params.local, params.submaps, odometry, imu_yaw,
-                               lambda d, _: progress(d // 2, n), delays)
+        local, key, reused = frontend(session, t, points, delays, params, odometry, imu_yaw,
+                                      lambda d, _: progress(d // 2, n))
         result = close_loops_and_optimise(t, local.poses, local.scans, params.backend,
                                           lambda d, _: progress(n // 2 + d // 2, n), submaps=local.submaps,
                                           submap_params=params.submaps, breaks=local.breaks,
@@ -145,11 +192,12 @@ class GridSlam:
         files: dict[str, bytes | str] = {"trajectory.tum": format_tum(Trajectory(t, result.poses))}
         files.update(map_files(result.occupancy.occupancy()))
         files["graph.json"] = json.dumps(result.graph)
+        files[FRONTEND] = _npz({**local.arrays(), "key": np.array(key)})
         elapsed = time.perf_counter() - started
         summary = {"scans": int(len(scans)), "poses": n, "skipped_duplicate_time": duplicates,
                    "empty_scans": empty, "submaps": result.graph["submaps"],
                    "loop_closures": result.graph["loop_closures"], "correlative_searches": local.searches,
-                   "segments": len(local.breaks) + 1,
+                   "segments": len(local.breaks) + 1, "frontend_reused": reused,
                    "odometry": odometry is not None, "imu_yaw": imu_yaw is not None,
                    "seconds": round(elapsed, 2), "scans_per_s": round(n / elapsed, 1)}
         return StageResult(files=files, summary=summary)

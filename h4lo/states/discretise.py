@@ -22,6 +22,8 @@ class StateSet:
     size: float
     adjacency: np.ndarray          # (E, 2) int, i < j, unique
     n_path: int = -1               # states [0, n_path) come from the path, the rest fill the layout
+    kind: np.ndarray | None = None  # "path" or "fill" per state, when edits reordered them
+    room: list[str] | None = None  # the room each state's centre lies in ("" = none)
 
     def __len__(self) -> int:
         return len(self.centres)
