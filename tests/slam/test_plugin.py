@@ -99,3 +99,25 @@ def test_a_back_end_re_run_reuses_the_front_end_and_gives_what_a_full_run_gives(
     assert GridSlam().run(session, GridSlamParams(local=LocalParams(voxel=0.08)), no_progress).summary["frontend_reused"] is False
     (session.derived_dir("poses") / "frontend.npz").write_bytes(b"PK\x03\x04 damaged")
     assert GridSlam().run(session, back_end_only, no_progress).summary["frontend_reused"] is False
+
+
+def test_the_saved_front_end_rebuilds_its_segments_and_compensated_scans(room):
+    """A front end with a segment break and point delays: ``rebuild`` from its saved arrays gives
+    the same breaks, the same motion-compensated scans and the same submaps as the run itself."""
+    from h4lo.slam.local import rebuild, run_local_slam
+
+    rng = np.random.default_rng(2)
+    t = 0.2 * np.arange(40)
+    poses = np.column_stack([2.0 + 0.08 * np.arange(40), 3.0 + 0.02 * np.arange(40), 0.02 * np.arange(40)])
+    points = [scan_at(room, p, noise=0.01, rng=rng) for p in poses]
+    delays = [np.linspace(-0.1, 0.0, len(p)) for p in points]
+    odometry = poses.copy()
+    odometry[25:, :2] += [1.5, 0.8]  # the wheels slip: the scans do not move with them
+    local, submaps = LocalParams(), SubmapParams(scans=10)
+    run = run_local_slam(t, points, local, submaps, odometry, point_dt=delays)
+    assert run.breaks and len(run.break_sigma) == len(run.breaks)
+    again = rebuild(run.arrays(), t, points, local, submaps, odometry, point_dt=delays)
+    assert again.breaks == run.breaks and np.array_equal(again.break_sigma, run.break_sigma)
+    assert all(np.array_equal(a, b) for a, b in zip(again.scans, run.scans))
+    assert [s.nodes for s in again.submaps] == [s.nodes for s in run.submaps]
+    assert all(np.array_equal(a.grid.prob, b.grid.prob) for a, b in zip(again.submaps, run.submaps))
