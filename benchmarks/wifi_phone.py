@@ -33,6 +33,7 @@ from h4lo.fingerprint.data import bin_states, steps
 from h4lo.fingerprint.hmm import HmmFingerprints
 from h4lo.fingerprint.knn import KnnFingerprints
 from h4lo.fingerprint.model import bin_observations, walking_speed
+from h4lo.pdr import Alignment, displacements, fit_alignment, session_steps
 from h4lo.importers.indoor_competition import IndoorCompetitionImporter, IndoorCompetitionParams
 from h4lo.session import Session
 from h4lo.rss import read_rss
@@ -65,6 +66,7 @@ class Traces:
         self.paths = {n: session_paths(s, (0.0, 0.0), 1.0) for n, s in self.sessions.items()}
         self.waypoints = {n: read_checkpoints(s.path / "checkpoints.csv") for n, s in self.sessions.items()}
         self.floor = {n: int(s.floors()[0]["index"]) for n, s in self.sessions.items()}
+        self.steps = {n: session_steps(s) for n, s in self.sessions.items()}
         self.rooms = [r for s in self.sessions.values() for r in s.rooms()]
         self.rooms = list({(r["floor"], r["name"]): r for r in self.rooms}.values())
         self.cache: dict = {}
@@ -109,13 +111,31 @@ class Traces:
         speed = walking_speed(np.concatenate([self.rows[n]["t"] for n in train]),
                               np.concatenate([self.paths[n].rss_xy for n in train]),
                               np.concatenate([np.full(len(self.rows[n]["t"]), n) for n in train]))
-        out = (states, aps, np.concatenate(rss), np.concatenate(state), speed)
+        out = (states, aps, np.concatenate(rss), np.concatenate(state), speed, self.alignment(train))
         self.cache = {key: out}     # one training set at a time (the loops go fold by fold)
         return out
 
+    def alignment(self, train: list[str]) -> Alignment:
+        """The dead-reckoning frame's rotation and step scale from the training traces: their
+        walked vectors between consecutive waypoints against the waypoints'."""
+        pdr, true = [], []
+        for n in train:
+            wp = self.waypoints[n]
+            if self.steps[n] is None or len(wp["t"]) < 2:
+                continue
+            pdr.append(displacements(self.steps[n], wp["t"][:-1], wp["t"][1:]))
+            true.append(np.column_stack([np.diff(wp["x"]), np.diff(wp["y"])]))
+        return fit_alignment(np.concatenate(pdr), np.concatenate(true))
+
+    def walked(self, n: str, t: np.ndarray, align: Alignment) -> np.ndarray | None:
+        """Displacements (building frame) between consecutive observation times of trace ``n``."""
+        if self.steps[n] is None or not np.isfinite(align.scale):
+            return None
+        return np.vstack([np.full((1, 2), np.nan), align.apply(displacements(self.steps[n], t[:-1], t[1:]))])
+
     def localise(self, plugin, params, train: list[str], test: list[str], size: float) -> dict:
         """Estimates at every waypoint of the ``test`` traces, and the truth."""
-        states, aps, rss, state, speed = self.training(train, size)
+        states, aps, rss, state, speed, align = self.training(train, size)
         rm = plugin.fit(rss, state, states, aps, params)
         rm.speed = speed
         out = {k: [] for k in ("xy", "floor", "true_xy", "true_floor", "trace")}
@@ -123,7 +143,10 @@ class Traces:
             r = self.rows[n]
             o = bin_observations(r["t"], r["ap"], r["tag"], r["rssi"], aps, 1.0, r["scan"])
             dt, new = steps(o)
-            est = plugin.infer(o.rss, dt, new, rm, params)
+            if getattr(params, "motion", None) == "pdr":
+                est = plugin.infer(o.rss, dt, new, rm, params, walked=self.walked(n, o.t, align))
+            else:
+                est = plugin.infer(o.rss, dt, new, rm, params)
             ok = est["explained"] | True    # every scan counts: the competition scores every waypoint
             wp = self.waypoints[n]
             xy, floor = estimates_at(o.t[ok], np.column_stack([est["x"], est["y"]])[ok], est["floor"][ok], wp["t"])

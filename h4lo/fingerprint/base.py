@@ -14,7 +14,8 @@ from h4lo.errors import H4loError
 from h4lo.evaluate.localisation import error_stats, position_errors
 from h4lo.fingerprint.data import (RX_SEP, ap_positions, bin_states, ground_truth_at, labels_with_stream_columns,
                                    observations, read_labels, read_states, receiver_channels, steps)
-from h4lo.fingerprint.model import Observations, RadioMap, load_model, model_files, train_radio_map, walking_speed
+from h4lo.fingerprint.model import (Observations, RadioMap, load_model, model_columns, model_files, train_radio_map,
+                                   walking_speed)
 from h4lo.frame import frame_id
 from h4lo.params import params_dict
 from h4lo.rss import read_rss
@@ -110,7 +111,8 @@ class FingerprintPlugin(PluginBase):
                                                  for i, lab in enumerate(per)]))
         progress(len(per) + 1, len(per) + 1)
         return StageResult(files=model_files(rm, self._meta(params, states, sessions, len(rss))),
-                           summary={"states": rm.n_states, "aps": len(aps), "observations": int(np.sum(state >= 0))})
+                           summary={"states": rm.n_states, "aps": len(rm.aps), **_dropped_note(rm),
+                                    "observations": int(np.sum(state >= 0))})
 
     # -- localisation --------------------------------------------------------------------
     def localise_rows(self, rss_rows: dict, rm: RadioMap, params, source: str) -> tuple[Observations, dict, np.ndarray, list[str]]:
@@ -185,6 +187,7 @@ class FingerprintPlugin(PluginBase):
         st, fl = np.full(len(obs), -1, np.int64), np.full(len(obs), -1, np.int64)
         ok = np.zeros(len(obs), bool)
         dt, new = steps(obs)
+        dropped: set[str] = set()     # access points a fold's training part never heard
         for f in range(k):
             test = fold == f
             train = ~test & (state >= 0)
@@ -192,9 +195,10 @@ class FingerprintPlugin(PluginBase):
                 continue
             rm = self.fit(obs.rss[train], state[train], states, aps, params, ap_pos)
             rm.speed = speed
+            dropped |= set(rm.dropped_aps)
             new_f = new[test].copy()
             new_f[0] = True
-            e = self.infer(obs.rss[test], dt[test], new_f, rm, params)
+            e = self.infer(model_columns(obs.rss[test], aps, rm), dt[test], new_f, rm, params)
             x[test], y[test], p[test] = e["x"], e["y"], e["p"]
             st[test], fl[test], ok[test] = e["state"], e["floor"], e["explained"]
             progress(f + 1, k + 1)
@@ -205,13 +209,27 @@ class FingerprintPlugin(PluginBase):
         cols = estimates_table(labels["t"], obs.row_bin, {"x": x, "y": y, "p": p, "state": st, "floor": fl},
                                ok, truth)
         ev = evaluation(cols, {"truth": truth_name, "method": "time-blocked cross-validation",
-                               "folds": int(k), "unexplained_fraction": round(float(1 - ok.mean()), 4)})
+                               "folds": int(k), "unexplained_fraction": round(float(1 - ok.mean()), 4),
+                               "aps_dropped_in_folds": sorted(dropped)})
         rm = self.fit(obs.rss, state, states, aps, params, ap_pos)
         rm.speed = speed
         progress(k + 1, k + 1)
         files = model_files(rm, self._meta(params, states, [session], len(obs)))
         files["estimates.csv"] = format_csv_table(cols)
         files["evaluation.json"] = json.dumps(ev, indent=1)
-        return StageResult(files=files, summary={"states": rm.n_states, "aps": len(aps),
+        return StageResult(files=files, summary={"states": rm.n_states, "aps": len(rm.aps),
+                                                 **_dropped_note(rm, dropped),
                                                  "mean": ev["mean"], "median": ev["median"],
                                                  "p90": ev["p90"], "truth": truth_name, "folds": int(k)})
+
+
+def _dropped_note(rm: RadioMap, in_folds: set[str] = frozenset()) -> dict:
+    """The summary's note on access points left out of the model (never heard in a labelled
+    sample: of the whole training data, or of a cross-validation fold's training part)."""
+    note = {}
+    if rm.dropped_aps:
+        note["note"] = (f"access point(s) {', '.join(rm.dropped_aps)} never heard in a labelled sample: "
+                        f"left out of the model")
+    if in_folds:
+        note["aps_dropped_in_folds"] = " ".join(sorted(in_folds))
+    return note

@@ -22,6 +22,7 @@ import numpy as np
 from h4lo.fingerprint.base import FingerprintPlugin
 from h4lo.params import Params, param
 from h4lo.fingerprint.model import RadioMap, emission_loglik, explained, neighbour_matrix, train_radio_map
+from h4lo.fingerprint.recursions import forward_backward_compiled, viterbi_compiled
 from h4lo.states.files import States
 
 
@@ -33,9 +34,11 @@ class HmmParams(Params):
     split_rx: bool = param(True, "each receiver of an access point (rss column rx) is its own channel")
     std_floor: float = param(5.0, "smallest RSS standard deviation per state and AP (dB)", gt=0)
     shrinkage: float = param(3.0, "weight (in samples) of the neighbour prior on each state's mean/var", ge=0)
-    motion: str = param("adjacent", "transitions: adjacent (stay, else move to an adjacent state) or speed "
-                        "(Gaussian reach from walking speed x elapsed time over the floor's states)",
-                        choices=("adjacent", "speed"))
+    motion: str = param("adjacent", "transitions: adjacent (stay, else move to an adjacent state), speed "
+                        "(Gaussian reach from walking speed x elapsed time over the floor's states) or pdr "
+                        "(the displacement walked between observations, from the session's IMU; speed "
+                        "where there is none)", choices=("adjacent", "speed", "pdr"))
+    pdr_noise: float = param(0.3, "motion=pdr: std of the dead-reckoning error per metre walked (m/m)", ge=0)
     speed: float = param(0.0, "motion=speed: walking speed (m/s; 0 = the training positions' 90th percentile); "
                          "the reach after dt s has std sqrt((speed x dt)^2 + spacing^2)", ge=0)
     stay: float = param(0.5, "motion=adjacent: probability of staying in a state over one bin", ge=0, lt=1)
@@ -56,70 +59,39 @@ class HmmParams(Params):
 
 @dataclass
 class Transitions:
-    """``motion = "adjacent"``: per step, stay with ``a``, move to a neighbour with ``m`` (uniformly),
-    jump with ``eps`` by the occupancy prior (step 0 unused)."""
+    """Per step ``t``: ``A_t = self_w[t] I + move_w[t] K_{kernel[t]} + eps[t] J_t`` (step 0 unused):
+    a row-stochastic sparse kernel (adjacency moves, a reach class, or a measured displacement),
+    a self weight, and jumps by the occupancy prior (:class:`Jumps`). The recursions over it are
+    compiled (:mod:`h4lo.fingerprint.recursions`)."""
 
-    move: object               # (S, S) CSR, row i: 1/deg_i on each neighbour
-    isolated: np.ndarray       # (S,) bool: no neighbour, moving mass stays
+    kernels: list              # row-stochastic (S, S) CSR matrices
+    kernel: np.ndarray         # (T,) which kernel each step uses
+    self_w: np.ndarray         # (T,) weight of staying, besides the kernel's own diagonal
+    move_w: np.ndarray         # (T,) weight of the kernel
     prior: np.ndarray          # (S,) occupancy prior
-    a: np.ndarray              # (T,) self probability (non-isolated)
-    m: np.ndarray              # (T,) total move probability
     eps: np.ndarray            # (T,) jump probability
     jumps: "Jumps"
 
     def __post_init__(self) -> None:
-        self._moveT = self.move.T.tocsr()
-        self._iso = self.isolated.astype(float)
-        coo = self._moveT.tocoo()
-        order = np.lexsort((coo.col, coo.row))    # by destination (row of move^T), then source
-        self._edges = (coo.col[order], coo.row[order], np.log(coo.data[order]))
+        from scipy.sparse import vstack
+
+        self.kernel = np.asarray(self.kernel, np.int64)
+        self._K = vstack(self.kernels, format="csr") if self.kernels else None
+        self._KT = vstack([K.T.tocsr() for K in self.kernels], format="csr") if self.kernels else None
 
     def dense(self, t: int) -> np.ndarray:
         """The full (S, S) matrix of step ``t`` (for tests and the hmmlearn engine)."""
         S = len(self.prior)
-        A = self.m[t] * self.move.toarray()
-        A[np.diag_indices(S)] += self.a[t] + self.m[t] * self.isolated
-        return A + self.eps[t] * self.jumps.dense(t)
+        return (self.self_w[t] * np.eye(S) + self.move_w[t] * self.kernels[self.kernel[t]].toarray()
+                + self.eps[t] * self.jumps.dense(t))
 
-    def forward(self, p: np.ndarray, t: int) -> np.ndarray:
-        """``A_t^T p``: the distribution at step ``t`` from that at ``t - 1``."""
-        return ((self.a[t] + self.m[t] * self._iso) * p + self.m[t] * (self._moveT @ p)
-                + self.eps[t] * self.jumps.forward(p, t))
-
-    def backward(self, u: np.ndarray, t: int) -> np.ndarray:
-        """``A_t u``."""
-        return ((self.a[t] + self.m[t] * self._iso) * u + self.m[t] * (self.move @ u)
-                + self.eps[t] * self.jumps.backward(u, t))
-
-    def _log_parts(self, t: int):
-        with np.errstate(divide="ignore"):
-            return np.log(self.a[t]), np.log(self.a[t] + self.m[t]), np.log(self.m[t]), np.log(self.eps[t])
-
-    def best_into(self, d: np.ndarray, t: int) -> np.ndarray:
-        """``max_i d[i] + log A_t[i, j]`` for every ``j`` (Viterbi's forward step)."""
-        ls, ls_iso, lm, le = self._log_parts(t)
-        best = d + np.where(self.isolated, ls_iso, ls)
-        src, dst, logw = self._edges
-        if len(dst) and self.m[t] > 0:
-            starts = np.flatnonzero(np.r_[True, dst[1:] != dst[:-1]])
-            best[dst[starts]] = np.maximum(best[dst[starts]], lm + np.maximum.reduceat(d[src] + logw, starts))
-        if self.eps[t] > 0:
-            best = np.maximum(best, le + self.jumps.best_into(d, t))
-        return best
-
-    def best_from(self, d: np.ndarray, t: int, j: int) -> int:
-        """``argmax_i d[i] + log A_t[i, j]`` (Viterbi's backtracking)."""
-        ls, ls_iso, lm, le = self._log_parts(t)
-        cands = [(d[j] + (ls_iso if self.isolated[j] else ls), j)]
-        row = self._moveT[j]
-        if row.nnz and self.m[t] > 0:
-            v = d[row.indices] + np.log(row.data) + lm
-            k = int(np.argmax(v))
-            cands.append((v[k], int(row.indices[k])))
-        if self.eps[t] > 0:
-            i = self.jumps.best_from(d, t, j)
-            cands.append((d[i] + le + self.jumps.log_target(j, t), i))
-        return max(cands)[1]
+    def compiled_args(self) -> tuple:
+        """The arrays the compiled recursions take (kernels, transposes, weights, jumps)."""
+        K, KT, j = self._K, self._KT, self.jumps
+        return (K.indptr.astype(np.int64), K.indices.astype(np.int64), K.data.astype(float),
+                KT.indptr.astype(np.int64), KT.indices.astype(np.int64), KT.data.astype(float),
+                self.kernel, np.asarray(self.self_w, float), np.asarray(self.move_w, float),
+                np.asarray(self.eps, float), j.reset, j.group.astype(np.int64), j.in_floor, max(j.n_groups, 1))
 
 
 class Jumps:
@@ -129,15 +101,11 @@ class Jumps:
 
     def __init__(self, prior: np.ndarray, floor: np.ndarray, reset: np.ndarray):
         self.prior = prior
-        self.reset = reset
+        self.reset = np.asarray(reset, bool)
         _, self.group = np.unique(floor, return_inverse=True)
         self.group = self.group.reshape(-1)
         self.n_groups = int(self.group.max()) + 1 if len(self.group) else 0
         self.in_floor = prior / np.bincount(self.group, weights=prior)[self.group]
-        self._log_in_floor, self._log_prior = np.log(self.in_floor), np.log(prior)
-
-    def _sum(self, v: np.ndarray) -> np.ndarray:
-        return np.bincount(self.group, weights=v, minlength=self.n_groups)[self.group]
 
     def dense(self, t: int) -> np.ndarray:
         """The (S, S) landing distribution of step ``t`` (row: from)."""
@@ -145,42 +113,23 @@ class Jumps:
             return np.broadcast_to(self.prior, (len(self.prior),) * 2)
         return (self.group[:, None] == self.group[None, :]) * self.in_floor[None, :]
 
-    def forward(self, p: np.ndarray, t: int) -> np.ndarray:
-        return self.prior if self.reset[t] else self.in_floor * self._sum(p)
-
-    def backward(self, u: np.ndarray, t: int) -> np.ndarray:
-        return np.full(len(u), self.prior @ u) if self.reset[t] else self._sum(self.in_floor * u)
-
-    def best_into(self, d: np.ndarray, t: int) -> np.ndarray:
-        """``max_i d[i] + log J[i, j]`` for every ``j``."""
-        if self.reset[t]:
-            return d.max() + self._log_prior
-        top = np.full(self.n_groups, -np.inf)
-        np.maximum.at(top, self.group, d)
-        return top[self.group] + self._log_in_floor
-
-    def best_from(self, d: np.ndarray, t: int, j: int) -> int:
-        if self.reset[t]:
-            return int(np.argmax(d))
-        on = np.flatnonzero(self.group == self.group[j])
-        return int(on[np.argmax(d[on])])
-
-    def log_target(self, j: int, t: int) -> float:
-        return float(self._log_prior[j] if self.reset[t] else self._log_in_floor[j])
-
 
 def transitions(rm: RadioMap, dt: np.ndarray, new_sequence: np.ndarray, stay: float, jump: float,
                 bin_s: float) -> Transitions:
-    """Per-step transition pieces (``motion = "adjacent"``) for steps with spacing ``dt`` (T,); a
-    step that starts a new sequence (another tag) resets to the prior."""
+    """Per-step transitions (``motion = "adjacent"``) for steps with spacing ``dt`` (T,): stay with
+    ``stay ** (dt / bin_s)``, else move to an adjacent state (uniformly; an isolated state keeps
+    the mass); a step that starts a new sequence (another tag) resets to the prior."""
+    from scipy.sparse import diags
+
     S = rm.n_states
     N = neighbour_matrix(S, rm.adjacency)
     deg = np.asarray(N.sum(axis=1)).ravel()
-    move = N.multiply(1.0 / np.maximum(deg, 1.0)[:, None]).tocsr()
+    move = (N.multiply(1.0 / np.maximum(deg, 1.0)[:, None]) + diags((deg == 0).astype(float))).tocsr()
     eps = jump_probability(dt, new_sequence, jump, bin_s)
     st = stay ** (np.maximum(np.asarray(dt, float), 0.0) / bin_s)
-    return Transitions(move, deg == 0, occupancy_prior(rm), (1.0 - eps) * st, (1.0 - eps) * (1.0 - st), eps,
-                       Jumps(occupancy_prior(rm), rm.floor, np.asarray(new_sequence, bool)))
+    prior = occupancy_prior(rm)
+    return Transitions([move], np.zeros(len(eps), np.int64), (1.0 - eps) * st, (1.0 - eps) * (1.0 - st), prior,
+                       eps, Jumps(prior, rm.floor, new_sequence))
 
 
 def occupancy_prior(rm: RadioMap) -> np.ndarray:
@@ -228,52 +177,6 @@ def reach_kernel(rm: RadioMap, sigma: float):
     return K.multiply(1.0 / np.asarray(K.sum(axis=1))).tocsr()
 
 
-@dataclass
-class SpeedTransitions:
-    """``motion = "speed"``: per step, with ``1 - eps`` the walker moves by a Gaussian reach of std
-    ``speed x dt`` (``kernels[k[t]]``, one per reach class), else jumps by the occupancy prior."""
-
-    kernels: list              # row-stochastic (S, S) CSR per reach class
-    k: np.ndarray              # (T,) reach class of each step
-    prior: np.ndarray
-    eps: np.ndarray
-    jumps: "Jumps"
-
-    def __post_init__(self) -> None:
-        self._kT = [K.T.tocsr() for K in self.kernels]
-
-    def dense(self, t: int) -> np.ndarray:
-        return (1.0 - self.eps[t]) * self.kernels[self.k[t]].toarray() + self.eps[t] * self.jumps.dense(t)
-
-    def forward(self, p: np.ndarray, t: int) -> np.ndarray:
-        return (1.0 - self.eps[t]) * (self._kT[self.k[t]] @ p) + self.eps[t] * self.jumps.forward(p, t)
-
-    def backward(self, u: np.ndarray, t: int) -> np.ndarray:
-        return (1.0 - self.eps[t]) * (self.kernels[self.k[t]] @ u) + self.eps[t] * self.jumps.backward(u, t)
-
-    def best_into(self, d: np.ndarray, t: int) -> np.ndarray:
-        KT = self._kT[self.k[t]]
-        best = np.full(len(d), -np.inf)
-        if self.eps[t] < 1.0:
-            v = d[KT.indices] + np.log(KT.data) + np.log1p(-self.eps[t])
-            nz = np.diff(KT.indptr) > 0
-            best[nz] = np.maximum.reduceat(v, KT.indptr[:-1][nz])
-        if self.eps[t] > 0:
-            best = np.maximum(best, np.log(self.eps[t]) + self.jumps.best_into(d, t))
-        return best
-
-    def best_from(self, d: np.ndarray, t: int, j: int) -> int:
-        row = self._kT[self.k[t]][j]
-        cands = []
-        if row.nnz and self.eps[t] < 1.0:
-            v = d[row.indices] + np.log(row.data) + np.log1p(-self.eps[t])
-            cands.append((v.max(), int(row.indices[np.argmax(v)])))
-        if self.eps[t] > 0:
-            i = self.jumps.best_from(d, t, j)
-            cands.append((d[i] + np.log(self.eps[t]) + self.jumps.log_target(j, t), i))
-        return max(cands)[1]
-
-
 def state_spacing(rm: RadioMap) -> float:
     """The median distance from a state to its nearest state on the same floor (m)."""
     from scipy.spatial import cKDTree
@@ -287,7 +190,7 @@ def state_spacing(rm: RadioMap) -> float:
 
 
 def speed_transitions(rm: RadioMap, dt: np.ndarray, new_sequence: np.ndarray, speed: float, jump: float,
-                      bin_s: float) -> SpeedTransitions:
+                      bin_s: float) -> Transitions:
     """Transitions from the elapsed time ``dt`` (T,) and the walking ``speed`` (m/s): the reach's
     std ``sqrt((speed x dt)^2 + spacing^2)`` (the distance walked, and where in its state the walker
     was: a state's width) is rounded to a class (powers of ``SIGMA_RATIO``), one kernel per class."""
@@ -296,49 +199,82 @@ def speed_transitions(rm: RadioMap, dt: np.ndarray, new_sequence: np.ndarray, sp
     cls = np.round(np.log(sigma / 0.1) / np.log(SIGMA_RATIO)).astype(np.int64)
     used, k = np.unique(cls, return_inverse=True)
     kernels = [reach_kernel(rm, 0.1 * SIGMA_RATIO ** c) for c in used]
-    return SpeedTransitions(kernels, k.reshape(-1), occupancy_prior(rm),
-                            jump_probability(dt, new_sequence, jump, bin_s),
-                            Jumps(occupancy_prior(rm), rm.floor, np.asarray(new_sequence, bool)))
+    prior = occupancy_prior(rm)
+    eps = jump_probability(dt, new_sequence, jump, bin_s)
+    return Transitions(kernels, k.reshape(-1), np.zeros(len(eps)), 1.0 - eps, prior, eps,
+                       Jumps(prior, rm.floor, new_sequence))
 
 
-def forward_backward(ll: np.ndarray, tr, overwrite: bool = False) -> tuple[np.ndarray, float]:
-    """Posterior state probabilities ``(T, S)`` and the total log-likelihood (scaled recursions).
-    With ``overwrite``, ``ll`` is reused for the scaled emission likelihoods (saves its memory)."""
+def displacement_kernel(rm: RadioMap, shift: np.ndarray, sigma: float, tree=None):
+    """Row-stochastic (S, S) CSR: from state ``i``, where one is after walking ``shift`` (2,) m with
+    an error of std ``sigma``: Gaussian weights ``exp(-|x_j - x_i - shift|^2 / 2 sigma^2)`` over the
+    states of the same floor within ``TRUNCATE`` sigma (the nearest one when none is that close:
+    the walk ended against a wall)."""
+    from scipy.sparse import coo_matrix
+    from scipy.spatial import cKDTree
+
+    xyz = np.column_stack([rm.centres, rm.floor * 1e6])
+    tree = tree or cKDTree(xyz)
+    moved = xyz + np.r_[shift, 0.0][None, :]
+    D = cKDTree(moved).sparse_distance_matrix(tree, TRUNCATE * sigma, output_type="coo_matrix")
+    rows, cols, d = D.row, D.col, D.data
+    hit = np.zeros(rm.n_states, bool)
+    hit[rows] = True
+    if not hit.all():
+        miss = np.flatnonzero(~hit)
+        dn, jn = tree.query(moved[miss])
+        rows, cols, d = np.r_[rows, miss], np.r_[cols, jn], np.r_[d, np.minimum(dn, TRUNCATE * sigma)]
+    w = np.exp(-0.5 * (d / sigma) ** 2) + 1e-300
+    K = coo_matrix((w, (rows, cols)), shape=(rm.n_states,) * 2).tocsr()
+    return K.multiply(1.0 / np.asarray(K.sum(axis=1))).tocsr()
+
+
+def pdr_transitions(rm: RadioMap, walked: np.ndarray, dt: np.ndarray, new_sequence: np.ndarray, speed: float,
+                    noise: float, jump: float, bin_s: float) -> Transitions:
+    """Transitions conditioned on the displacement ``walked (T, 2)`` (building frame, m) measured
+    between consecutive observations (dead reckoning): ``p(j | i) ∝ N(x_j - x_i - walked_t,
+    sigma_t^2)`` with ``sigma_t = sqrt(spacing^2 + (noise |walked_t|)^2)`` (a state's width, and a
+    step length and heading error growing with the distance walked). Steps without a measured
+    displacement (NaN) fall back to the ``speed`` reach."""
+    from scipy.spatial import cKDTree
+
+    walked = np.asarray(walked, float).reshape(-1, 2)
+    spacing = state_spacing(rm)
+    tree = cKDTree(np.column_stack([rm.centres, rm.floor * 1e6]))
+    reach = speed_transitions(rm, dt, new_sequence, speed, jump, bin_s)
+    kernels, kernel = list(reach.kernels), reach.kernel.copy()
+    for t in np.flatnonzero(np.isfinite(walked).all(axis=1) & ~np.asarray(new_sequence, bool)):
+        sigma = float(np.hypot(spacing, noise * np.linalg.norm(walked[t])))
+        kernels.append(displacement_kernel(rm, walked[t], sigma, tree))
+        kernel[t] = len(kernels) - 1
+    return Transitions(kernels, kernel, reach.self_w, reach.move_w, reach.prior, reach.eps, reach.jumps)
+
+
+def forward_backward(ll: np.ndarray, tr: Transitions, overwrite: bool = False) -> tuple[np.ndarray, float]:
+    """Posterior state probabilities ``(T, S)`` and the total log-likelihood (scaled recursions,
+    compiled). With ``overwrite``, ``ll`` is reused for the scaled emission likelihoods."""
     T, S = ll.shape
-    shift = ll.max(axis=1, keepdims=True)
-    b = np.exp(ll - shift, out=ll if overwrite else None)
+    shift = ll.max(axis=1, keepdims=True) if T else np.zeros((0, 1), ll.dtype)
+    b = np.exp(ll - shift, out=ll) if overwrite else np.exp(ll.astype(float) - shift)
+    shift = shift.astype(float)
     alpha = np.empty((T, S))
-    c = np.empty(T)
-    x = tr.prior * b[0]
-    c[0] = x.sum()
-    alpha[0] = x / c[0]
-    for t in range(1, T):
-        x = tr.forward(alpha[t - 1], t) * b[t]
-        c[t] = x.sum()
-        alpha[t] = x / c[t]
-    beta = np.ones(S)
-    for t in range(T - 1, 0, -1):
-        beta = tr.backward(b[t] * beta, t) / c[t]
-        alpha[t - 1] *= beta
-    alpha /= alpha.sum(axis=1, keepdims=True)
-    return alpha, float(np.sum(np.log(c)) + shift.sum())
+    if T == 0:
+        return alpha, 0.0
+    logc = forward_backward_compiled(b, np.asarray(tr.prior, float), *tr.compiled_args(), alpha)
+    return alpha, float(logc + shift.sum())
 
 
-def viterbi(ll: np.ndarray, tr) -> np.ndarray:
-    """Most likely state sequence ``(T,)`` (log domain, sparse over the transitions' support).
-
-    The forward pass keeps every step's scores; backtracking then finds each predecessor from
-    them, so no back-pointers are stored."""
-    T, S = ll.shape
-    delta = np.empty((T, S))
-    delta[0] = np.log(tr.prior) + ll[0]
-    for t in range(1, T):
-        delta[t] = tr.best_into(delta[t - 1], t) + ll[t]
-    path = np.empty(T, dtype=np.int64)
-    path[-1] = int(np.argmax(delta[-1]))
-    for t in range(T - 1, 0, -1):
-        path[t - 1] = tr.best_from(delta[t - 1], t, path[t])
-    return path
+def viterbi(ll: np.ndarray, tr: Transitions) -> np.ndarray:
+    """Most likely state sequence ``(T,)`` (log domain, sparse over the transitions' support;
+    compiled). The forward pass keeps every step's scores; backtracking finds each predecessor
+    from them, so no back-pointers are stored."""
+    if len(ll) == 0:
+        return np.empty(0, np.int64)
+    (_, _, _, kt_ptr, kt_idx, kt_val, kernel, self_w, move_w, eps, reset, group, in_floor,
+     n_groups) = tr.compiled_args()
+    with np.errstate(divide="ignore"):
+        return viterbi_compiled(np.asarray(ll, float), np.log(tr.prior), kt_ptr, kt_idx, kt_val, kernel, self_w,
+                                move_w, eps, reset, group, np.log(in_floor), n_groups)
 
 
 def hmmlearn_infer(ll: np.ndarray, tr, lengths: list[int]) -> tuple[np.ndarray, np.ndarray, float]:
@@ -378,14 +314,18 @@ class HmmFingerprints(FingerprintPlugin, name="hmm"):
                                params.trend_var, params.pool_m)
 
     def infer(self, rss: np.ndarray, dt: np.ndarray, new_seq: np.ndarray, rm: RadioMap,
-              params: HmmParams) -> dict[str, np.ndarray]:
-        """Estimates for observations ``rss (B, A)``: posterior mean/MAP/Viterbi states, ``p``."""
+              params: HmmParams, walked: np.ndarray | None = None) -> dict[str, np.ndarray]:
+        """Estimates for observations ``rss (B, A)``: posterior mean/MAP/Viterbi states, ``p``.
+        ``walked (B, 2)``: the displacement (building frame, m) since the previous observation,
+        measured by dead reckoning (NaN where unknown; used by ``motion = "pdr"``)."""
         ll, best, n_heard = emission_loglik(rss, rm, params.missing)
         ok = explained(best, n_heard, params.z_max)
         # An observation without any known access point carries no information.
         ll[n_heard == 0] = 0.0
-        if params.motion == "speed":
-            speed = params.speed or (rm.speed if np.isfinite(rm.speed) else FALLBACK_SPEED)
+        speed = params.speed or (rm.speed if np.isfinite(rm.speed) else FALLBACK_SPEED)
+        if params.motion == "pdr" and walked is not None:
+            tr = pdr_transitions(rm, walked, dt, new_seq, speed, params.pdr_noise, params.jump, params.bin_s)
+        elif params.motion in ("speed", "pdr"):
             tr = speed_transitions(rm, dt, new_seq, speed, params.jump, params.bin_s)
         else:
             tr = transitions(rm, dt, new_seq, params.stay, params.jump, params.bin_s)
@@ -398,14 +338,15 @@ class HmmFingerprints(FingerprintPlugin, name="hmm"):
             path = viterbi(ll, tr) if params.estimate == "viterbi" else None
             post, logp = forward_backward(ll, tr, overwrite=True)
         floor_ids, floor_of_state = np.unique(rm.floor, return_inverse=True)
-        mass = np.zeros((len(post), len(floor_ids)))
-        for i in range(len(floor_ids)):
-            mass[:, i] = post[:, floor_of_state == i].sum(axis=1)
-        best_floor = np.argmax(mass, axis=1)
+        F = len(floor_ids)
+        onehot = np.zeros((rm.n_states, F))
+        onehot[np.arange(rm.n_states), floor_of_state.reshape(-1)] = 1.0
+        sums = post @ np.hstack([onehot, onehot * rm.centres[:, :1], onehot * rm.centres[:, 1:]])   # (T, 3F)
+        best_floor = np.argmax(sums[:, :F], axis=1)
         # The posterior mean over the states of the most probable floor.
-        on = floor_of_state[None, :] == best_floor[:, None]
-        w = np.where(on, post, 0.0)
-        mean_xy = (w @ rm.centres) / np.maximum(w.sum(axis=1, keepdims=True), 1e-300)
+        rows = np.arange(len(post))
+        mass = np.maximum(sums[rows, best_floor], 1e-300)
+        mean_xy = np.column_stack([sums[rows, F + best_floor], sums[rows, 2 * F + best_floor]]) / mass[:, None]
         map_state = np.argmax(post, axis=1)
         out = {"map_state": map_state, "mean_x": mean_xy[:, 0], "mean_y": mean_xy[:, 1],
                "p_map": post[np.arange(len(post)), map_state], "explained": ok, "loglik": np.array([logp])}

@@ -83,6 +83,7 @@ class RadioMap:
     occupancy: np.ndarray     # (S,) training observations per state
     p_heard: np.ndarray | None = None   # (S, A) probability that an observation at the state hears the AP
     speed: float = float("nan")         # m/s: how fast the surveyor moved (see walking_speed)
+    dropped_aps: tuple[str, ...] = ()   # access points of the training data never heard in a labelled sample
 
     @property
     def n_states(self) -> int:
@@ -159,21 +160,29 @@ def train_radio_map(rss: np.ndarray, state: np.ndarray, centres: np.ndarray, flo
     states far from measurements (the fit's in-sample residual understates the error of a
     prediction into rooms nobody measured).
 
+    An access point never heard in a labelled observation carries nothing to learn: it is left
+    out of the model (``RadioMap.dropped_aps`` names it; see :func:`model_columns`).
+
     With ``smooth_m > 0`` the prior of states without a measured neighbour is instead a kernel
     regression over space (see :func:`smooth_prior`): such a state borrows from the measured
     states on its floor within a few ``smooth_m``, around the path-loss (or global-mean) trend.
     """
-    S, A = len(centres), len(aps)
+    from scipy.sparse import csr_matrix
+
     ok = state >= 0
+    seen = np.isfinite(rss[ok]).any(axis=0)
+    dropped = tuple(a for a, h in zip(aps, seen) if not h)
+    if dropped:
+        rss, aps = rss[:, seen], [a for a, h in zip(aps, seen) if h]
+        ap_pos = None if ap_pos is None else np.asarray(ap_pos)[seen]
+    S, A = len(centres), len(aps)
+    if A == 0:
+        raise H4loError("training data: no access point heard in any labelled sample")
     x, s = rss[ok], state[ok]
     heard = np.isfinite(x)
     xv = np.where(heard, x, 0.0)
-    n = np.zeros((S, A))
-    sx = np.zeros((S, A))
-    sxx = np.zeros((S, A))
-    np.add.at(n, s, heard.astype(float))
-    np.add.at(sx, s, xv)
-    np.add.at(sxx, s, xv * xv)
+    onehot = csr_matrix((np.ones(len(s)), (s, np.arange(len(s)))), shape=(S, len(s)))  # per-state sums
+    n, sx, sxx = onehot @ heard.astype(float), onehot @ xv, onehot @ (xv * xv)
     occ = np.bincount(s, minlength=S).astype(float)
     if pool_m > 0:
         K = pooling_kernel(np.asarray(centres, float), np.asarray(floor), pool_m)
@@ -182,9 +191,6 @@ def train_radio_map(rss: np.ndarray, state: np.ndarray, centres: np.ndarray, flo
         m = sx / n
         v = np.maximum(sxx / n - m * m, 0.0)
     n_tot = n.sum(axis=0)
-    if np.any(n_tot == 0):
-        never = [aps[i] for i in np.flatnonzero(n_tot == 0)]
-        raise H4loError(f"training data: access point(s) {', '.join(never)} never heard in a labelled sample")
     g_mean = sx.sum(axis=0) / n_tot
     dof = np.maximum(n - 1, 0).sum(axis=0)
     pooled = np.where(dof > 0, np.nansum(np.where(n > 1, v * n, 0.0), axis=0) / np.maximum(dof, 1),
@@ -213,7 +219,16 @@ def train_radio_map(rss: np.ndarray, state: np.ndarray, centres: np.ndarray, flo
     std = np.maximum(np.sqrt(var), std_floor)
     return RadioMap(list(aps), np.asarray(centres, float), np.asarray(floor, np.int64),
                     np.asarray(adjacency, np.int64).reshape(-1, 2), mean, std, n, occ,
-                    detection_probability(n, occ, np.asarray(floor), W, k))
+                    detection_probability(n, occ, np.asarray(floor), W, k), dropped_aps=dropped)
+
+
+def model_columns(rss: np.ndarray, aps: list[str], rm: RadioMap) -> np.ndarray:
+    """The columns of observations ``rss (B, len(aps))`` that are the model's access points, in
+    the model's order (the training data may have had access points the model dropped)."""
+    if list(aps) == rm.aps:
+        return rss
+    index = {a: i for i, a in enumerate(aps)}
+    return rss[:, [index[a] for a in rm.aps]]
 
 
 def pooling_kernel(centres: np.ndarray, floor: np.ndarray, length_m: float):
@@ -277,41 +292,51 @@ def smooth_prior(centres: np.ndarray, floor: np.ndarray, m: np.ndarray, n: np.nd
 CHUNK = 4096   # observations per block of the emission products (bounds the temporaries)
 
 
-def emission_loglik(obs: np.ndarray, rm: RadioMap, missing: str = "ignore",
-                    chunk: int = CHUNK) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Log-likelihood ``(B, S)`` of each observation under each state, the smallest mean squared
-    z over the heard access points ``(B,)`` (for the explained-data check) and the count of heard
-    access points ``(B,)``.
+def emission_loglik(obs: np.ndarray, rm: RadioMap, missing: str = "ignore", chunk: int = CHUNK,
+                    dtype=np.float32) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Log-likelihood ``(B, S)`` (``dtype``: float32 by default) of each observation under each
+    state, the smallest mean squared z over the heard access points ``(B,)`` (for the
+    explained-data check) and the count of heard access points ``(B,)``.
 
     A heard access point contributes its Gaussian density. ``missing = "ignore"`` marginalises a
     missing one out (no factor); ``"detect"`` also scores whether each access point was heard:
     ``p_heard`` for a heard one, ``1 - p_heard`` for a missing one (an access point that a state
-    always hears but the observation lacks is evidence against that state). Computed in blocks
-    of ``chunk`` observations as matrix products over the access points."""
+    always hears but the observation lacks is evidence against that state). Three matrix
+    products over the access points, in blocks of ``chunk`` observations: ``o^2 · (1/σ^2)``,
+    ``o · (-2μ/σ^2)`` and ``heard · (μ^2/σ^2 + log 2πσ^2 - 2 logit p)``, with every reading
+    centred on its access point's mean level first (so float32 keeps the log-likelihoods to
+    ~1e-4 of float64's)."""
     B, S = len(obs), rm.n_states
+    level = np.nanmean(rm.mean, axis=0) if S else np.zeros(len(rm.aps))
+    mu = rm.mean - level[None, :]
     iv = 1.0 / rm.std ** 2
-    quad = np.hstack([iv, -2.0 * rm.mean * iv]).T                 # (2A, S) for [o^2, o]
+    sq = iv.T.astype(dtype)                                   # (A, S) for o^2
+    lin = (-2.0 * mu * iv).T.astype(dtype)                    # (A, S) for o
     other = np.log(2.0 * np.pi * rm.std ** 2)                      # per heard AP, besides the z^2
     base = np.zeros(S)
     if missing == "detect" and rm.p_heard is not None:
         p = np.clip(rm.p_heard, 1e-9, 1.0 - 1e-9)
         other = other - 2.0 * (np.log(p) - np.log1p(-p))
         base = np.log1p(-p).sum(axis=1)
-    heard_terms = np.vstack([rm.mean ** 2 * iv, other]).T          # (A, 2S) for the heard mask
-    ll = np.empty((B, S))
+    heard_terms = np.vstack([mu ** 2 * iv, other]).T.astype(dtype)   # (A, 2S) for the heard mask
+    ll = np.empty((B, S), dtype)
     best = np.full(B, np.inf)
     n_heard = np.empty(B, np.int64)
     for lo in range(0, B, chunk):
         x = obs[lo:lo + chunk]
         M = np.isfinite(x)
-        o = np.where(M, x, 0.0)
-        h = M.astype(float) @ heard_terms
-        d2 = np.maximum(np.hstack([o * o, o]) @ quad + h[:, :S], 0.0)
+        o = np.where(M, x - level[None, :], 0.0).astype(dtype)
+        h = M.astype(dtype) @ heard_terms
+        d2 = (o * o) @ sq
+        d2 += o @ lin
+        d2 += h[:, :S]
+        np.maximum(d2, 0.0, out=d2)
         nh = M.sum(axis=1)
         if S:
             best[lo:lo + chunk] = d2.min(axis=1) / np.maximum(nh, 1)
         n_heard[lo:lo + chunk] = nh
-        ll[lo:lo + chunk] = base[None, :] - 0.5 * (d2 + h[:, S:])
+        d2 += h[:, S:]
+        ll[lo:lo + chunk] = base[None, :] - 0.5 * d2
     return ll, best, n_heard
 
 
@@ -342,7 +367,7 @@ def model_files(rm: RadioMap, meta: dict) -> dict[str, bytes | str]:
     np.savez_compressed(buf, centres=rm.centres, floor=rm.floor, adjacency=rm.adjacency,
                         mean=rm.mean, std=rm.std, n=rm.n, occupancy=rm.occupancy, **extra)
     doc = {"format": "h4lo-fingerprint-model", "version": 1, "aps": rm.aps,
-           "n_states": rm.n_states, **meta}
+           "n_states": rm.n_states, **({"dropped_aps": list(rm.dropped_aps)} if rm.dropped_aps else {}), **meta}
     return {"model.json": json.dumps(doc, indent=1, default=json_default), "model.npz": buf.getvalue(),
             "radio_map.csv": radio_map_csv(rm)}
 
@@ -364,7 +389,7 @@ def load_model(model_dir: Path) -> tuple[RadioMap, dict]:
             arr = {k: z[k] for k in z.files}
         rm = RadioMap(list(meta["aps"]), arr["centres"], arr["floor"], arr["adjacency"],
                       arr["mean"], arr["std"], arr["n"], arr["occupancy"], arr.get("p_heard"),
-                      float(arr.get("speed", np.nan)))
+                      float(arr.get("speed", np.nan)), tuple(meta.get("dropped_aps", ())))
     except (OSError, KeyError, ValueError, EOFError) as e:
         raise H4loError(f"{npath}: damaged model arrays ({e})") from None
     for name in ("mean", "std", "n") + (("p_heard",) if rm.p_heard is not None else ()):

@@ -25,7 +25,7 @@ def two_floors(cross: bool = True) -> RadioMap:
 
 def dense_forward_backward(ll, tr):
     T, S = ll.shape
-    b = np.exp(ll)
+    b = np.exp(np.asarray(ll, float))
     alpha = np.empty((T, S))
     alpha[0] = tr.prior * b[0]
     for t in range(1, T):

@@ -54,7 +54,7 @@ def test_forward_backward_and_viterbi_match_brute_force():
     obs = np.array([[-52, -79], [-60, np.nan], [np.nan, -66], [-79, -52], [-75, -55.0]])
     dt = np.array([0.0, 0.5, 1.5, 0.5, 4.0])  # uneven steps, one long gap
     new = np.r_[True, np.zeros(4, bool)]
-    ll, _, _ = emission_loglik(obs, rm)
+    ll, _, _ = emission_loglik(obs, rm, dtype=np.float64)
     tr = transitions(rm, dt, new, STAY, JUMP, BIN)
     post, logp = forward_backward(ll, tr)
     bf_post, bf_path, bf_logp = brute_force(obs, dt, rm)
@@ -76,6 +76,22 @@ def test_missing_access_point_is_marginalised_not_imputed():
     assert n_heard.tolist() == [1]
     imputed, _, _ = emission_loglik(np.array([[-66.0, -100.0]]), rm)
     assert np.argmax(ll[0]) == 1 and np.argmax(imputed[0]) != 1  # imputing "weak" would pull to state 0
+
+
+def test_float32_emissions_agree_with_float64():
+    rng = np.random.default_rng(4)
+    S, A = 40, 300
+    mean = rng.uniform(-95, -40, (S, A))
+    rm = RadioMap([f"a{i}" for i in range(A)], rng.uniform(0, 50, (S, 2)), np.zeros(S, int), np.empty((0, 2), int),
+                  mean, rng.uniform(3, 9, (S, A)), np.ones((S, A)), np.ones(S), rng.uniform(0.05, 0.95, (S, A)))
+    obs = mean[rng.integers(0, S, 50)] + rng.normal(0, 5, (50, A))
+    obs[rng.random(obs.shape) < 0.4] = np.nan
+    for missing in ("ignore", "detect"):
+        single, best32, _ = emission_loglik(obs, rm, missing)
+        double, best64, _ = emission_loglik(obs, rm, missing, dtype=np.float64)
+        assert single.dtype == np.float32
+        np.testing.assert_allclose(single, double, rtol=0, atol=2e-3 * np.abs(double).max() / 1e3)
+        np.testing.assert_allclose(best32, best64, rtol=1e-4)
 
 
 def test_hmmlearn_engine_agrees_with_sparse_engine_on_even_steps():

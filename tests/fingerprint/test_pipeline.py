@@ -57,3 +57,39 @@ def test_train_localise_eval_on_real_runs(imported, tmp_path):
     np.testing.assert_array_equal(ap_positions(s, ["1/rx1", "1/rx2"]), ap_positions(s, ["1", "1"]))
     est = (runs["calib4"] / "derived" / "localisation" / "estimates.csv").read_text().splitlines()
     assert est[0] == "t,x,y,floor,state,p,true_x,true_y,error"
+
+
+def test_access_point_unheard_in_a_fold_is_dropped_with_a_note(tmp_path):
+    """The walk of seed 1 hears ap05 in one time block only: the other folds' models leave it
+    out (named in the summary and evaluation.json) instead of failing."""
+    from h4lo.pipeline import run_stage, streams_digest
+    from h4lo.plugins import load_plugin
+    from h4lo.simulate import simulate_session
+    from h4lo.stage import no_progress
+
+    simulate_session(tmp_path / "s", seed=1, floors=1, minutes=0.5)
+    s = Session.open(tmp_path / "s")
+    poses = load_plugin("poses", "reference")
+    run_stage(s, "poses", "reference", poses, poses.Params(), streams_digest(s), no_progress)
+    s.write_derived("states", BufferStates().run_many([s], BufferStates.Params())[0], {"plugin": "buffer"})
+    res = HmmFingerprints().run(s, HmmFingerprints.Params())
+    ev = json.loads(res.files["evaluation.json"])
+    assert ev["aps_dropped_in_folds"] == ["ap05"] and res.summary["aps_dropped_in_folds"] == "ap05"
+    assert "ap05" in json.loads(res.files["model.json"])["aps"]      # the whole walk did hear it
+    assert np.isfinite(ev["mean"])
+
+
+def test_radio_map_leaves_out_an_access_point_nobody_heard(tmp_path):
+    from h4lo.fingerprint.model import load_model, model_columns, model_files, train_radio_map
+
+    rng = np.random.default_rng(0)
+    rss = rng.normal(-60, 4, (30, 3))
+    rss[:, 1] = np.nan                                   # "b" never heard in a labelled sample
+    state = np.repeat(np.arange(3), 10)
+    centres = np.array([[0.0, 0], [1, 0], [2, 0]])
+    rm = train_radio_map(rss, state, centres, np.zeros(3, int), np.array([[0, 1], [1, 2]]), ["a", "b", "c"], 3.0, 3.0)
+    assert rm.aps == ["a", "c"] and rm.dropped_aps == ("b",) and rm.mean.shape == (3, 2)
+    np.testing.assert_array_equal(model_columns(rss, ["a", "b", "c"], rm), rss[:, [0, 2]])
+    for name, data in model_files(rm, {}).items():
+        (tmp_path / name).write_bytes(data if isinstance(data, bytes) else data.encode())
+    assert load_model(tmp_path)[0].dropped_aps == ("b",)
