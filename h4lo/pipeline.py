@@ -32,6 +32,10 @@ from h4lo.session import Session, read_stage_provenance, write_stage_dir
 from h4lo.stage import Progress, StageResult, no_progress, run_plugin
 
 STAGES = ("poses", "states", "fingerprints")
+SESSION_CONFIG = "h4lo.toml"  # a session's own parameters (edits made for it: rejected loops, state edits)
+# manifest entries a stage reads besides the streams (in its key, so the later stages follow): the
+# states are placed in the building frame and named by rooms; the poses need neither
+MANIFEST_INPUTS = {"states": ("frame", "rooms")}
 DEFAULT_PLUGINS = {"states": "buffer", "fingerprints": "hmm"}
 
 ProgressFactory = Callable[[str], Progress]
@@ -80,6 +84,42 @@ def load_config(path: Path | None) -> dict[str, dict[str, Any]]:
     return config
 
 
+def session_config(session: Session) -> dict[str, dict[str, Any]]:
+    """The session's own ``h4lo.toml`` (``SESSION/h4lo.toml``): per-stage tables like the workspace's,
+    applied after it; a table naming a ``plugin`` applies only when that plugin runs."""
+    return load_config(session.path / SESSION_CONFIG)
+
+
+def set_session_param(session: Session, stage: str, name: str, value: Any, plugin: str | None = None) -> None:
+    """Set parameter ``name`` (dots for nested groups) of ``stage`` in the session's own h4lo.toml,
+    and the stage's ``plugin`` when given; ``value`` None removes the parameter. Written atomically."""
+    import tomli_w
+
+    from h4lo.files import atomic_write
+
+    if stage not in STAGES:
+        raise H4loError(f"{stage!r}: unknown stage; expected one of {', '.join(STAGES)}")
+    config = session_config(session)
+    table = config.setdefault(stage, {})
+    if plugin is not None:
+        table["plugin"] = plugin
+    *groups, leaf = name.split(".")
+    for g in groups:
+        table = table.setdefault(g, {})
+    if value is None:
+        table.pop(leaf, None)
+    else:
+        table[leaf] = value
+    atomic_write(session.path / SESSION_CONFIG, tomli_w.dumps(config))
+
+
+def _deep_merge(base: Mapping[str, Any], over: Mapping[str, Any]) -> dict[str, Any]:
+    out = dict(base)
+    for key, value in over.items():
+        out[key] = _deep_merge(out[key], value) if isinstance(value, Mapping) and isinstance(out.get(key), Mapping) else value
+    return out
+
+
 def streams_digest(session: Session) -> str:
     """A hash over every stream file's contents and its manifest entry."""
     digest = hashlib.sha256()
@@ -91,7 +131,6 @@ def streams_digest(session: Session) -> str:
                 for chunk in iter(lambda: handle.read(1 << 20), b""):
                     digest.update(chunk)
     digest.update(json.dumps(session.manifest.get("clocks", {}), sort_keys=True).encode())
-    digest.update(json.dumps(session.manifest.get("frame", {}), sort_keys=True).encode())
     return digest.hexdigest()
 
 
@@ -106,9 +145,15 @@ def digest(*parts: Any) -> str:
     return hashlib.sha256(json.dumps(parts, default=str).encode()).hexdigest()
 
 
+def manifest_inputs(session: Session, stage: str) -> dict[str, Any]:
+    """The manifest entries ``stage`` reads besides the streams (:data:`MANIFEST_INPUTS`)."""
+    return {k: session.manifest[k] for k in MANIFEST_INPUTS.get(stage, ()) if session.manifest.get(k)}
+
+
 def session_inputs(session: Session) -> str:
-    """The key of what later stages read from a session: its streams and its derived poses."""
-    return digest(streams_digest(session), poses_digest(session))
+    """The key of what later stages read from a session: its streams, its derived poses and the
+    manifest entries the states read (frame, rooms)."""
+    return digest(streams_digest(session), poses_digest(session), manifest_inputs(session, "states"))
 
 
 def model_digest(model_dir: Path) -> str:
@@ -122,14 +167,18 @@ def model_digest(model_dir: Path) -> str:
 
 def run_cached(stage: str, group: str, plugin_name: str, params: Any, upstreams: list[str], folders: list[Path],
                call: Callable[[], list[StageResult]], force: bool = False,
-               inputs: Mapping[str, Any] | None = None) -> tuple[list[StageOutcome], list[str]]:
+               inputs: Mapping[str, Any] | None = None, dry_run: bool = False) -> tuple[list[StageOutcome], list[str]]:
     """Run ``call`` (one result per folder) unless every folder's provenance already holds this
-    run's key, then write each result and its provenance (``inputs`` added) into its folder."""
+    run's key, then write each result and its provenance (``inputs`` added) into its folder.
+    ``dry_run``: run nothing, the outcomes say "would run" where a run was due."""
     info = plugin_info(group, plugin_name)
     keys = [stage_key(stage, plugin_name, info.version, params_dict(params), up) for up in upstreams]
     previous = [_provenance(folder, stage) for folder in folders]
     if not force and all(p is not None and p.get("key") == k for p, k in zip(previous, keys)):
         return [StageOutcome(stage, plugin_name, "cached", summary=p.get("summary", {})) for p in previous], keys
+    if dry_run:
+        return [StageOutcome(stage, plugin_name, "would run", detail="not run yet" if p is None else
+                             "inputs or parameters changed") for p in previous], keys
     started = time.perf_counter()
     results = call()
     seconds = round(time.perf_counter() - started, 3)
@@ -163,7 +212,7 @@ def choose_plugin(session: Session, stage: str, explicit: str | None, config: Ma
     """
     if explicit:
         return explicit
-    configured = config.get(stage, {}).get("plugin")
+    configured = session_config(session).get(stage, {}).get("plugin") or config.get(stage, {}).get("plugin")
     if configured:
         return str(configured)
     if session.has_derived(stage) and "imported_by" in session.read_provenance(stage):
@@ -189,21 +238,32 @@ def automatic_poses_plugin(session: Session) -> str:
     return max(ranked)[1]
 
 
-def resolve_params(plugin: Any, stage: str, config: Mapping[str, Any], sets: Mapping[str, Any], config_path: Path | None) -> Any:
-    """Params from defaults, then the h4lo.toml table, then --set."""
+def resolve_params(plugin: Any, stage: str, config: Mapping[str, Any], sets: Mapping[str, Any], config_path: Path | None,
+                   session: Session | None = None, plugin_name: str | None = None) -> Any:
+    """Params from defaults, then the h4lo.toml table, then the session's own h4lo.toml (when its
+    table names no plugin or ``plugin_name``), then --set."""
     from_config = {k: v for k, v in config.get(stage, {}).items() if k != "plugin"}
     make_params(plugin, from_config, f"{config_path} [{stage}]")
+    own = session_config(session).get(stage, {}) if session is not None else {}
+    if own and own.get("plugin", plugin_name) == plugin_name:
+        from_config = _deep_merge(from_config, {k: v for k, v in own.items() if k != "plugin"})
+        make_params(plugin, from_config, f"{session.path / SESSION_CONFIG} [{stage}]")
     return make_params(plugin, {**from_config, **sets.get(stage, {})}, f"--set {stage}")
 
 
 def run_stage(session: Session, stage: str, plugin_name: str, plugin: Any, params: Any, upstream: str,
-              progress: Progress, force: bool = False) -> tuple[StageOutcome, str]:
+              progress: Progress, force: bool = False, dry_run: bool = False) -> tuple[StageOutcome, str]:
     """Run (or skip, when cached) one stage of a session with a loaded plugin; returns its outcome
-    (with what the run made stale, e.g. a ``[frame]`` found on other poses) and its cache key."""
+    (with what the run made stale, e.g. a ``[frame]`` found on other poses) and its cache key.
+    ``dry_run``: only tell (status "would run" when not cached)."""
+    inputs = manifest_inputs(session, stage)
+    if inputs:
+        upstream = digest(upstream, inputs)
     with session.locked():
         before = stale_outputs(session)
         (outcome,), (key,) = run_cached(stage, stage, plugin_name, params, [upstream], [session.derived_dir(stage)],
-                                        lambda: run_plugin(stage, plugin, [session], params, progress), force)
+                                        lambda: run_plugin(stage, plugin, [session], params, progress), force,
+                                        dry_run=dry_run)
         if outcome.status == "ran":
             outcome.detail = "; ".join(why for why in stale_outputs(session) if why not in before)
     return outcome, key
@@ -217,16 +277,18 @@ def run_pipeline(
     config_path: Path | None,
     progress_for: ProgressFactory = quiet,
     stages: tuple[str, ...] = STAGES,
+    dry_run: bool = False,
 ) -> list[StageOutcome]:
     """Run the stages in order, holding the session's lock; a stage whose plugin is not installed
-    ends the run as 'missing'."""
+    ends the run as 'missing'. ``dry_run``: run nothing, only tell which stages are up to date
+    ("cached") and which would run."""
     with session.locked():
-        return _run_stages(session, choices, sets, config, config_path, progress_for, stages)
+        return _run_stages(session, choices, sets, config, config_path, progress_for, stages, dry_run)
 
 
 def _run_stages(session: Session, choices: Mapping[str, str | None], sets: Mapping[str, Mapping[str, str]],
                 config: Mapping[str, Any], config_path: Path | None, progress_for: ProgressFactory,
-                stages: tuple[str, ...]) -> list[StageOutcome]:
+                stages: tuple[str, ...], dry_run: bool) -> list[StageOutcome]:
     outcomes: list[StageOutcome] = []
     upstream = streams_digest(session)
     for stage in stages:
@@ -245,8 +307,9 @@ def _run_stages(session: Session, choices: Mapping[str, str | None], sets: Mappi
                 raise
             outcomes.append(StageOutcome(stage, name, "missing", detail=str(exc)))
             break
-        params = resolve_params(plugin, stage, config, sets, config_path)
-        outcome, upstream = run_stage(session, stage, name, plugin, params, upstream, progress_for(stage))
+        params = resolve_params(plugin, stage, config, sets, config_path, session, name)
+        outcome, upstream = run_stage(session, stage, name, plugin, params, upstream, progress_for(stage),
+                                      dry_run=dry_run)
         outcomes.append(outcome)
     ran = {o.stage for o in outcomes}
     outcomes.extend(StageOutcome(s, None, "missing", detail="not run: an earlier stage is missing")

@@ -29,7 +29,8 @@ def localisation(session, checkpoints, json_mode):
     truth at every estimate, and at its checkpoints (mean, median, p75, p90, RMSE, CE95, the
     competition score with 15 m per floor, floor and room hit rates, per floor)."""
     from h4lo.evaluate.localisation import error_stats, position_errors
-    from h4lo.evaluate.scores import localisation_scores, read_checkpoints, score_checkpoints
+    from h4lo.evaluate.checkpoints import read_checkpoints
+    from h4lo.evaluate.scores import localisation_scores, score_checkpoints
     from h4lo.fingerprint.data import ground_truth_at, ground_truth_floor_at
     from h4lo.session import Session
     from h4lo.tables import read_csv_table

@@ -161,7 +161,8 @@ class FingerprintPlugin(PluginBase):
             ev = evaluation(cols, {"truth": "ground_truth", "estimate": getattr(params, "estimate", "knn"),
                                    "unexplained_fraction": summary["unexplained_fraction"]}) if truth is not None else {}
             if cp_path.is_file():
-                from h4lo.evaluate.scores import read_checkpoints, score_checkpoints
+                from h4lo.evaluate.checkpoints import read_checkpoints
+                from h4lo.evaluate.scores import score_checkpoints
                 ev["checkpoints"] = score_checkpoints(cols, read_checkpoints(cp_path), session.rooms())
                 summary.update({f"checkpoints_{k}": ev["checkpoints"][k]
                                 for k in ("n", "mean", "score_mean", "floor_hit_rate")})

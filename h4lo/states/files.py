@@ -39,6 +39,8 @@ class States:
     adjacency: np.ndarray  # (E, 2) state ids
     unlabelled: int
     frame: str | None = None  # None in a document that does not say
+    kind: list[str] | None = None  # "path" or "fill" per state (None when the document has none)
+    room: list[str] | None = None  # the room each state lies in ("" = none; None when unnamed)
 
     def __len__(self) -> int:
         return len(self.id)
@@ -59,7 +61,9 @@ def states_json(st: StateSet, n_samples: np.ndarray, n_poses: np.ndarray, unlabe
     doc = {
         "states": [{"id": int(i), "x": float(c[0]), "y": float(c[1]), "size": float(st.size),
                     "floor": int(f), "n_samples": int(ns), "n_poses": int(npo),
-                    "kind": "path" if st.n_path < 0 or i < st.n_path else "fill"}
+                    "kind": str(st.kind[i]) if st.kind is not None else
+                    ("path" if st.n_path < 0 or i < st.n_path else "fill"),
+                    **({"room": st.room[i]} if st.room is not None else {})}
                    for i, (c, f, ns, npo) in enumerate(zip(st.centres, st.floor, n_samples, n_poses))],
         "adjacency": st.adjacency.tolist(),
         "unlabelled": int(unlabelled),
@@ -81,10 +85,13 @@ def read_states(path: Path) -> States:
     except (TypeError, ValueError):
         raise H4loError(f"{path}: 'adjacency' expected a list of [i, j] pairs") from None
     frame = doc.get("frame")
+    kind = [str(e.get("kind", "path")) for e in doc["states"]]
+    room = [str(e.get("room", "")) for e in doc["states"]] if any("room" in e for e in doc["states"]) else None
     return States(id=cols["id"].astype(int), x=cols["x"], y=cols["y"], size=cols["size"],
                   floor=cols["floor"].astype(int), n_samples=cols["n_samples"].astype(int),
                   n_poses=n_poses.astype(int), adjacency=adjacency.astype(int),
-                  unlabelled=int(doc.get("unlabelled", 0)), frame=None if frame is None else str(frame))
+                  unlabelled=int(doc.get("unlabelled", 0)), frame=None if frame is None else str(frame),
+                  kind=kind, room=room)
 
 
 def read_labels(path: Path) -> Table:

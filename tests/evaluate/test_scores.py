@@ -3,7 +3,8 @@ import numpy as np
 import pytest
 
 from h4lo.errors import H4loError
-from h4lo.evaluate.scores import estimates_at, localisation_scores, read_checkpoints, room_index, score_checkpoints
+from h4lo.evaluate.checkpoints import read_checkpoints
+from h4lo.evaluate.scores import estimates_at, localisation_scores, room_index, score_checkpoints
 
 
 def test_scores_by_their_definitions():
