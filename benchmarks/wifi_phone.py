@@ -142,7 +142,7 @@ class Traces:
         out = {k: [] for k in ("xy", "floor", "true_xy", "true_floor", "trace")}
         for n in test:
             r = self.rows[n]
-            o = bin_observations(r["t"], r["ap"], r["tag"], r["rssi"], aps, 1.0, r["scan"])
+            o = bin_observations(r["t"], r["ap"], r["tag"], r["rssi"], rm.aps, 1.0, r["scan"])
             dt, new = steps(o)
             if getattr(params, "motion", None) == "pdr":
                 est = plugin.infer(o.rss, dt, new, rm, params, walked=self.walked(n, o.t, align))
