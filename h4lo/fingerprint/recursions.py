@@ -17,7 +17,10 @@ from numba import njit
 def forward_backward_compiled(b, prior, k_ptr, k_idx, k_val, kt_ptr, kt_idx, kt_val, kernel, self_w, move_w,
                               eps, reset, group, in_floor, n_groups, alpha):
     """Scaled forward-backward: ``alpha (T, S)`` receives the posteriors, ``b (T, S)`` holds the
-    emission likelihoods (each row scaled to a maximum of 1). Returns ``sum(log c_t)``."""
+    emission likelihoods (each row scaled to a maximum of 1). Returns ``sum(log c_t)``. A step
+    whose observation no reachable state can emit (its likelihood underflowed to 0 there, e.g.
+    float32 emissions that point to another floor) restarts from the prior instead of dividing
+    by zero."""
     T, S = b.shape
     x = np.empty(S)
     g = np.empty(n_groups)
@@ -30,23 +33,31 @@ def forward_backward_compiled(b, prior, k_ptr, k_idx, k_val, kt_ptr, kt_idx, kt_
     c[0] = tot
     for j in range(S):
         alpha[0, j] = x[j] / tot
+    self_w, move_w, eps, reset = self_w.copy(), move_w.copy(), eps.copy(), reset.copy()
     for t in range(1, T):
         base = kernel[t] * S
-        g[:] = 0.0
-        if not reset[t]:
-            for i in range(S):
-                g[group[i]] += alpha[t - 1, i]
         tot = 0.0
-        for j in range(S):
-            s = 0.0
-            for q in range(kt_ptr[base + j], kt_ptr[base + j + 1]):
-                s += kt_val[q] * alpha[t - 1, kt_idx[q]]
-            v = self_w[t] * alpha[t - 1, j] + move_w[t] * s
-            if eps[t] > 0.0:
-                v += eps[t] * (prior[j] if reset[t] else in_floor[j] * g[group[j]])
-            v *= b[t, j]
-            x[j] = v
-            tot += v
+        for attempt in range(2):
+            g[:] = 0.0
+            if not reset[t]:
+                for i in range(S):
+                    g[group[i]] += alpha[t - 1, i]
+            tot = 0.0
+            for j in range(S):
+                s = 0.0
+                for q in range(kt_ptr[base + j], kt_ptr[base + j + 1]):
+                    s += kt_val[q] * alpha[t - 1, kt_idx[q]]
+                v = self_w[t] * alpha[t - 1, j] + move_w[t] * s
+                if eps[t] > 0.0:
+                    v += eps[t] * (prior[j] if reset[t] else in_floor[j] * g[group[j]])
+                v *= b[t, j]
+                x[j] = v
+                tot += v
+            if tot > 0.0:
+                break
+            # No reachable state can emit this observation (its likelihood underflowed there):
+            # the step starts afresh from the prior, as a new sequence does.
+            self_w[t], move_w[t], eps[t], reset[t] = 0.0, 0.0, 1.0, True
         c[t] = tot
         inv = 1.0 / tot
         for j in range(S):

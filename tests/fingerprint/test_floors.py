@@ -117,3 +117,17 @@ def test_train_across_floors_estimates_the_floor(mall_traces, tmp_path):
         assert out.exit_code == 0 and "floor hit 100.0 %" in out.output, out.output
     states = Session.open(runs["F2"]).derived_dir("states") / "states.json"
     assert {s["floor"] for s in json.loads(states.read_text())["states"]} == {1, 2, 3}
+
+
+def test_an_observation_no_reachable_state_can_emit_restarts_from_the_prior():
+    """float32 emissions underflow to 0 more than 87 log units below the best state: when that is
+    every state of the current floor, the step restarts from the prior (no division by zero)."""
+    rm = two_floors(cross=False)
+    ll = np.zeros((4, 5), np.float32)
+    ll[:2, 3:] = -300.0               # the first two observations: floor 0 only
+    ll[2:, :3] = -300.0               # then floor 1 only, which no jump within floor 0 reaches
+    dt, new = np.r_[0.0, np.full(3, 2.0)], np.r_[True, np.zeros(3, bool)]
+    post, logp = forward_backward(ll, speed_transitions(rm, dt, new, 1.0, 0.002, 1 / 3), overwrite=True)
+    assert np.isfinite(post).all() and np.isfinite(logp)
+    np.testing.assert_allclose(post[:2, :3].sum(axis=1), 1.0)
+    np.testing.assert_allclose(post[2:, 3:].sum(axis=1), 1.0)
