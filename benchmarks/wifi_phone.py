@@ -246,9 +246,9 @@ def speed(n_obs: int = 100_000, n_states: int = 1000, n_aps: int = 500) -> dict:
     d = np.linalg.norm(centres[state][:, None, :] - ap[None], axis=2)
     rss = -40 - 25 * np.log10(np.maximum(d, 1)) + rng.normal(0, 4, d.shape)
     rss[rss < -90] = np.nan
-    started = time.perf_counter()
+    started, cpu0 = time.perf_counter(), time.process_time()
     rm = train_radio_map(rss, state, centres, st.floor, adj, [f"ap{i}" for i in range(n_aps)], 3.0, 3.0)
-    t_fit = time.perf_counter() - started
+    t_fit, c_fit = time.perf_counter() - started, time.process_time() - cpu0
     hmm = HmmFingerprints()
     params = hmm.Params()
     t_em = {}
@@ -257,19 +257,20 @@ def speed(n_obs: int = 100_000, n_states: int = 1000, n_aps: int = 500) -> dict:
         ll, best, n_heard = emission_loglik(rss, rm, missing)
         t_em[missing] = round(time.perf_counter() - t0, 2)
         del ll
-    t0 = time.perf_counter()
+    t0, cpu0 = time.perf_counter(), time.process_time()
     dt = np.r_[0.0, np.full(n_obs - 1, 2.0)]
     new = np.r_[True, np.zeros(n_obs - 1, bool)]
     est = hmm.infer(rss, dt, new, rm, params)
-    t_inf = time.perf_counter() - t0
+    t_inf, c_inf = time.perf_counter() - t0, time.process_time() - cpu0
     err = np.linalg.norm(np.column_stack([est["x"], est["y"]]) - centres[state], axis=1)
     out = {"observations": n_obs, "states": n_states, "aps": n_aps, "heard_fraction": round(float(np.isfinite(rss).mean()), 3),
            "fit_s": round(t_fit, 2), "emissions_s": t_em, "localise_s": round(t_inf, 2), "params": "defaults",
-           "train_and_localise_s": round(t_fit + t_inf, 2), "mean_error_m": round(float(err.mean()), 3)}
+           "train_and_localise_s": round(t_fit + t_inf, 2), "train_and_localise_cpu_s": round(c_fit + c_inf, 2),
+           "mean_error_m": round(float(err.mean()), 3)}
     print(f"  speed: {n_obs} observations x {n_states} states x {n_aps} APs ({100 * out['heard_fraction']:.0f} % heard): "
           f"radio map {t_fit:.1f} s, emissions alone {t_em['ignore']:.1f} s (missing=detect {t_em['detect']:.1f} s), "
           f"HMM localisation with the defaults {t_inf:.1f} s "
-          f"(train + localise {t_fit + t_inf:.1f} s)", flush=True)
+          f"(train + localise {t_fit + t_inf:.1f} s wall, {c_fit + c_inf:.1f} s CPU)", flush=True)
     return out
 
 
