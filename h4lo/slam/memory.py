@@ -11,7 +11,7 @@ import numpy as np
 from h4lo.errors import H4loError
 from h4lo.session import Scans
 
-GRID_BYTES_PER_CELL = 9  # a probability grid keeps float32 log-odds, float32 probability and a bool per cell
+GRID_BYTES_PER_CELL = 12  # a probability grid keeps float32 log-odds, float32 probability and an int32 stamp per cell
 
 
 def largest_scan_area(scans: Scans, min_range: float, max_range: float) -> float:

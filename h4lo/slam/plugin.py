@@ -9,21 +9,20 @@ floor's height, and every floor gets its map (``map_floor<k>.pgm``/``.yaml``; ``
 
 from __future__ import annotations
 
-import dataclasses
 import hashlib
 import io
 import json
 import time
 import zipfile
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 
 import numpy as np
 
 from h4lo.errors import H4loError
 from h4lo.floors import FloorParams, session_floors
 from h4lo.floors.files import session_floor_files
-from h4lo.params import group, param
-from h4lo.geometry import Trajectory, format_tum, quaternion_to_yaw
+from h4lo.geometry import Trajectory, compose, format_tum, quaternion_to_yaw
+from h4lo.params import Params, group, param, params_dict
 from h4lo.stage import API_VERSION, Progress, StageResult, no_progress
 from h4lo.session import Scans, Session
 from h4lo.slam.backend import BackendParams, close_loops_and_optimise
@@ -31,97 +30,86 @@ from h4lo import __version__
 from h4lo.slam.local import LocalParams, rebuild, run_local_slam
 from h4lo.slam.mapping import floor_map_files
 from h4lo.slam.memory import check_grid_memory
+from h4lo.slam.submaps import SubmapParams
 
 
 @dataclass
-class GridSlamParams:
-    """Parameters of the ``grid`` plugin (``--set poses.<name>=value``)."""
+class GridSlamParams(Params):
+    """Parameters of the ``grid`` plugin (``--set poses.<name>=value``, groups with dots:
+    ``poses.backend.loop_every=5``)."""
 
     scan_stream: str = param("lidar", "scans stream to use")
-    resolution: float = param(0.05, "submap cell size (m)")
-    submap_scans: int = param(60, "scans per submap (each submap holds twice as many)")
-    min_range: float = param(0.1, "readings closer than this are ignored (m)")
-    max_range: float = param(30.0, "readings farther than this are ignored (m)")
-    voxel: float = param(0.05, "voxel filter of the points inserted into submaps (m)")
-    match_voxel: float = param(0.05, "voxel filter of the points used for matching (m)")
-    translation_weight: float = param(5.0, "pull of the matcher towards the predicted position")
-    rotation_weight: float = param(1.0, "pull of the matcher towards the predicted yaw")
-    fallback_score: float = param(0.5, "below this match score, run the correlative search")
-    search_linear_window: float = param(0.5, "half-size of that search (m)")
-    search_angular_window_deg: float = param(30.0, "half-size of that search (deg)")
+    min_range: float = param(0.1, "readings closer than this are ignored (m)", ge=0)
+    max_range: float = param(30.0, "readings farther than this are ignored (m)", gt=0)
     use_odometry: bool = param(True, "predict from the odometry stream when present")
     use_imu_yaw: bool = param(True, "predict yaw from the imu stream's orientation when present")
-    loop_closure: bool = param(True, "search loop closures and optimise the pose graph")
-    loop_every: int = param(10, "loop-closure search for every n-th scan")
-    loop_linear_window: float = param(4.0, "half-size of the loop-closure search window (m)")
-    loop_angular_window_deg: float = param(30.0, "half-size of its angular window (deg)")
-    loop_min_score: float = param(0.6, "minimum score of a loop closure")
-    loop_max_distance: float = param(3.0, "only submaps built along a path this close to the scan's estimate (m)")
-    loop_max_per_query: int = param(3, "at most this many loops per searched scan, nearest submaps first (0: all)")
-    loop_max_correction: float = param(0.5, "a loop may move its scan at most this far (m) ...")
-    loop_drift: float = param(0.08, "... plus this fraction of the path since the submap")
-    loop_recheck_distance: float = param(2.5, "after a loop to a submap, search it again only this much path later (m)")
-    loop_prune: float = param(4.0, "drop loops whose residual after optimisation exceeds this (sigmas; 0: none)")
-    optimise_every: int = param(90, "scans between optimisations when there are new loops")
-    huber: float = param(2.0, "Huber threshold of loop edges (in standard deviations)")
-    map_resolution: float = param(0.05, "cell size of map.pgm (m)")
-    rejected_loops: list[list[float]] = param([], "loops a user rejected: [t_submap, t_scan] pairs of graph.json times")
+    submaps: SubmapParams = group(SubmapParams, "how submaps are cut (front end and loop closure)")
+    local: LocalParams = group(LocalParams, "local SLAM: scan-to-submap matching and slip detection")
+    backend: BackendParams = group(BackendParams, "loop closure and pose graph")
     floors: FloorParams = group(FloorParams, "floor changes from the IMU (one map per floor)")
 
-    def __post_init__(self) -> None:
-        for f in fields(self):
-            value = getattr(self, f.name)
-            if f.type in ("float", float) and not (isinstance(value, (int, float)) and np.isfinite(value)):
-                raise ValueError(f"expected {f.name} to be a finite number, got {value!r}")
-        positive = ["resolution", "max_range", "voxel", "match_voxel", "search_linear_window",
-                    "search_angular_window_deg", "loop_linear_window", "loop_angular_window_deg",
-                    "loop_max_distance", "huber", "map_resolution", "loop_max_correction"]
-        for name in positive:
-            if not getattr(self, name) > 0:
-                raise ValueError(f"expected {name} > 0, got {getattr(self, name)!r}")
-        if self.loop_prune < 0 or self.loop_recheck_distance < 0 or self.loop_max_per_query < 0:
-            raise ValueError("expected loop_prune, loop_recheck_distance and loop_max_per_query >= 0")
-        for name in ("submap_scans", "loop_every", "optimise_every"):
-            if int(getattr(self, name)) < 1:
-                raise ValueError(f"expected {name} >= 1, got {getattr(self, name)!r}")
-        if not 0 <= self.min_range < self.max_range:
-            raise ValueError(f"expected 0 <= min_range < max_range, got {self.min_range!r}, {self.max_range!r}")
-        if self.translation_weight < 0 or self.rotation_weight < 0:
-            raise ValueError("expected translation_weight and rotation_weight >= 0")
-        if not 0 <= self.fallback_score <= 1.01 or not 0 < self.loop_min_score < 1:
-            raise ValueError("expected 0 <= fallback_score <= 1 and 0 < loop_min_score < 1")
-        BackendParams.shared_with(self)  # the loop-closure fields, checked by the back end's own rules
+    def check(self) -> None:
+        if not self.min_range < self.max_range:
+            raise ValueError(f"expected min_range < max_range, got {self.min_range!r}, {self.max_range!r}")
 
 
 def scan_points(scans: Scans, min_range: float, max_range: float) -> list[np.ndarray]:
     """Sensor-frame (K, 2) points of every scan with ranges in [min_range, max_range]."""
+    return _per_scan(scans, min_range, max_range, lambda r, a: np.column_stack([r * np.cos(a), r * np.sin(a)]))
+
+
+def scan_point_delays(scans: Scans, min_range: float, max_range: float) -> list[np.ndarray] | None:
+    """Each kept point's delay after its scan's time (``point_dt``), None when the stream has none."""
+    if scans.point_dt is None:
+        return None
+    return _per_scan(scans, min_range, max_range, lambda r, a: scans.point_dt.astype(np.float64))
+
+
+def _per_scan(scans: Scans, min_range: float, max_range: float, value) -> list[np.ndarray]:
     r = scans.range.astype(np.float64)
     a = scans.angle.astype(np.float64)
     ok = np.isfinite(r) & (r >= max(min_range, 1e-6)) & (r <= max_range)
-    xy = np.column_stack([r * np.cos(a), r * np.sin(a)])
     scan_of = np.repeat(np.arange(len(scans)), np.diff(scans.offsets))
     counts = np.bincount(scan_of[ok], minlength=len(scans))
-    return np.split(xy[ok], np.cumsum(counts)[:-1])
+    return np.split(value(r, a)[ok], np.cumsum(counts)[:-1])
+
+
+def sensor_mount(session: Session, stream: str) -> np.ndarray:
+    """Pose [x, y, yaw] of the device of ``stream`` on the robot whose odometry the session holds
+    (the device's ``mount`` in the manifest), zeros when none is given."""
+    device = session.streams().get(stream, {}).get("device")
+    for d in session.manifest.get("devices", []):
+        if d.get("id") == device and "mount" in d:
+            mount = np.asarray(d["mount"], float)
+            if mount.shape != (3,) or not np.all(np.isfinite(mount)):
+                raise H4loError(f"{session.path}: device {device!r} mount must be [x, y, yaw], got {d['mount']!r}")
+            return mount
+    return np.zeros(3)
 
 
 FRONTEND = "frontend.npz"  # the local SLAM's result, reused when only the back end's inputs change
 
 
-def frontend(session: Session, t: np.ndarray, points: list[np.ndarray], params: LocalParams,
-             odometry: np.ndarray | None, imu_yaw: np.ndarray | None, floors: np.ndarray, progress: Progress):
+def frontend(session: Session, t: np.ndarray, points: list[np.ndarray], delays: list[np.ndarray] | None,
+             params: GridSlamParams, odometry: np.ndarray | None, imu_yaw: np.ndarray | None, floors: np.ndarray,
+             progress: Progress):
     """The local SLAM of these scans on these floors: the previous run's
-    (``derived/poses/frontend.npz``) when it had the same inputs and parameters (a rejected loop
-    only re-runs the back end), else run now. Returns the result, the key of its inputs and
-    whether it was reused."""
-    digest = hashlib.sha256(json.dumps([__version__, dataclasses.asdict(params)], sort_keys=True).encode())
+    (``derived/poses/frontend.npz``) when it had the same inputs (scans, point delays, odometry
+    through the mount, IMU yaw, the scans' floors) and front-end parameters (``local``,
+    ``submaps``; a rejected loop only re-runs the back end), else run now. Returns the result, the
+    key of its inputs and whether it was reused."""
+    settings = [__version__, params_dict(params.local), params_dict(params.submaps)]
+    digest = hashlib.sha256(json.dumps(settings, sort_keys=True, default=str).encode())
     for a in (t, np.concatenate(points) if points else np.zeros((0, 2)), np.array([len(p) for p in points]),
-              odometry, imu_yaw, floors):
+              None if delays is None else (np.concatenate(delays) if delays else np.zeros(0)), odometry, imu_yaw,
+              floors):
         digest.update(b"-" if a is None else np.ascontiguousarray(a, np.float64).tobytes())
     key = digest.hexdigest()
     arrays = _read_frontend(session.derived_dir("poses") / FRONTEND, len(t))
     if arrays is not None and str(arrays["key"]) == key:
-        return rebuild(arrays, points, params, floors), key, True
-    return run_local_slam(t, points, params, odometry, imu_yaw, progress, floors), key, False
+        return rebuild(arrays, t, points, params.local, params.submaps, odometry, imu_yaw, delays, floors), key, True
+    return run_local_slam(t, points, params.local, params.submaps, odometry, imu_yaw, progress, delays,
+                          floors), key, False
 
 
 def _read_frontend(path, n: int) -> dict[str, np.ndarray] | None:
@@ -130,11 +118,13 @@ def _read_frontend(path, n: int) -> dict[str, np.ndarray] | None:
         return None
     try:
         with np.load(path, allow_pickle=False) as saved:
-            arrays = {k: saved[k] for k in ("key", "poses", "scores", "searches", "inserted")}
+            arrays = {k: saved[k] for k in ("key", "poses", "scores", "searches", "inserted", "breaks", "break_sigma")}
     except (OSError, ValueError, KeyError, zipfile.BadZipFile):
         return None
     ok = (arrays["poses"].shape == (n, 3) and np.isfinite(arrays["poses"]).all() and arrays["scores"].shape == (n,)
-          and arrays["inserted"].shape == (n,) and arrays["inserted"].dtype == bool and arrays["searches"].shape == ())
+          and arrays["inserted"].shape == (n,) and arrays["inserted"].dtype == bool and arrays["searches"].shape == ()
+          and arrays["breaks"].ndim == 1 and arrays["break_sigma"].shape == (len(arrays["breaks"]), 3)
+          and bool(np.all((arrays["breaks"] >= 1) & (arrays["breaks"] < n))))
     return arrays if ok else None
 
 
@@ -183,34 +173,35 @@ class GridSlam:
         duplicates = int((~keep).sum())
         t = scans.t[keep]
         points = [p for p, k in zip(scan_points(scans, params.min_range, params.max_range), keep) if k]
+        delays = scan_point_delays(scans, params.min_range, params.max_range)
+        delays = None if delays is None else [d for d, k in zip(delays, keep) if k]
         empty = sum(1 for p in points if len(p) < 3)
         points = [p if len(p) >= 3 else p[:0] for p in points]
+        if delays is not None:
+            delays = [d if len(d) >= 3 else d[:0] for d in delays]
         if empty == len(points):
             raise H4loError(f"{session.path}: no scan of {params.scan_stream!r} has valid returns within "
                             f"{params.min_range}-{params.max_range} m")
         odometry = None
         if params.use_odometry and session.has_stream("odometry"):
-            odometry = _interp_poses(t, session.read_trajectory("odometry"))
+            # the odometry moves the robot; the scans' own pose is the robot's composed with the mount
+            odometry = compose(_interp_poses(t, session.read_trajectory("odometry")),
+                               sensor_mount(session, params.scan_stream))
         imu_yaw = None
         if params.use_imu_yaw and session.has_stream("imu"):
             imu_yaw = imu_yaw_at(session.read_table("imu"), t)
-        check_grid_memory(scans, {"resolution": params.resolution, "map_resolution": params.map_resolution},
+        check_grid_memory(scans, {"submaps.resolution": params.submaps.resolution,
+                                  "backend.map_resolution": params.backend.map_resolution},
                           params.min_range, params.max_range)
         n = len(t)
         track = session_floors(session, params.floors)
         floor = track.floor_at(t)
-        local_params = LocalParams(
-            resolution=params.resolution, submap_scans=params.submap_scans, voxel=params.voxel,
-            match_voxel=params.match_voxel, translation_weight=params.translation_weight,
-            rotation_weight=params.rotation_weight, fallback_score=params.fallback_score,
-            search_linear_window=params.search_linear_window,
-            search_angular_window_deg=params.search_angular_window_deg)
-        local, key, reused = frontend(session, t, points, local_params, odometry, imu_yaw, floor,
+        local, key, reused = frontend(session, t, points, delays, params, odometry, imu_yaw, floor,
                                       lambda d, _: progress(d // 2, n))
-        backend_params = BackendParams.shared_with(params, close_loops=params.loop_closure)
-        result = close_loops_and_optimise(t, local.poses, points, backend_params,
+        result = close_loops_and_optimise(t, local.poses, local.scans, params.backend,
                                           lambda d, _: progress(n // 2 + d // 2, n), submaps=local.submaps,
-                                          floors=floor)
+                                          submap_params=params.submaps, breaks=local.breaks,
+                                          break_sigma=local.break_sigma, floors=floor)
         progress(n, n)
         files: dict[str, bytes | str] = {"trajectory.tum": format_tum(Trajectory(t, result.poses, track.z_at(t)))}
         files.update(floor_map_files(result.floor_maps))
@@ -221,7 +212,8 @@ class GridSlam:
         summary = {"scans": int(len(scans)), "poses": n, "skipped_duplicate_time": duplicates,
                    "empty_scans": empty, "submaps": result.graph["submaps"],
                    "loop_closures": result.graph["loop_closures"], "correlative_searches": local.searches,
-                   "floors": len(result.floor_maps), "floor_changes": len(track.transitions),
-                   "odometry": odometry is not None, "imu_yaw": imu_yaw is not None, "frontend_reused": reused,
+                   "segments": len(local.breaks) + 1, "floors": len(result.floor_maps),
+                   "floor_changes": len(track.transitions), "frontend_reused": reused,
+                   "odometry": odometry is not None, "imu_yaw": imu_yaw is not None,
                    "seconds": round(elapsed, 2), "scans_per_s": round(n / elapsed, 1)}
         return StageResult(files=files, summary=summary)

@@ -13,8 +13,17 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from h4lo.slam.grid import GridView, ProbabilityGrid, ray_samples, smoothed_levels
+from h4lo.params import Params, param
+from h4lo.slam.grid import GridView, ProbabilityGrid, smoothed_levels
 from h4lo.slam.matcher import Pyramid
+
+
+@dataclass
+class SubmapParams(Params):
+    """How submaps are cut (``poses.submaps.<name>``): shared by the front end and loop closure."""
+
+    resolution: float = param(0.05, "submap cell size (m)", gt=0)
+    scans: int = param(60, "scans per submap (each submap ends up holding twice as many)", ge=1)
 
 
 @dataclass
@@ -39,11 +48,15 @@ class Submap:
             self._levels_inserts = len(self.nodes)
         return self._levels
 
-    def finish(self) -> None:
-        """Crop the grid and drop what matching against a finished submap does not need."""
+    def finish(self, unknown: float = 0.1) -> None:
+        """Crop the grid and drop what matching against a finished submap does not need; its
+        never observed cells count ``unknown`` from now on (loop closure wants a scan to fall on
+        what the submap saw, not into what it did not)."""
         self.grid.crop()
+        self.grid.prob[~self.grid.known] = unknown
+        self.grid.p_min = unknown
         self.grid.logodds = self.grid.logodds[:0, :0]
-        self.grid.known = self.grid.known[:0, :0]
+        self.grid.stamp = self.grid.stamp[:0, :0]
         self._levels = None
         self.path_xy = np.array(self.positions)
         self.finished = True
@@ -63,7 +76,8 @@ class SubmapBuilder:
     """Inserts scans into the active submaps and finishes them in turn."""
 
     def __init__(self, resolution: float, scans_per_submap: int, hit: float = 0.55, miss: float = 0.49,
-                 miss_step: float = 2.0) -> None:
+                 miss_step: float = 2.0, unknown: float | None = None) -> None:
+        self.unknown = unknown
         self.resolution = resolution
         self.miss_step = miss_step  # cells between the miss samples along a ray
         self.scans_per_submap = scans_per_submap
@@ -80,15 +94,12 @@ class SubmapBuilder:
         submaps it finished."""
         done = self.finish_all() if self.active and self.active[-1].floor != floor else []
         if not self.active or len(self.active[-1].nodes) >= self.scans_per_submap:
-            sub = Submap(len(self.submaps), node, ProbabilityGrid(self.resolution, self.hit, self.miss), floor=floor)
+            sub = Submap(len(self.submaps), node, ProbabilityGrid(self.resolution, self.hit, self.miss, unknown=self.unknown),
+                         floor=floor)
             self.submaps.append(sub)
             self.active.append(sub)
-        inv = 1.0 / self.resolution
-        free = np.floor(ray_samples(np.asarray(pose[:2], float), points_world, self.resolution * self.miss_step) * inv).astype(np.int64)
-        hit = np.floor(points_world * inv).astype(np.int64)
-        origin_cell = np.floor(np.asarray(pose[:2], float)[None, :] * inv).astype(np.int64)
         for sub in self.active:
-            sub.grid.insert_cells(origin_cell, hit, free)
+            sub.grid.insert(pose[:2], points_world, self.miss_step)
             sub.nodes.append(node)
             sub.positions.append(np.asarray(pose[:2], float))
         if len(self.active[0].nodes) >= 2 * self.scans_per_submap:
@@ -96,6 +107,10 @@ class SubmapBuilder:
             sub.finish()
             done.append(sub)
         return done
+
+    def restart(self) -> list[Submap]:
+        """Finish the active submaps now (a new trajectory segment starts with the next scan)."""
+        return self.finish_all()
 
     def finish_all(self) -> list[Submap]:
         """Finish the active submaps (end of the run)."""

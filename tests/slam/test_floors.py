@@ -7,8 +7,9 @@ the loops apart."""
 import numpy as np
 
 from h4lo.slam.backend import BackendParams, close_loops_and_optimise
-from h4lo.slam.local import LocalParams, run_local_slam
+from h4lo.slam.local import LocalParams, rebuild, run_local_slam
 from h4lo.slam.mapping import floor_map_files
+from h4lo.slam.submaps import SubmapParams
 from tests.slam.conftest import boxes, scan_at
 
 
@@ -31,15 +32,16 @@ def _loop_ends(graph):
 
 def test_loops_close_within_a_floor_never_across(corridor_loop):
     t, poses, scans, floors = _two_floors(corridor_loop)
-    params = BackendParams(submap_scans=10, loop_every=3, loop_linear_window=1.0, loop_angular_window_deg=10.0)
-    result = close_loops_and_optimise(t, poses, scans, params, floors=floors)
+    params = BackendParams(loop_every=3, loop_linear_window=1.0, loop_angular_window_deg=10.0)
+    sub = SubmapParams(scans=10)
+    result = close_loops_and_optimise(t, poses, scans, params, submap_params=sub, floors=floors)
     node_floor = {n["id"]: n["floor"] for n in result.graph["nodes"]}
     loops = _loop_ends(result.graph)
     assert loops and all(node_floor[i] == node_floor[j] for i, j in loops)
     assert any(node_floor[j] == 1 for _, j in loops)  # floor 1's second pass rejoins floor 1's graph
     assert result.graph["floors"] == [0, 1]
     # the same walk without floors: floor 1's nodes close loops onto floor 0's submaps
-    flat = close_loops_and_optimise(t, poses, scans, params)
+    flat = close_loops_and_optimise(t, poses, scans, params, submap_params=sub)
     half = len(poses) // 2
     assert any(i < half <= j for i, j in _loop_ends(flat.graph))
 
@@ -67,13 +69,25 @@ def test_each_floor_has_its_own_map(corridor_loop):
 
 
 def test_local_slam_starts_a_floors_own_submaps(room):
-    """A walk across the room, the second half on another floor: no submap holds scans of both."""
+    """A walk across the room, the second half on another floor: no submap holds scans of both;
+    the rebuild from the cache restarts submaps at the floor change and at a segment break alike."""
     xy = np.column_stack([np.linspace(2, 8, 60), np.full(60, 4.0)])
     truth = np.column_stack([xy, np.zeros(60)])
     scans = [scan_at(room, p) for p in truth]
     floors = np.r_[np.zeros(30, np.int64), np.full(30, 2)]
-    local = run_local_slam(np.arange(60) * 0.1, scans, LocalParams(submap_scans=8), floors=floors)
+    odometry = truth.copy()
+    odometry[:, 0] = 2 + (truth[:, 0] - 2) * 1.05  # 5 % too long: 0.3 m off by the end
+    t = np.arange(60) * 0.1
+    local = run_local_slam(t, scans, LocalParams(), SubmapParams(scans=8), odometry, floors=floors)
     assert {s.floor for s in local.submaps} == {0, 2}
     assert all((floors[s.nodes] == s.floor).all() for s in local.submaps)
     moved = local.poses[:, :2] - local.poses[0, :2]
     assert np.max(np.hypot(*(moved - (truth[:, :2] - truth[0, :2])).T)) < 0.1  # one trajectory through the change
+    # the cached front end rebuilds the same submaps: cut by floor as well as at segment breaks
+    arrays = {**local.arrays(), "breaks": np.array([12]), "break_sigma": np.full((1, 3), 0.1)}
+    again = rebuild(arrays, t, scans, LocalParams(), SubmapParams(scans=8), odometry, floors=floors)
+    starts = [s.nodes[0] for s in again.submaps]
+    assert 12 in starts and 30 in starts
+    assert all((floors[s.nodes] == s.floor).all() and not (s.nodes[0] < 12 <= s.nodes[-1]) for s in again.submaps)
+    plain = rebuild(local.arrays(), t, scans, LocalParams(), SubmapParams(scans=8), odometry, floors=floors)
+    assert [s.nodes for s in plain.submaps] == [s.nodes for s in local.submaps]

@@ -3,6 +3,8 @@
 import json
 
 import numpy as np
+
+from h4lo.mapfiles import read_map
 import pytest
 
 from h4lo.errors import H4loError
@@ -10,7 +12,10 @@ from h4lo.evaluate.slam import ate
 from h4lo.geometry import read_tum
 from h4lo.plugins import load_plugin
 from h4lo.session import Scans, Session
+from h4lo.slam.backend import BackendParams
+from h4lo.slam.local import LocalParams
 from h4lo.slam.plugin import GridSlam, GridSlamParams
+from h4lo.slam.submaps import SubmapParams
 from h4lo.stage import no_progress
 from h4lo.testing import check_poses_plugin
 from tests.slam.conftest import scan_at
@@ -30,6 +35,10 @@ def test_grid_plugin_meets_the_poses_contract_and_follows_the_truth(h4lo_session
     w, h = (int(v) for v in pgm.split(b"\n")[2].split())
     assert len(pgm) - pgm.index(b"255\n") - 4 == w * h
     assert result.summary["poses"] == len(scans)
+    # the map files read back (one module writes and reads them) as the map they were written from
+    occ = read_map(tmp_path / "poses" / "map.yaml")
+    assert occ.image.shape == (h, w) and set(np.unique(occ.image)) <= {0, 205, 254}
+    assert (occ.image == 0).sum() > 100 and (occ.image == 254).sum() > (occ.image == 0).sum()
 
 
 def _room_session(path, room, times, empty=()):
@@ -69,7 +78,7 @@ def test_grid_plugin_rejects_sessions_it_cannot_use(room, tmp_path):
     with pytest.raises(H4loError, match="no scan of 'lidar' has valid returns"):
         GridSlam().run(dark, GridSlamParams(), no_progress)
     with pytest.raises(ValueError, match="expected resolution > 0"):
-        GridSlamParams(resolution=0)
+        SubmapParams(resolution=0)
     with pytest.raises(ValueError, match="min_range < max_range"):
         GridSlamParams(min_range=5, max_range=4)
 
@@ -79,7 +88,7 @@ def test_a_back_end_re_run_reuses_the_front_end_and_gives_what_a_full_run_gives(
     first = GridSlam().run(session, GridSlamParams(), no_progress)
     assert first.summary["frontend_reused"] is False
     session.write_derived("poses", first, {"plugin": "grid"})
-    back_end_only = GridSlamParams(loop_min_score=0.7, rejected_loops=[[0.0, 3.0]])
+    back_end_only = GridSlamParams(backend=BackendParams(loop_min_score=0.7, rejected_loops=[[0.0, 3.0]]))
     again = GridSlam().run(session, back_end_only, no_progress)
     assert again.summary["frontend_reused"] is True
     (session.derived_dir("poses") / "frontend.npz").unlink()
@@ -87,6 +96,28 @@ def test_a_back_end_re_run_reuses_the_front_end_and_gives_what_a_full_run_gives(
     assert full.summary["frontend_reused"] is False
     assert again.files == full.files  # the same poses, graph, map and front end
     session.write_derived("poses", full, {"plugin": "grid"})
-    assert GridSlam().run(session, GridSlamParams(voxel=0.08), no_progress).summary["frontend_reused"] is False
+    assert GridSlam().run(session, GridSlamParams(local=LocalParams(voxel=0.08)), no_progress).summary["frontend_reused"] is False
     (session.derived_dir("poses") / "frontend.npz").write_bytes(b"PK\x03\x04 damaged")
     assert GridSlam().run(session, back_end_only, no_progress).summary["frontend_reused"] is False
+
+
+def test_the_saved_front_end_rebuilds_its_segments_and_compensated_scans(room):
+    """A front end with a segment break and point delays: ``rebuild`` from its saved arrays gives
+    the same breaks, the same motion-compensated scans and the same submaps as the run itself."""
+    from h4lo.slam.local import rebuild, run_local_slam
+
+    rng = np.random.default_rng(2)
+    t = 0.2 * np.arange(40)
+    poses = np.column_stack([2.0 + 0.08 * np.arange(40), 3.0 + 0.02 * np.arange(40), 0.02 * np.arange(40)])
+    points = [scan_at(room, p, noise=0.01, rng=rng) for p in poses]
+    delays = [np.linspace(-0.1, 0.0, len(p)) for p in points]
+    odometry = poses.copy()
+    odometry[25:, :2] += [1.5, 0.8]  # the wheels slip: the scans do not move with them
+    local, submaps = LocalParams(), SubmapParams(scans=10)
+    run = run_local_slam(t, points, local, submaps, odometry, point_dt=delays)
+    assert run.breaks and len(run.break_sigma) == len(run.breaks)
+    again = rebuild(run.arrays(), t, points, local, submaps, odometry, point_dt=delays)
+    assert again.breaks == run.breaks and np.array_equal(again.break_sigma, run.break_sigma)
+    assert all(np.array_equal(a, b) for a, b in zip(again.scans, run.scans))
+    assert [s.nodes for s in again.submaps] == [s.nodes for s in run.submaps]
+    assert all(np.array_equal(a.grid.prob, b.grid.prob) for a, b in zip(again.submaps, run.submaps))

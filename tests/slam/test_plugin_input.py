@@ -49,7 +49,7 @@ def test_imu_rows_without_orientation_are_left_out(tmp_path):
     assert not result.summary["imu_yaw"]
 
 
-@pytest.mark.parametrize("name", ["resolution", "map_resolution"])
+@pytest.mark.parametrize("name", ["submaps.resolution", "backend.map_resolution"])
 def test_a_cell_size_whose_grid_cannot_fit_in_memory_is_refused_in_one_line(tmp_path, name):
     s = room_session(tmp_path)
     result = CliRunner().invoke(main, ["poses", str(s.path), "--set", f"poses.{name}=1e-9"])
@@ -63,13 +63,13 @@ def test_the_memory_bound_follows_the_data_and_the_cell_size(tmp_path):
     params = GridSlam.Params()
     area = largest_scan_area(scans, params.min_range, params.max_range)
     assert 20 < area <= 24  # the 6 x 4 m room, less what the 180 beams cut off its corners
-    assert grid_bytes(area, params.resolution / 10) == pytest.approx(100 * grid_bytes(area, params.resolution))
-    assert grid_bytes(area, params.resolution) < 1 << 20  # a room at 5 cm needs little
+    assert grid_bytes(area, params.submaps.resolution / 10) == pytest.approx(100 * grid_bytes(area, params.submaps.resolution))
+    assert grid_bytes(area, params.submaps.resolution) < 1 << 20  # a room at 5 cm needs little
     assert largest_scan_area(scans, params.min_range, 1.0) < area  # readings beyond max_range are not mapped
-    GridSlam().run(s, make_params(GridSlam, {"resolution": "0.02"}, "--set poses"), no_progress)  # fits: no refusal
+    GridSlam().run(s, make_params(GridSlam, {"submaps.resolution": "0.02"}, "--set poses"), no_progress)  # fits: no refusal
 
 
 def test_a_refused_run_names_what_it_needs(tmp_path):
     s = room_session(tmp_path)
-    with pytest.raises(H4loError, match=r"--set poses.resolution=1e-09: .*needs at least .* memory"):
-        GridSlam().run(s, make_params(GridSlam, {"resolution": "1e-9"}, "--set poses"), no_progress)
+    with pytest.raises(H4loError, match=r"--set poses.submaps.resolution=1e-09: .*needs at least .* memory"):
+        GridSlam().run(s, make_params(GridSlam, {"submaps.resolution": "1e-9"}, "--set poses"), no_progress)

@@ -13,10 +13,10 @@ import numpy as np
 from h4lo.errors import H4loError
 from h4lo.floors import session_floors
 from h4lo.floors.files import session_floor_files
-from h4lo.geometry import Trajectory, format_tum, relative
+from h4lo.geometry import Trajectory, compose, format_tum, relative
 from h4lo.stage import API_VERSION, Progress, StageResult
 from h4lo.session import Scans, Session
-from h4lo.slam import build_map, close_loops_and_optimise, floor_map_files
+from h4lo.slam import build_map, close_loops_and_optimise, floor_map_files, sensor_mount
 
 from h4lo_kiss_icp import __version__, kiss, priors
 from h4lo_kiss_icp.odometry import run_odometry
@@ -40,7 +40,7 @@ class KissIcpPoses:
         """trajectory.tum, map.pgm/map.yaml and graph.json from the session's scans."""
         scans = _read_scans(session, params.scans)
         n = len(scans)
-        stages = 2 if params.loop_closure else 1
+        stages = 2 if params.backend.close_loops else 1
         yaw = _imu_yaw(session, params, scans.t)
         prior = _odometry(session, params, scans.t)
         odo = run_odometry(
@@ -50,16 +50,16 @@ class KissIcpPoses:
         scans_xy = [_points(scans, i, params) for i in range(n)]
         track = session_floors(session, params.floors)
         floor = track.floor_at(scans.t)
-        if params.loop_closure:
+        if params.backend.close_loops:
             result = close_loops_and_optimise(
-                scans.t, odo.poses, scans_xy, params.backend(), lambda done, total: progress(n + done, 2 * n),
-                floors=floor,
+                scans.t, odo.poses, scans_xy, params.backend, lambda done, total: progress(n + done, 2 * n),
+                submap_params=params.submaps, floors=floor,
             )
             poses, graph, maps = result.poses, result.graph, result.floor_maps
         else:
             poses, graph = odo.poses, odometry_graph(scans.t, odo.poses, floor)
             maps = {int(f): build_map(poses[floor == f], [p for p, on in zip(scans_xy, floor == f) if on],
-                                      params.resolution) for f in np.unique(floor)}
+                                      params.backend.map_resolution) for f in np.unique(floor)}
         files: dict[str, bytes | str] = {
             "trajectory.tum": format_tum(Trajectory(scans.t, poses, track.z_at(scans.t))),
             "graph.json": json.dumps(graph),
@@ -71,7 +71,7 @@ class KissIcpPoses:
             "registered": int(odo.registered.sum()),
             "odometry_scans_per_second": round(odo.scans_per_second, 1),
             "odometry_scans_per_cpu_second": round(odo.scans_per_cpu_second, 1),
-            "loop_closure": params.loop_closure,
+            "loop_closure": params.backend.close_loops,
             "loop_closures": int(graph["loop_closures"]),
             "submaps": int(graph["submaps"]),
             "floors": len(maps),
@@ -127,5 +127,6 @@ def _odometry(session: Session, params: Params, t: np.ndarray) -> np.ndarray | N
     if not params.use_odometry or not session.has_stream(params.odometry):
         return None
     traj = session.read_trajectory(params.odometry)
-    prior = priors.poses_at(t, traj.t, traj.poses)
+    # the odometry moves the robot; the LiDAR rides on it at its mount
+    prior = compose(priors.poses_at(t, traj.t, traj.poses), sensor_mount(session, params.scans))
     return prior if np.isfinite(prior).all(axis=1).any() else None
