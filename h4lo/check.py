@@ -8,6 +8,8 @@ from h4lo.errors import H4loError
 from h4lo.frame import stale_frame
 from h4lo.session import Session
 
+REPORT_FOLDER = "report"  # derived/report/ holds the HTML report, not a stage's outputs
+
 
 def _truncation(path: Path) -> str | None:
     """A problem line when a text stream's last line was cut off (a writer killed mid-line)."""
@@ -48,7 +50,10 @@ def derived_problems(session: Session) -> list[str]:
     """Problems of derived stage folders: unreadable provenance or files it lists that are gone."""
     problems = []
     derived = session.path / "derived"
-    for folder in sorted(p for p in derived.iterdir() if p.is_dir() and not p.name.startswith(".")) if derived.is_dir() else []:
+    folders = sorted(p for p in derived.iterdir() if p.is_dir() and not p.name.startswith(".")) if derived.is_dir() else []
+    for folder in folders:
+        if folder.name == REPORT_FOLDER:
+            continue
         if not (folder / "provenance.json").is_file():
             problems.append(f"{folder}: no provenance.json (an interrupted stage run?)")
             continue
