@@ -11,7 +11,7 @@ from typing import Any, Callable
 import click
 
 from h4lo.check import check_session
-from h4lo.cli_output import emit
+from h4lo.cli_output import emit, figure
 from h4lo.errors import H4loError
 from h4lo.pipeline import load_config, parse_sets, quiet, run_pipeline, run_stage, streams_digest
 from h4lo.params import describe, make_params
@@ -138,7 +138,7 @@ def _outcome_line(o: Any) -> str:
     text = f"{o.stage:<13} {o.status:<8} {o.plugin or '-':<12}"
     if o.status == "ran":
         text += f" {o.seconds:.1f} s"
-    figures = ", ".join(f"{k}={v}" for k, v in o.summary.items() if isinstance(v, (int, float, str)))
+    figures = ", ".join(f"{k}={figure(v)}" for k, v in o.summary.items() if isinstance(v, (int, float, str)))
     return text + (f"  {figures}" if figures else "") + (f"  ({o.detail})" if o.detail else "")
 
 

@@ -252,12 +252,24 @@ def train(sessions: list[Session], states_name: str, fingerprints_name: str, set
     def train_model() -> list[StageResult]:
         model = model_plugin.train(sessions, model_params, progress_for("fingerprints"))
         model.files["states.json"] = (sessions[0].derived_dir("states") / "states.json").read_text()
+        model.files.update(building_files(sessions[0]))
         return [model]
 
     (trained,), _ = run_cached("model", "fingerprints", fingerprints_name, model_params, [digest(*keys)], [out],
                                train_model, force, {"sessions": paths, "states_plugin": states_name,
                                                     "states_parameters": params_dict(states_params)})
     return labelled, trained
+
+
+def building_files(session: Session) -> dict[str, str | bytes]:
+    """What a model folder keeps of the building, for its report: the floors, frame and known
+    access points of the session (``building.json``) and its occupancy maps (``map*.pgm/.yaml``)."""
+    building = {k: session.manifest[k] for k in ("floors", "frame", "access_points") if k in session.manifest}
+    files: dict[str, str | bytes] = {"building.json": json.dumps(building, indent=1, default=str)}
+    for path in sorted(session.derived_dir("poses").glob("map*.*")):
+        if path.suffix in (".pgm", ".yaml"):
+            files[path.name] = path.read_bytes()
+    return files
 
 
 def localise(model_dir: Path, session: Session, sets: Mapping[str, Mapping[str, Any]], force: bool = False) -> StageOutcome:

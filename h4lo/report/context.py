@@ -42,7 +42,8 @@ class ReportContext:
         elif any(self.target.glob("model.*")) or (self.target / "radio_map.csv").is_file():
             self.kind = "model"
             self.session = None
-            self.manifest = {}
+            building = self.target / "building.json"  # floors, frame and access points of its sessions
+            self.manifest = jsonfiles.read_json(building) if building.is_file() else {}
         else:
             raise H4loError(
                 f"{self.target}: neither a session ({MANIFEST}) nor a model dir (model.json)"

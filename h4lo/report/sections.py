@@ -158,6 +158,19 @@ def access_points_in_session_frame(manifest: dict, floor: int) -> dict[str, tupl
     return {str(k): (float(x), float(y)) for k, (x, y) in zip(known, local)}
 
 
+def _stars_note(manifest: dict, stars: int) -> str:
+    """What the radio map says about the access points' positions (drawn as stars when known)."""
+    if stars:
+        return "stars are the known access point positions"
+    if not manifest.get("access_points"):
+        return ("the access points' positions are not known (session.toml has no "
+                "<code>[access_points]</code>: a recorded session has none until they are added), so none are drawn")
+    if "frame" not in manifest:
+        return ("access point positions are not drawn: the session is not registered to the "
+                "building frame (<code>h4lo frame</code>)")
+    return "none of the known access point positions is on the floors and access points shown"
+
+
 class RadioMapSection(SectionPlugin, name="radio_map", title="Radio map", order=30):
     """Per access point RSS heat maps (Gaussian-process regression) with the measured points."""
 
@@ -175,7 +188,7 @@ class RadioMapSection(SectionPlugin, name="radio_map", title="Radio map", order=
         if not ctx.has("derived/states/labels.csv") and ctx.has("derived/fingerprints/radio_map.csv"):
             return self._from_radio_map(ctx)
         labels = ctx.labels()
-        parts = []
+        parts, stars = [], 0
         for floor in ctx.floors():
             pick = (labels["floor"] == floor) & np.isfinite(labels["rssi"])
             if not pick.any():
@@ -192,6 +205,7 @@ class RadioMapSection(SectionPlugin, name="radio_map", title="Radio map", order=
             if not per_ap:
                 continue
             ap_pos = access_points_in_session_frame(ctx.manifest, floor)
+            stars += len(set(ap_pos) & set(per_ap))
             fig = radio.radio_map_figure(
                 per_ap, ctx.optional(ctx.occupancy_map, floor), ap_pos,
                 f"RSS per access point, {ctx.floor_name(floor)}", p.length_scale, p.noise_db,
@@ -202,12 +216,9 @@ class RadioMapSection(SectionPlugin, name="radio_map", title="Radio map", order=
                 parts.append(f"<p>{len(aps) - len(shown)} access points with fewer samples not shown.</p>")
         if not parts:
             return self.section("<p>no labelled RSS samples with positions.</p>")
-        stars = ("stars are the known access point positions" if "frame" in ctx.manifest else
-                 "access point positions are not drawn: the session is not registered to the "
-                 "building frame (<code>h4lo frame</code>)")
         note = ("<p>Gaussian-process regression (RBF kernel, length scale "
                 f"{p.length_scale:g} m) of the RSS averaged over {p.cell:g} m cells; dots are "
-                f"measured cells; {stars}.</p>")
+                f"measured cells; {_stars_note(ctx.manifest, stars)}.</p>")
         return self.section(note + "".join(parts))
 
 

@@ -125,6 +125,31 @@ def test_model_dir_report(synthetic_session, tmp_path):
     assert len(states_json(page)) > 0
 
 
+def test_a_trained_model_keeps_the_floors_names_and_maps_for_its_report(session_copy, tmp_path):
+    from h4lo.pipeline import train
+    from h4lo.report import ReportContext
+    from h4lo.session import Session
+
+    session = Session.open(session_copy)
+    session.update_manifest(floors=[{"index": 0, "name": "ground", "height": 0.0}])
+    train([session], "buffer", "knn", {}, tmp_path / "model")
+    ctx = ReportContext(tmp_path / "model")
+    assert ctx.floor_name(0) == "floor 0 (ground)"
+    walls = ctx.occupancy_map(0)  # drawn under the model's radio maps
+    assert walls.image.shape == ReportContext(session_copy).occupancy_map(0).image.shape
+    page = build_report(tmp_path / "model", only=["map", "radio_map"]).read_text()
+    assert "RSS heat maps, floor 0 (ground)" in page and 'class="missing"' not in page
+
+
+def test_radio_map_promises_no_stars_a_recorded_session_cannot_have(session_copy):
+    from h4lo.session import Session
+
+    Session.open(session_copy).update_manifest(frame={"x": 0.0, "y": 0.0, "yaw_deg": 0.0, "reference": "B7"})
+    page = build_report(session_copy, session_copy / "r.html", only=["radio_map"]).read_text()
+    assert "stars are the known access point positions" not in page
+    assert "positions are not known" in page and "[access_points]" in page
+
+
 def test_not_a_session_is_a_one_line_error(tmp_path):
     with pytest.raises(H4loError, match=r"neither a session .* nor a model dir"):
         build_report(tmp_path)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import html
 import subprocess
 import sys
 import tempfile
@@ -49,13 +50,18 @@ class View3DSection(SectionPlugin, name="view3d", title="3D view of the floors",
         if ctx.kind == "model":
             return None  # a model dir has no walk to show
         scene = scene_of(ctx)
-        floors = np.unique(np.round(scene.path[:, 2], 1))
+        floors = np.unique(ctx.trajectory_floors(ctx.trajectory()))  # the stairs between are no floors
         if len(floors) < 2 and len(scene.maps) < 2 and not ctx.params.always:
             return None
         png = render_png(scene, (ctx.params.width, ctx.params.height), ctx.params.timeout_s)
-        note = (f"<p>{len(floors)} floor height(s), {len(scene.maps)} occupancy map(s), "
-                f"{len(scene.states)} states; path coloured by time, start green, end red.</p>")
+        walked = ", ".join(html.escape(ctx.floor_name(int(f))) for f in floors)
+        note = (f"<p>{_count(len(floors), 'floor')} walked ({walked}), {_count(len(scene.maps), 'occupancy map')}, "
+                f"{_count(len(scene.states), 'state')}; path coloured by time, start green, end red.</p>")
         return self.section(note + ctx.png_bytes(png, "3D view of the floors"))
+
+
+def _count(n: int, thing: str) -> str:
+    return f"{n} {thing}{'' if n == 1 else 's'}"
 
 
 def render_png(scene: Scene, size: tuple[int, int], timeout_s: float) -> bytes:

@@ -69,6 +69,8 @@ def test_report_has_a_rendered_3d_view(two_floors, tmp_path):
     assert (rgb < 0.95).any(axis=2).mean() > 0.02  # something drawn on the white background
     assert len(np.unique((rgb * 255).astype(np.uint8).reshape(-1, 3), axis=0)) > 50  # colour maps
     assert "3D view: the VTK renderer failed" not in page
+    # the stairs' heights are no floors of their own
+    assert "2 floors walked (floor 0 (ground), floor 1 (first))" in page and "floor height" not in page
 
 
 def test_single_floor_has_no_3d_view_unless_asked(tmp_path):
