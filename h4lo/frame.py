@@ -9,6 +9,7 @@ session's map (rotation search, translation by FFT cross-correlation).
 from __future__ import annotations
 
 import hashlib
+from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Mapping
@@ -42,6 +43,36 @@ def frame_id(session) -> str:
     """``[frame].reference`` of a session, else ``own:<name>`` (its own, unregistered frame)."""
     f = session.manifest.get("frame") or {}
     return str(f.get("reference") or f"own:{session.manifest.get('name', session.path.name)}")
+
+
+def _name(session) -> str:
+    return str(session.manifest.get("name", session.path.name))
+
+
+def require_one_frame(sessions) -> str:
+    """The one building frame of ``sessions``; H4loError naming each session in another frame and
+    the ``h4lo frame`` command that puts it into the frame most of them share."""
+    frames = [frame_id(s) for s in sessions]
+    if len(set(frames)) <= 1:
+        return frames[0] if frames else ""
+    registered = [f for f in frames if not f.startswith("own:")]
+    target = Counter(registered or frames).most_common(1)[0][0]
+    ref = sessions[frames.index(target)]
+    by_name = {_name(s): s for s in sessions}
+    fixes = []
+    for s, f in zip(sessions, frames):
+        if f == target:
+            continue
+        owner = f[len("own:"):] if f.startswith("own:") else None
+        if owner == _name(s):
+            why = "is not registered"
+        elif owner is not None:
+            later = f" before {owner} was registered to {target!r}" if frame_id(by_name.get(owner, s)) == target else ""
+            why = f"was framed to {owner}{later}, so it is still in {owner}'s own frame"
+        else:
+            why = f"is in {f!r}"
+        fixes.append(f"{s.path} {why}: run 'h4lo frame {s.path} --to {ref.path}'")
+    raise H4loError(f"the sessions are in different frames ({', '.join(sorted(set(frames)))}); " + "; ".join(fixes))
 
 
 def parse_transform(text: str) -> np.ndarray:

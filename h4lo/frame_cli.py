@@ -46,5 +46,9 @@ def frame(session, ref, points, transform, reference, json_mode):
     fr.set_frame(opened, pose, name, method, detail)
     out = {"x": float(pose[0]), "y": float(pose[1]), "yaw_deg": float(pose[2] * 180 / 3.141592653589793),
            "reference": name, "method": method, **detail}
-    emit(out, json_mode, [f"{session}: frame {name!r} by {method}: x {out['x']:.3f} m, y {out['y']:.3f} m, "
-                           f"yaw {out['yaw_deg']:.2f} deg" + (f" ({detail['warning']})" if "warning" in detail else "")])
+    lines = [f"{session}: frame {name!r} by {method}: x {out['x']:.3f} m, y {out['y']:.3f} m, "
+             f"yaw {out['yaw_deg']:.2f} deg" + (f" ({detail['warning']})" if "warning" in detail else "")]
+    if name.startswith("own:"):
+        lines.append(f"note: {ref} is not registered to a building, so {session} is now in its own frame {name!r}; "
+                     f"after registering {ref} (--points or --transform), frame {session} to it again")
+    emit(out, json_mode, lines)

@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING, Any, ClassVar
 import numpy as np
 
 from h4lo.errors import H4loError
-from h4lo.frame import building_pose, frame_id, to_building
+from h4lo.frame import building_pose, frame_id, require_one_frame, to_building
 from h4lo.geometry import interpolate_poses
 from h4lo.lever_arm import apply_lever_arm, tag_lever_arm
 from h4lo.params import Params, param
@@ -70,10 +70,7 @@ def label_sessions(sessions: list[Session], cutting: Cutting, params: LabelParam
     """One state set for all ``sessions`` (their paths walked in order, cut by ``cutting``) and,
     per session, a StageResult with ``states.json`` and ``labels.csv``. With ``params.fill``, the
     first session's layout polygon is covered with states where the paths never went."""
-    frames = {frame_id(s) for s in sessions}
-    if len(frames) > 1:
-        raise H4loError(f"{sessions[0].path}: the sessions are in different frames ({', '.join(sorted(frames))}); "
-                        f"put them into one building frame with 'h4lo frame' first")
+    require_one_frame(sessions)
     paths = []
     for i, s in enumerate(sessions):
         paths.append(session_paths(s, tag_lever_arm(s, params.lever_x, params.lever_y), params.max_gap))

@@ -5,7 +5,7 @@ from click.testing import CliRunner
 
 from h4lo.cli import main
 from h4lo.errors import H4loError
-from h4lo.frame import fit_points, match_maps, read_map_points
+from h4lo.frame import fit_points, match_maps, read_map_points, require_one_frame
 from h4lo.session import Session
 
 
@@ -113,3 +113,36 @@ def test_a_frame_found_on_other_poses_is_reported_stale(h4lo_session_with_poses)
     assert check.exit_code == 1 and "[frame] was found on other poses" in check.output
     assert cli.invoke(main, ["frame", path, "--transform", "1,2,30", "--reference", "house"]).exit_code == 0
     assert cli.invoke(main, ["check", path]).exit_code == 0
+
+
+def room_walls(step=0.05):
+    """The walls of a 6 m x 4 m room with an inner wall (no symmetry), as points."""
+    corners = np.array([[0, 0], [6, 0], [6, 4], [0, 4], [0, 0]], float)
+    lines = [np.linspace(a, b, int(np.linalg.norm(b - a) / step)) for a, b in zip(corners, corners[1:])]
+    lines.append(np.linspace([2.0, 0.0], [2.0, 2.5], int(2.5 / step)))
+    return np.vstack(lines)
+
+
+def test_sessions_framed_to_a_session_before_it_was_registered_are_named_with_the_fix(tmp_path):
+    """B and C framed --to A while A is unregistered keep A's own frame; when A is registered later,
+    training them together names B and C and the command that fixes each."""
+    pts = room_walls()
+    paths = {}
+    for name in ("walkA", "walkB", "walkC"):
+        session = Session.create(tmp_path / name, name)
+        write_map(session.derived_dir("poses"), pts)
+        paths[name] = str(session.path)
+    cli = CliRunner()
+    out = cli.invoke(main, ["frame", paths["walkB"], "--to", paths["walkA"]])
+    assert out.exit_code == 0 and "note: " in out.output and "'own:walkA'" in out.output, out.output
+    assert cli.invoke(main, ["frame", paths["walkC"], "--to", paths["walkA"]]).exit_code == 0
+    out = cli.invoke(main, ["frame", paths["walkA"], "--transform", "1,2,90", "--reference", "Building 7"])
+    assert out.exit_code == 0 and "note" not in out.output
+    out = cli.invoke(main, ["train", paths["walkA"], paths["walkB"], paths["walkC"], "--out", str(tmp_path / "m")])
+    assert out.exit_code == 2 and len(out.output.strip().splitlines()) == 1, out.output
+    for name in ("walkB", "walkC"):
+        assert (f"{paths[name]} was framed to walkA before walkA was registered to 'Building 7'" in out.output
+                and f"run 'h4lo frame {paths[name]} --to {paths['walkA']}'" in out.output), out.output
+    unregistered = Session.create(tmp_path / "walkD", "walkD")
+    with pytest.raises(H4loError, match=f"{unregistered.path} is not registered: run 'h4lo frame {unregistered.path} --to "):
+        require_one_frame([Session.open(paths["walkA"]), unregistered])
