@@ -5,16 +5,22 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 PLUGIN_DIRS := $(patsubst %/pyproject.toml,%,$(wildcard plugins/*/pyproject.toml))
 TEMPLATE    := examples/plugin-template
+TEMPLATE_STAMP := $(VENV)/.template-installed
 
 .PHONY: setup browser demo test benchmarks clean
 
-$(STAMP): pyproject.toml $(addsuffix /pyproject.toml,$(PLUGIN_DIRS)) $(TEMPLATE)/pyproject.toml
+$(STAMP): pyproject.toml $(addsuffix /pyproject.toml,$(PLUGIN_DIRS))
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
-	$(BIN)/python -m pip install -q -e '.[test]' $(foreach d,$(PLUGIN_DIRS),-e ./$(d)) -e ./$(TEMPLATE)
+	$(BIN)/python -m pip install -q -e '.[test]' $(foreach d,$(PLUGIN_DIRS),-e ./$(d))
 	touch $@
 
 setup: $(STAMP)
+
+# The example third-party plugin (states plugin `kmeans`) is installed for the tests only.
+$(TEMPLATE_STAMP): $(STAMP) $(TEMPLATE)/pyproject.toml
+	$(BIN)/python -m pip install -q -e ./$(TEMPLATE)
+	touch $@
 
 # Debian's Chromium for the browser tests (never a browser download).
 browser:
@@ -27,7 +33,7 @@ demo: setup
 	$(BIN)/h4lo run out/sample --report out/report.html
 	@echo "The report of the sample recording is at $(abspath out/report.html)"
 
-test: setup browser
+test: setup $(TEMPLATE_STAMP) browser
 	$(BIN)/python -m pytest -q -p no:cacheprovider tests $(addsuffix /tests,$(PLUGIN_DIRS)) $(TEMPLATE)/tests
 
 clean:

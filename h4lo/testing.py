@@ -4,8 +4,8 @@ Installed with h4lo (entry point ``pytest11``), so in a plugin's tests::
 
     from h4lo.testing import check_states_plugin
 
-    def test_contract(h4lo_session_with_poses):
-        check_states_plugin(MyStates(), h4lo_session_with_poses)
+    def test_contract(h4lo_session_with_poses, tmp_path):
+        check_states_plugin(MyStates(), h4lo_session_with_poses, tmp_path)
 
 Fixtures: ``datasets_dir`` (the shared real datasets), ``h4lo_session`` (a fresh copy of a 30-second simulated session with LiDAR, IMU, RSS,
 wrist accelerometer and ground truth) and ``h4lo_session_with_poses`` (the same with the ground
@@ -27,11 +27,14 @@ import pytest
 from h4lo.check import check_session
 from h4lo.errors import H4loError
 from h4lo.geometry import read_tum
+from h4lo.rss import read_rss
 from h4lo.stage import API_VERSION, StageResult, required_methods, run_plugin
 from h4lo.session import Session
 from h4lo.states.files import read_labels, read_states
 
 EVALUATION_KEYS = ("n", "mean", "median", "p75", "p90", "rmse", "max", "cdf")
+STATES_KEYS = ("states", "adjacency", "unlabelled")  # of states.json
+STATE_KEYS = ("id", "x", "y", "size", "floor", "n_samples", "n_poses")  # of each of its states
 
 
 def tree_digest(path: Path) -> str:
@@ -106,17 +109,33 @@ def check_poses_plugin(plugin: Any, session: Session, tmp_path: Path, params: An
 
 
 def check_states_plugin(plugin: Any, session: Session, tmp_path: Path, params: Any = None) -> StageResult:
-    """Contract of a states plugin: states.json with valid adjacency and one label per RSS sample."""
+    """Contract of a states plugin: states.json with every documented key and a valid adjacency,
+    one label per RSS sample at its time on the session clock, and counts that match the labels."""
     result = run_stage_contract(plugin, "states", session, params)
     folder = _write(result, tmp_path / "states")
+    document = json.loads((folder / "states.json").read_text())
+    missing = [key for key in STATES_KEYS if key not in document]
+    assert not missing, f"states.json lacks {missing} (docs/architecture.md)"
+    for k, entry in enumerate(document["states"]):
+        missing = [key for key in STATE_KEYS if key not in entry]
+        assert not missing, f"states.json: states[{k}] lacks {missing} (docs/architecture.md)"
     states = read_states(folder / "states.json")  # H4loError names what is malformed
     ids = set(states.id.tolist())
     assert ids, "no states"
+    assert states.id.tolist() == list(range(len(states))), "state ids must be 0, 1, ... in order"
     for i, j in states.adjacency.tolist():
         assert i in ids and j in ids and i != j, f"adjacency pair {(i, j)} names unknown states"
     labels = read_labels(folder / "labels.csv")
-    assert len(labels["t"]) == len(session.read_table("rss")["t"]), "one label row per RSS sample"
-    assert set(np.unique(labels["state"]).astype(int)) <= ids | {-1}
+    rss, _ = read_rss(session)
+    assert len(labels["t"]) == len(rss["t"]), "one label row per RSS sample"
+    np.testing.assert_allclose(labels["t"], rss["t"], atol=1e-6, err_msg="labels.csv t must be the RSS "
+                               "times on the session clock (h4lo.states.inputs.tag_paths reads them so)")
+    state = labels["state"].astype(int)
+    assert set(np.unique(state)) <= ids | {-1}
+    counts = np.bincount(state[state >= 0], minlength=len(states))
+    assert np.array_equal(states.n_samples, counts), "n_samples must count each state's rows in labels.csv"
+    assert states.unlabelled == int(np.sum(state < 0)), "unlabelled must count the rows of state -1"
+    assert np.all(states.n_poses >= 0) and states.n_poses.sum() > 0, "n_poses must count the poses in each state"
     return result
 
 

@@ -9,46 +9,16 @@ from typing import TYPE_CHECKING, Any, ClassVar
 import numpy as np
 
 from h4lo.errors import H4loError
-from h4lo.frame import building_pose, frame_id, require_one_frame, to_building
-from h4lo.geometry import interpolate_poses
-from h4lo.lever_arm import apply_lever_arm, tag_lever_arm
-from h4lo.params import Params, param
-from h4lo.rss import read_rss
+from h4lo.frame import building_pose
+from h4lo.params import param
 from h4lo.stage import PluginBase, Progress, StageResult, no_progress
 from h4lo.states.discretise import Cutting, assign, make_states
 from h4lo.states.files import states_json
+from h4lo.states.inputs import TagParams, tag_paths
 from h4lo.tables import format_csv_table
 
 if TYPE_CHECKING:
     from h4lo.session import Session
-
-
-@dataclass
-class SessionPaths:
-    """One session's tag path (building frame) and its RSS rows with interpolated positions."""
-
-    path_xy: np.ndarray
-    path_floor: np.ndarray
-    rss: dict
-    rss_xy: np.ndarray
-    rss_floor: np.ndarray
-    rss_valid: np.ndarray
-    clock: dict
-
-
-def session_paths(session, lever: tuple[float, float], max_gap: float) -> SessionPaths:
-    """Tag path and RSS positions of a session, on the session clock and in the building frame."""
-    traj = session.poses()
-    poses = to_building(session, traj.poses)
-    rss, clock_report = read_rss(session)
-    t = rss["t"]
-    at, valid = interpolate_poses(traj.t, poses, t, max_gap)
-    z = np.interp(t, traj.t, traj.z) if len(traj) else np.zeros(len(t))
-    xy = np.full((len(t), 2), np.nan)
-    if valid.any():
-        xy[valid] = apply_lever_arm(at[valid], lever)
-    return SessionPaths(apply_lever_arm(poses, lever), session.floor_of(traj.z), rss, xy,
-                        session.floor_of(z) if len(z) else np.zeros(0, np.int64), valid, clock_report)
 
 
 def layout_polygon(session) -> np.ndarray:
@@ -70,11 +40,7 @@ def label_sessions(sessions: list[Session], cutting: Cutting, params: LabelParam
     """One state set for all ``sessions`` (their paths walked in order, cut by ``cutting``) and,
     per session, a StageResult with ``states.json`` and ``labels.csv``. With ``params.fill``, the
     first session's layout polygon is covered with states where the paths never went."""
-    require_one_frame(sessions)
-    paths = []
-    for i, s in enumerate(sessions):
-        paths.append(session_paths(s, tag_lever_arm(s, params.lever_x, params.lever_y), params.max_gap))
-        progress(i + 1, len(sessions) + 1)
+    paths = tag_paths(sessions, params, lambda done, total: progress(done, total + 1))
     sep = np.full((1, 2), np.nan)
     xy = np.concatenate([np.concatenate([p.path_xy, sep]) for p in paths])
     fl = np.concatenate([np.r_[p.path_floor, -1] for p in paths])
@@ -84,17 +50,11 @@ def label_sessions(sessions: list[Session], cutting: Cutting, params: LabelParam
     results = []
     n_poses = np.bincount(path_states[path_states >= 0], minlength=len(st))
     for s, p in zip(sessions, paths):
-        lab = assign(p.rss_xy, p.rss_floor, st, cutting.label_reach)
-        lab[~p.rss_valid] = -1
+        cols = p.labels(assign(p.rss_xy, p.rss_floor, st, cutting.label_reach))
+        lab = cols["state"]
         n_samples = np.bincount(lab[lab >= 0], minlength=len(st))
         unl = int(np.sum(lab < 0))
-        cols = {"t": p.rss["t"], "ap": p.rss["ap"], "tag": p.rss["tag"], "rssi": p.rss["rssi"],
-                "x": p.rss_xy[:, 0], "y": p.rss_xy[:, 1],
-                "floor": np.where(p.rss_valid, p.rss_floor, -1), "state": lab}
-        extra = {"method": cutting.method, "frame": frame_id(s),
-                 "lever_arm": list(tag_lever_arm(s, params.lever_x, params.lever_y)),
-                 "unlabelled_no_pose": int(np.sum(~p.rss_valid)), "rss_clock": p.clock,
-                 "sessions": [str(x.manifest.get("name")) for x in sessions]}
+        extra = {"method": cutting.method, **p.about(), "sessions": [str(x.manifest.get("name")) for x in sessions]}
         summary = {"states": len(st), "edges": int(len(st.adjacency)), "samples": int(len(lab)),
                    "labelled": int(len(lab) - unl), "unlabelled": unl,
                    "unlabelled_no_pose": int(np.sum(~p.rss_valid))}
@@ -105,12 +65,10 @@ def label_sessions(sessions: list[Session], cutting: Cutting, params: LabelParam
 
 
 @dataclass
-class LabelParams(Params):
-    """The parameters every path-states plugin has: where the tag was, when a sample has a pose."""
+class LabelParams(TagParams):
+    """The parameters every path-states plugin has: where the tag was, when a sample has a pose
+    (:class:`TagParams`), and whether the layout is filled."""
 
-    max_gap: float = param(1.0, "RSS samples further than this (s) from two poses stay unlabelled", gt=0)
-    lever_x: float = param(float("nan"), "tag position in the pose frame, x forward (m); NaN = manifest", finite=False)
-    lever_y: float = param(float("nan"), "tag position in the pose frame, y left (m); NaN = manifest, else 0", finite=False)
     fill: bool = param(False, "also cover the layout polygon where the path never went")
 
 
