@@ -23,6 +23,7 @@ from typing import Any, Callable, Mapping
 from h4lo import provenance
 from h4lo.check import stale_outputs
 from h4lo.errors import H4loError
+from h4lo.evaluate.localisation import localisation_stage
 from h4lo.files import folder_lock
 from h4lo.frame import poses_digest
 from h4lo.geometry import parse_tum
@@ -308,20 +309,31 @@ def building_files(session: Session) -> dict[str, str | bytes]:
     return files
 
 
-def localise(model_dir: Path, session: Session, sets: Mapping[str, Mapping[str, Any]], force: bool = False) -> StageOutcome:
+def localise(model_dir: Path, session: Session, sets: Mapping[str, Mapping[str, Any]], force: bool = False,
+             output: str | None = None) -> StageOutcome:
     """Localise every RSS sample of ``session`` with the model in ``model_dir`` into its
-    ``derived/localisation/`` (cached on the session's inputs, the model and the parameters: the
-    model's own, overridden by ``sets["fingerprints"]``)."""
+    ``derived/localisation/`` (``derived/localisation-OUTPUT/`` for a named output), with the
+    model's ``states.json`` (what the estimates' states are); cached on the session's inputs, the
+    model and the parameters: the model's own, overridden by ``sets["fingerprints"]``."""
     from h4lo.fingerprint.model import load_model
 
+    folder = session.derived_dir(localisation_stage(output))
     _, meta = load_model(model_dir)
     name = str(meta.get("plugin", "hmm"))
     plugin = load_plugin("fingerprints", name)
     params = make_params(plugin, {**meta.get("params", {}), **sets.get("fingerprints", {})}, "--set fingerprints")
+    trained = _provenance(Path(model_dir), "model") or {}
+
+    def run() -> list[StageResult]:
+        result = plugin.localise(Path(model_dir), session, params)
+        states = Path(model_dir) / "states.json"
+        if states.is_file():
+            result.files.setdefault("states.json", states.read_text())
+        return [result]
+
     with session.locked():
         upstream = digest(session_inputs(session), model_digest(model_dir))
-        (outcome,), _ = run_cached("localisation", "fingerprints", name, params, [upstream],
-                                   [session.derived_dir("localisation")],
-                                   lambda: [plugin.localise(Path(model_dir), session, params)], force,
-                                   {"model": str(model_dir)})
+        (outcome,), _ = run_cached("localisation", "fingerprints", name, params, [upstream], [folder], run, force,
+                                   {"model": str(model_dir), "states_plugin": trained.get("states_plugin"),
+                                    "output": output})
     return outcome

@@ -1,7 +1,24 @@
 """Localisation error statistics: mean, median, p75, p90, RMSE, max and the error CDF."""
 from __future__ import annotations
 
+import re
+
 import numpy as np
+
+from h4lo.errors import H4loError
+
+LOCALISATION = "localisation"  # the derived/ folder of a session's localisation
+
+
+def localisation_stage(name: str | None = None) -> str:
+    """The ``derived/`` folder of a localisation: ``localisation``, or ``localisation-NAME`` for a
+    named one (``h4lo localise --name NAME``), so that several models' results sit side by side."""
+    if not name:
+        return LOCALISATION
+    if not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9_.+-]{0,63}", name):
+        raise H4loError(f"--name {name!r}: expected up to 64 letters, digits and . _ + - (starting with a "
+                        f"letter or digit)")
+    return f"{LOCALISATION}-{name}"
 
 
 def position_errors(est_xy: np.ndarray, true_xy: np.ndarray) -> np.ndarray:

@@ -12,18 +12,21 @@ from h4lo.errors import H4loError
 
 @click.command()
 @click.argument("session", type=click.Path(path_type=Path))
+@click.option("--name", "output", metavar="NAME", help="The named output of 'h4lo localise --name NAME'.")
 @click.option("--json", "json_mode", is_flag=True, help="Print the statistics as JSON.")
-def localisation(session, json_mode):
-    """Localisation error of SESSION's derived/localisation/estimates.csv against its ground truth."""
-    from h4lo.evaluate.localisation import error_stats, position_errors
+def localisation(session, output, json_mode):
+    """Localisation error of SESSION's derived/localisation/estimates.csv (or
+    derived/localisation-NAME/ with --name) against its ground truth."""
+    from h4lo.evaluate.localisation import error_stats, localisation_stage, position_errors
     from h4lo.fingerprint.data import ground_truth_at
     from h4lo.session import Session
     from h4lo.tables import read_csv_table
 
     opened = Session.open(session)
-    path = opened.derived_dir("localisation") / "estimates.csv"
+    path = opened.derived_dir(localisation_stage(output)) / "estimates.csv"
     if not path.is_file():
-        raise H4loError(f"{path}: no estimates (run 'h4lo localise MODEL_DIR {session}' first)")
+        raise H4loError(f"{path}: no estimates (run 'h4lo localise MODEL_DIR {session}"
+                        f"{f' --name {output}' if output else ''}' first)")
     est = read_csv_table(path, required=("t", "x", "y", "floor", "state", "p"), sorted_by="t")
     truth = ground_truth_at(opened, est["t"])
     if truth is None:

@@ -48,17 +48,20 @@ def train(sessions, states_name, fp_name, out, sets, json_mode):
 @click.argument("model_dir", type=click.Path(path_type=Path))
 @click.argument("session", type=click.Path(path_type=Path))
 @click.option("--set", "sets", multiple=True, help="fingerprints.NAME=VALUE (default: the model's own).")
+@click.option("--name", "output", metavar="NAME",
+              help="Write to derived/localisation-NAME/ instead of derived/localisation/ (to compare models).")
 @click.option("--json", "json_mode", is_flag=True, help="Print the summary as JSON.")
-def localise(model_dir, session, sets, json_mode):
+def localise(model_dir, session, sets, output, json_mode):
     """Localise every RSS sample of SESSION with the model in MODEL_DIR
-    (writes derived/localisation/estimates.csv)."""
+    (writes derived/localisation/estimates.csv, or derived/localisation-NAME/ with --name)."""
+    from h4lo.evaluate.localisation import localisation_stage
     from h4lo.pipeline import localise as localise_session
     from h4lo.session import Session
 
     opened = Session.open(session)
-    s = localise_session(model_dir, opened, _sets(sets)).summary
-    lines = [f"localised {s['rows']} RSS samples ({s['observations']} observations) -> "
-             f"{opened.derived_dir('localisation') / 'estimates.csv'}"]
+    folder = opened.derived_dir(localisation_stage(output))
+    s = localise_session(model_dir, opened, _sets(sets), output=output).summary
+    lines = [f"localised {s['rows']} RSS samples ({s['observations']} observations) -> {folder / 'estimates.csv'}"]
     if s["unexplained_fraction"] > 0.2:
         lines.append(f"warning: the model cannot explain {100 * s['unexplained_fraction']:.0f} % of the "
                      f"observations (state -1, p 0 in estimates.csv)")

@@ -54,20 +54,22 @@ def build_report(
     target: Path, out: Path | None = None, settings: Settings | None = None,
     only: Collection[str] | None = None,
 ) -> Path:
-    """Render the report of a session or model dir to ``out`` (default: ``default_out``).
+    """Render the report of a session, model dir or a session's localisation folder to ``out``
+    (default: ``default_out``; a localisation's ``derived/report/localisation-NAME.html``).
 
     ``settings`` maps a section name to its parameter overrides (``{"coverage": {"min_samples": 5}}``);
     ``only`` names the sections to render (default: all installed). Returns the written path.
     """
     ctx = ReportContext(Path(target))
     if out is None:
-        out = ctx.session.resolve("derived/report/report.html") if ctx.session is not None else default_out(ctx.target)
+        own = "report" if ctx.kind == "session" else ctx.target.name  # a localisation's: derived/report/<its folder>.html
+        out = ctx.session.resolve(f"derived/report/{own}.html") if ctx.session is not None else default_out(ctx.target)
     out = _writable(out)
     with ctx.session.locked() if ctx.session is not None else nullcontext():
         sections = render_sections(ctx, settings or {}, only)
         page = _env.get_template("report.html.j2").render(
             title=f"h4lo report: {ctx.name}",
-            subtitle=f"{'session' if ctx.kind == 'session' else 'model'} {ctx.target}",
+            subtitle=f"{ctx.kind} {ctx.target}",
             summary=summary_mod.summary_cards(ctx),
             notes=summary_mod.notes(ctx),
             sections=sections,

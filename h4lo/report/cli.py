@@ -14,7 +14,8 @@ from h4lo.params import parse_dotted_sets
 @click.command()
 @click.argument("targets", nargs=-1, required=True, type=click.Path(path_type=Path))
 @click.option("--out", type=click.Path(path_type=Path), help="HTML file to write (default: "
-              "SESSION/derived/report/report.html, MODEL_DIR/report.html; required to compare).")
+              "SESSION/derived/report/report.html, MODEL_DIR/report.html, "
+              "SESSION/derived/report/localisation-NAME.html; required to compare).")
 @click.option("--name", "names", multiple=True, help="Label of each target in a comparison (in order).")
 @click.option("--set", "sets", multiple=True, metavar="SECTION.PARAM=VALUE",
               help="Override a section parameter, e.g. radio_map.length_scale=3.")
@@ -23,7 +24,8 @@ from h4lo.params import parse_dotted_sets
 @click.option("--json", "json_mode", is_flag=True, help="Print the written path as JSON.")
 def report(targets: tuple[Path, ...], out: Path | None, names: tuple[str, ...],
            sets: tuple[str, ...], only: tuple[str, ...], json_mode: bool) -> None:
-    """Render the HTML report of a SESSION or MODEL_DIR; with several targets, compare them."""
+    """Render the HTML report of a SESSION, a MODEL_DIR or a SESSION/derived/localisation[-NAME]
+    folder; with several targets, compare them."""
     from h4lo.report.build import build_comparison, build_report
 
     settings = parse_dotted_sets(sets, "section", "coverage.min_samples=5")

@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import hashlib
 import html
 from collections import Counter
 from typing import Any
 
 import numpy as np
 
+from h4lo import jsonfiles
 from h4lo.errors import H4loError
 from h4lo.report.context import ReportContext
 from h4lo.report.figures import errors, floorplan
@@ -51,7 +53,7 @@ def compare(
         if est is not None:
             curves[label] = est["error"]
         rows.append({
-            "name": label, "kind": ctx.kind,
+            "name": label, "kind": ctx.kind, "method": method(ctx),
             "states": str(len(states)) if states is not None else "–",
             "samples": str(int(np.sum(lab["state"] >= 0))) if lab is not None else "–",
             "stage": stage,
@@ -69,21 +71,52 @@ def compare(
     return rows, sections
 
 
+def method(ctx: ReportContext) -> str:
+    """Which plugins made an experiment's results, from their provenance: ``states → fingerprints``."""
+    if ctx.kind == "model":
+        made = _provenance(ctx, "provenance.json")
+        states, fingerprints = made.get("states_plugin"), made.get("plugin")
+    else:
+        located, _ = _safe(ctx.localisation)
+        made = _provenance(ctx, f"derived/{located[0] if located else 'localisation'}/provenance.json")
+        fingerprints = made.get("plugin")
+        states = made.get("states_plugin") or _provenance(ctx, "derived/states/provenance.json").get("plugin")
+    return f"{states or '?'} → {fingerprints or '?'}"
+
+
+def _provenance(ctx: ReportContext, rel: str) -> dict:
+    found, _ = _safe(lambda: jsonfiles.read_json(ctx.need(rel)[0]))
+    return found or {}
+
+
 def _state_maps(contexts: list[ReportContext], labels: list[str]) -> str:
-    cells = []
+    """One map per distinct state set and walk, naming the experiments (and their methods) that share it."""
+    cells: list[str | list] = []  # a note, or [ctx, states, the experiments sharing the map]
+    by_key: dict[str, list] = {}
     for ctx, label in zip(contexts, labels):
         states, problem = _safe(ctx.states)
-        traj, _ = _safe(ctx.trajectory)
         if states is None:
             cells.append(f'<div><h3>{html.escape(label)}</h3><p class="missing">{html.escape(str(problem))}</p></div>')
             continue
-        floor = int(np.bincount(states.floor - states.floor.min()).argmax() + states.floor.min())
-        pick = states.on_floor(floor)
-        fs = {k: getattr(states, k)[pick] for k in ("id", "x", "y", "size")}
-        xy = np.zeros((0, 2))
-        if traj is not None:
-            xy = traj.xy[ctx.trajectory_floors(traj) == floor]
-        occ, _ = _safe(ctx.occupancy_map, floor)
-        fig = floorplan.floorplan_figure(occ, xy, fs, f"{label}: {len(fs['id'])} states, {ctx.floor_name(floor)}")
-        cells.append(f"<div>{ReportContext.png(fig, f'states of {label}', dpi=80)}</div>")
-    return '<div style="display:grid;grid-template-columns:repeat(auto-fit,minmax(420px,1fr));gap:12px">' + "".join(cells) + "</div>"
+        traj, _ = _safe(ctx.trajectory)
+        key = hashlib.sha256(np.concatenate([states.centres.ravel(), states.size, states.floor,
+                                             traj.poses.ravel() if traj is not None else []]).tobytes()).hexdigest()
+        if key not in by_key:
+            by_key[key] = [ctx, states, []]
+            cells.append(by_key[key])
+        by_key[key][2].append(f"{label} ({method(ctx)})")
+    return ('<div style="display:grid;grid-template-columns:repeat(auto-fit,minmax(420px,1fr));gap:12px">'
+            + "".join(cell if isinstance(cell, str) else _state_map(*cell) for cell in cells) + "</div>")
+
+
+def _state_map(ctx: ReportContext, states, users: list[str]) -> str:
+    """The states of the floor with the most states, over the walk and map of ``ctx``."""
+    floor = int(np.bincount(states.floor - states.floor.min()).argmax() + states.floor.min())
+    pick = states.on_floor(floor)
+    fs = {k: getattr(states, k)[pick] for k in ("id", "x", "y", "size")}
+    traj, _ = _safe(ctx.trajectory)
+    xy = traj.xy[ctx.trajectory_floors(traj) == floor] if traj is not None else np.zeros((0, 2))
+    occ, _ = _safe(ctx.occupancy_map, floor)
+    fig = floorplan.floorplan_figure(occ, xy, fs, f"{len(fs['id'])} states, {ctx.floor_name(floor)}")
+    names = ", ".join(html.escape(u) for u in users)
+    return f"<div>{ReportContext.png(fig, f'states of {users[0]}', dpi=80)}<p>states of {names}</p></div>"

@@ -23,6 +23,13 @@ T = TypeVar("T")
 MODEL_STAGES = ("poses", "states", "fingerprints")  # whose files a model dir holds directly
 
 
+def is_localisation_dir(folder: Path) -> bool:
+    """Whether ``folder`` is a session's ``derived/localisation[-NAME]/`` with its provenance."""
+    folder = Path(folder)
+    return (folder.name.split("-", 1)[0] == "localisation" and folder.parent.name == "derived"
+            and (folder / "provenance.json").is_file() and (folder.parent.parent / MANIFEST).is_file())
+
+
 class ReportContext:
     """Artefact access for report sections.
 
@@ -44,9 +51,14 @@ class ReportContext:
             self.session = None
             building = self.target / "building.json"  # floors, frame and access points of its sessions
             self.manifest = jsonfiles.read_json(building) if building.is_file() else {}
+        elif is_localisation_dir(self.target):
+            self.kind = "localisation"  # one model's results on a session: SESSION/derived/localisation-NAME
+            self.session = Session.open(self.target.parent.parent)
+            self.manifest = self.session.manifest
         else:
             raise H4loError(
-                f"{self.target}: neither a session ({MANIFEST}) nor a model dir (model.json)"
+                f"{self.target}: neither a session ({MANIFEST}), a model dir (model.json) nor a "
+                f"session's derived/localisation[-NAME]/"
             )
         self.params: Any = None  # the current section's Params, set by the report builder
         self.problems: list[str] = []  # corrupt optional inputs met by the current section
@@ -56,18 +68,30 @@ class ReportContext:
     # -- where things are ---------------------------------------------------------------
     @property
     def name(self) -> str:
-        """The session's name (or the model dir's folder name)."""
+        """The session's name (or the model dir's folder name); a localisation's output adds its name."""
+        if self.kind == "localisation":
+            return f"{self.manifest.get('name') or self.target.parent.parent.name} ({self.target.name})"
         return str(self.manifest.get("name") or self.target.name)
 
     def path(self, rel: str) -> Path:
         """Where artefact ``rel`` (e.g. ``derived/states/states.json``) lives for this target.
 
-        In a model dir the derived files sit directly in the folder.
+        In a model dir the derived files sit directly in the folder. A localisation's folder holds
+        its estimates and the states they refer to (the model's); the streams and poses are its
+        session's, and the session's own states and fingerprints are not this experiment's.
         """
         direct = self.target / rel
         parts = rel.split("/", 2)
         if self.kind == "model" and parts[0] == "derived" and parts[1] in MODEL_STAGES:
             return direct if direct.exists() else self.target / parts[2]
+        if self.kind == "localisation":
+            if rel.startswith("derived/localisation/"):
+                return self.target / parts[2]
+            if rel == "derived/states/states.json":
+                return self.target / "states.json"
+            if rel.startswith(("derived/states/", "derived/fingerprints/")):
+                return direct  # absent: not this experiment's
+            return self.target.parent.parent / rel
         return direct
 
     def has(self, rel: str) -> bool:

@@ -42,7 +42,7 @@ def summary_cards(ctx: ReportContext) -> list[dict[str, str]]:
     """Label/value/detail cards: session, devices, duration, distance, states, headline errors."""
     from h4lo.report.sections import localisation_errors
 
-    cards = [{"label": "session" if ctx.kind == "session" else "model", "value": ctx.name,
+    cards = [{"label": ctx.kind, "value": ctx.name,
               "detail": str(ctx.manifest.get("created", ""))}]
     devices = ctx.manifest.get("devices", [])
     if ctx.kind == "session":

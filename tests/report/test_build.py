@@ -166,7 +166,9 @@ def test_comparison_side_by_side(synthetic_session, session_copy, tmp_path):
     assert headings(page) == ["Error statistics per experiment", "Error CDFs", "States side by side"]
     assert "<td>h4lo poses</td>" in page and "<td>reference labels</td>" in page
     assert "reference labels: missing: derived/localisation/estimates.csv" in page
-    assert page.count("data:image/png;base64,") == 3  # one CDF + two state maps
+    # one CDF and one map: both experiments have the same states on the same walk
+    assert page.count("data:image/png;base64,") == 2
+    assert "<p>states of h4lo poses (synthetic → synthetic), reference labels (synthetic → ?)</p>" in page
     with pytest.raises(H4loError, match="at least two"):
         build_comparison([synthetic_session], tmp_path / "x.html")
 
