@@ -85,6 +85,19 @@ def _size(path: Path) -> str:
     return f"{total / 1e6:.1f} MB" if total >= 1e5 else f"{total} bytes"
 
 
+def recording_faults(session: Session) -> list[str]:
+    """The faults that left a recorded stream without data (``no_answer`` in ``streams/drops.csv``)."""
+    if not session.has_stream("drops") or not session.stream_path("drops").is_file():
+        return []
+    try:
+        drops = session.read_table("drops")
+    except H4loError:
+        return []  # reported with the stream's problems
+    return [f"{session.path}: {stream} on {detail}; no data was recorded from it"
+            for stream, kind, detail in zip(drops.get("stream", []), drops.get("kind", []), drops.get("detail", []))
+            if kind == "no_answer"]
+
+
 def check_session(path: Path) -> list[str]:
     """Every problem of the session at ``path``, one line each (empty when it is sound)."""
     try:
@@ -94,7 +107,7 @@ def check_session(path: Path) -> list[str]:
     problems = []
     for name, entry in session.streams().items():
         problems += stream_problems(session, name, entry)
-    return problems + derived_problems(session) + stale_outputs(session)
+    return problems + recording_faults(session) + derived_problems(session) + stale_outputs(session)
 
 
 def stale_outputs(session: Session) -> list[str]:

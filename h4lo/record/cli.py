@@ -17,6 +17,9 @@ from h4lo.record.replay import IMPORT_FORMATS, decode_rss, epoch_origin, other_d
 from h4lo.session import Session
 
 
+ANSWER_WAIT_S = 5.0  # a serial device silent this long after the start is named on the terminal
+
+
 @click.command()
 @click.option("--lidar", metavar="PORT", help="RPLIDAR A1 serial port (e.g. /dev/ttyUSB0).")
 @click.option("--imu", metavar="PORT", help="BNO055 UART serial port.")
@@ -75,9 +78,15 @@ def record(lidar, imu, rss_listen, rss_token, out, serve, serve_remote, name, ex
         click.echo(f"status page: {server.url}", err=True)
     started = time.monotonic()
     tty = sys.stderr.isatty()
+    warned = False
     while not recorder.stop_event.wait(1.0):
         if not quiet:
             click.echo(("\r" if tty else "") + recorder.status_line(), err=True, nl=not tty)
+        if not warned and time.monotonic() - started >= ANSWER_WAIT_S:
+            warned = True
+            for name, port, why in recorder.unanswered():
+                click.echo(f"{chr(10) if tty else ''}warning: {name} on {port} has not answered yet ({why}); "
+                           f"still trying", err=True)
         if duration and time.monotonic() - started >= duration:
             break
     if tty and not quiet:
@@ -93,7 +102,9 @@ def record(lidar, imu, rss_listen, rss_token, out, serve, serve_remote, name, ex
     for line in messages:
         click.echo(line)
     click.echo(f"{out}: recording {recorder.stop_reason}")
-    if recorder.stop_reason.startswith("disk full"):
+    for line in recorder.silent:  # a wrong port or a device without power: its stream is empty
+        click.echo(f"error: {line}; its stream is empty (fault 'no_answer' in {out}/streams/drops.csv)", err=True)
+    if recorder.stop_reason.startswith("disk full") or recorder.silent:
         sys.exit(1)
 
 

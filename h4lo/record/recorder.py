@@ -10,6 +10,7 @@ Faults (stalls, disconnects, health errors, protocol errors, gateway problems) g
 from __future__ import annotations
 
 import json
+import os
 import threading
 import time
 from collections import OrderedDict
@@ -119,6 +120,7 @@ class Recorder:
         write_new(self.raw_dir / "recorder.json", json.dumps({"t0_epoch": self.t0_epoch, "t0_monotonic": self.t0, "clock": "monotonic"}) + "\n")
         self.stop_event = threading.Event()
         self.stop_reason = "stopped"
+        self.silent: list[str] = []  # the serial devices that never answered, said at stop()
         self.events = EventLog(self.raw_dir / "events.csv")
         self.status: dict[str, StreamStatus] = {}
         self.logs: dict[str, RawLog] = {}
@@ -220,18 +222,29 @@ class Recorder:
         self.threads.append(thread)
 
     def stop(self) -> list[str]:
-        """Stop the devices, fsync, decode raw/ into streams/; returns the rebuild messages."""
+        """Stop the devices, fsync, decode raw/ into streams/; returns the rebuild messages.
+
+        A serial device that never delivered a sample is a ``no_answer`` fault (see :attr:`silent`)."""
         self.stop_event.set()
         if self.listener is not None:
             self.listener.close()
         for thread in self.threads:
             thread.join(timeout=5)
+        for name, port, why in self.unanswered():
+            self.silent.append(f"{name} on {port} never answered ({why})")
+            self.event(name, "no_answer", 0, f"{port}: never answered ({why})")
         self.flusher.stop()
         for log in self.logs.values():
             log.close()
         self.events.close()
         with self._session_lock:  # released after the streams are decoded
             return rebuild_streams(Session.open(self.session.path))
+
+    def unanswered(self) -> list[tuple[str, str, str]]:
+        """``(stream, port, why)`` of every serial device that has not delivered a sample yet."""
+        return [(name, port, self.status[name].fault or "no reply")
+                for name, port in (("lidar", self.config.lidar), ("imu", self.config.imu))
+                if port and self.status[name].samples == 0]
 
     # -- the LiDAR -------------------------------------------------------------------------------
     def _open(self, stream: str, port_name: str, timeout: float):
@@ -250,7 +263,8 @@ class Recorder:
                 if lost_at is None:
                     lost_at = self.now()
                     status.state = "disconnected"
-                    status.fault, status.fault_t = f"cannot open {port_name}: {exc}", time.monotonic()
+                    reason = os.strerror(exc.errno) if isinstance(exc.errno, int) else str(exc)
+                    status.fault, status.fault_t = f"cannot open {port_name}: {reason}", time.monotonic()
             self.stop_event.wait(self.config.reconnect_interval_s)
         return None
 
