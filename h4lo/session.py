@@ -156,8 +156,7 @@ class Session:
     ) -> "Session":
         """Create an empty session; refuses a folder that exists and is not empty."""
         path = Path(path)
-        if path.exists() and (not path.is_dir() or any(path.iterdir())):
-            raise H4loError(f"{path}: already exists and is not empty; refusing to overwrite it")
+        refuse_existing(path)
         for sub in FOLDERS:
             (path / sub).mkdir(parents=True, exist_ok=True)
         manifest: dict[str, Any] = {
@@ -366,6 +365,12 @@ class Session:
     def access_points(self) -> dict[str, dict[str, Any]]:
         """Known access point positions by id (may be empty)."""
         return self.manifest.get("access_points", {})
+
+
+def refuse_existing(path: Path) -> None:
+    """H4loError when ``path`` exists and is not an empty folder (a new session goes there)."""
+    if path.exists() and (not path.is_dir() or any(path.iterdir())):
+        raise H4loError(f"{path}: already exists and is not empty; refusing to overwrite it")
 
 
 def read_stage_provenance(folder: Path, stage: str) -> dict[str, Any]:

@@ -14,7 +14,7 @@ from h4lo.errors import H4loError
 from h4lo.files import write_new
 from h4lo.record import gateway
 from h4lo.record.replay import IMPORT_FORMATS, decode_rss, epoch_origin, other_decoders, replay_session
-from h4lo.session import Session
+from h4lo.session import Session, refuse_existing
 
 
 ANSWER_WAIT_S = 5.0  # a serial device silent this long after the start is named on the terminal
@@ -36,12 +36,17 @@ ANSWER_WAIT_S = 5.0  # a serial device silent this long after the start is named
 @click.option("--reserve-mb", type=float, default=64.0, show_default=True, help="Stop cleanly when free disk space falls below this.")
 @click.option("--duration", type=float, default=0.0, help="Stop after this many seconds (0 = until Ctrl-C / SIGTERM).")
 @click.option("--quiet", is_flag=True, help="No status line on the terminal.")
+@click.option("--emulate", is_flag=True, help="Record the built-in emulated helmet (an RPLIDAR A1, a BNO055 and an "
+              "RSS gateway walking a simulated building in real time) instead of --lidar/--imu.")
 def record(lidar, imu, rss_listen, rss_token, out, serve, serve_remote, name, express, imu_rate, imu_offsets,
-           stall_timeout, reserve_mb, duration, quiet) -> None:
-    """Record a session from the helmet's devices until Ctrl-C or SIGTERM."""
+           stall_timeout, reserve_mb, duration, quiet, emulate) -> None:
+    """Record a session from the helmet's devices (or, with --emulate, from the emulated helmet)
+    until Ctrl-C, SIGTERM or --duration."""
     from h4lo.record.recorder import Recorder, RecorderConfig
     from h4lo.record.status_page import StatusServer
 
+    if emulate and (lidar or imu):
+        raise H4loError("--emulate records the built-in emulated devices; leave out --lidar and --imu")
     if rss_listen:
         host, _ = gateway.parse_listen(rss_listen)
         if not gateway.is_loopback(host) and not rss_token:
@@ -55,9 +60,17 @@ def record(lidar, imu, rss_listen, rss_token, out, serve, serve_remote, name, ex
             raise H4loError(f"{option} {value}: expected a number >= 0")
     if stall_timeout <= 0:
         raise H4loError(f"--stall-timeout {stall_timeout}: expected a number of seconds > 0")
+    helmet = None
+    if emulate:
+        refuse_existing(out)  # before the walk is simulated
+        helmet = emulated_helmet(duration)
+        click.get_current_context().call_on_close(helmet.close)
+        lidar, imu, rss_listen = str(helmet.lidar.link), str(helmet.imu.link), rss_listen or "127.0.0.1:0"
+        click.echo(helmet.describe(), err=True)
     config = RecorderConfig(out=out, lidar=lidar, imu=imu, rss_listen=rss_listen, rss_token=rss_token, serve=serve,
                             name=name, express=express, imu_rate_hz=imu_rate, imu_offsets=imu_offsets,
-                            stall_timeout_s=stall_timeout, reserve_mb=reserve_mb)
+                            stall_timeout_s=stall_timeout, reserve_mb=reserve_mb,
+                            notes="recorded by h4lo record" + (f" from the emulated helmet ({helmet.about()})" if helmet else ""))
     server = StatusServer(serve, serve_remote) if serve else None  # ports are bound before the session exists
     try:
         recorder = Recorder(config)
@@ -65,7 +78,11 @@ def record(lidar, imu, rss_listen, rss_token, out, serve, serve_remote, name, ex
         if server is not None:
             server.close()
         raise
+    if helmet is not None:
+        helmet.start()  # the walk begins with the recording
     recorder.start()
+    if helmet is not None:
+        helmet.connect(recorder.listener.address)
     if server is not None:
         server.start(recorder)
 
@@ -106,6 +123,14 @@ def record(lidar, imu, rss_listen, rss_token, out, serve, serve_remote, name, ex
         click.echo(f"error: {line}; its stream is empty (fault 'no_answer' in {out}/streams/drops.csv)", err=True)
     if recorder.stop_reason.startswith("disk full") or recorder.silent:
         sys.exit(1)
+
+
+def emulated_helmet(duration: float):
+    """The emulated helmet of ``--emulate``, on a simulated walk as long as the recording."""
+    from h4lo.record.helmet import EmulatedHelmet, walk_minutes
+    from h4lo.simulate import simulate_walk
+
+    return EmulatedHelmet(simulate_walk(seed=0, floors=1, minutes=walk_minutes(duration)))
 
 
 @click.command()

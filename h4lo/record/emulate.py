@@ -201,17 +201,20 @@ class LidarEmulator(_Emulator):
 
     ``realtime`` streams at ``rate_hz`` samples/s; otherwise as fast as the host reads. ``limit``
     stops streaming after that many samples. ``sent`` counts samples put on the line intact.
+    ``origin`` (a ``time.monotonic()``) is when the walk starts: a scan then starts with the sample
+    of the wall clock's time, as a real device sees the world go on while it does not scan.
     """
 
     INFO = bytes([0x18, 29, 1, 7]) + bytes.fromhex("0123456789ABCDEF0123456789ABCDEF")
 
     def __init__(self, link: Path, feed: Feed, faults: list[Fault] = (), rate_hz: float = 2000.0,
-                 realtime: bool = True, limit: int | None = None):
+                 realtime: bool = True, limit: int | None = None, origin: float | None = None):
         super().__init__(link, list(faults))
         self.feed = feed
         self.rate_hz = rate_hz
         self.realtime = realtime
         self.limit = limit
+        self.origin = origin
         self.angle_deg = (-np.rad2deg(feed.angles_rad)) % 360.0  # the A1 turns clockwise
         order = np.argsort(self.angle_deg, kind="stable")
         self._order = order
@@ -269,6 +272,8 @@ class LidarEmulator(_Emulator):
                 return  # a device in protection stop does not scan
             w((rplidar.DESC_EXPRESS if express else rplidar.DESC_SCAN).encode())
             self.mode = "express" if express else "nodes"
+            if self.origin is not None:
+                self.index = max(self.index, int((time.monotonic() - self.origin) * self.rate_hz))
             self._t0, self._sent_at_start = time.monotonic(), self.index
 
     def _encode(self, lo: int, hi: int) -> bytes:
@@ -351,14 +356,18 @@ class LidarEmulator(_Emulator):
 class ImuEmulator(_Emulator):
     """A BNO055 in UART mode: a register map with the feed's sample in 0x08..0x35.
 
-    Every burst read of 0x08 advances to the next feed sample (so the host sets the pace);
-    ``served`` counts burst replies sent; ``limit`` makes the device stop answering after that many.
+    Every burst read of 0x08 advances to the next feed sample (so the host sets the pace), or, with
+    ``origin`` (a ``time.monotonic()``: when the walk starts), returns the feed sample of the wall
+    clock's time, as the real sensor does; ``served`` counts burst replies sent; ``limit`` makes the
+    device stop answering after that many.
     """
 
-    def __init__(self, link: Path, feed: Feed, faults: list[Fault] = (), limit: int | None = None):
+    def __init__(self, link: Path, feed: Feed, faults: list[Fault] = (), limit: int | None = None,
+                 origin: float | None = None):
         super().__init__(link, list(faults))
         self.feed = feed
         self.limit = limit
+        self.origin = origin
         self.regs = bytearray(0x80)
         self.regs[bno055.CHIP_ID_REG] = bno055.CHIP_ID
         self.regs[0x35] = 0xFF
@@ -392,7 +401,8 @@ class ImuEmulator(_Emulator):
             if self._overruns:
                 self._overruns -= 1
                 return bytes([bno055.STATUS, bno055.BUS_OVERRUN])
-            i = self.index % len(self.feed.acc)
+            i = self.index if self.origin is None else int((time.monotonic() - self.origin) * self.feed.imu_rate_hz)
+            i %= len(self.feed.acc)
             self.regs[reg : reg + bno055.DATA_LEN] = bno055.encode_burst(self.feed.acc[i], self.feed.gyr[i], self.feed.quat[i])
             self.index += 1
             self.served += 1

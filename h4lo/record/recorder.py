@@ -51,6 +51,7 @@ class RecorderConfig:
     reconnect_interval_s: float = 0.5
     fsync_interval_s: float = 0.5
     reserve_mb: float = 64.0
+    notes: str = "recorded by h4lo record"
     rss_max_line: int = 1024
     rss_max_rate: float = 200.0
     rss_max_total_rate: float = 2000.0
@@ -108,7 +109,7 @@ class Recorder:
         out = Path(config.out)
         self._session_lock = ExitStack()
         try:
-            self.session = Session.create(out, config.name or out.name, devices=self._devices(), notes="recorded by h4lo record")
+            self.session = Session.create(out, config.name or out.name, devices=self._devices(), notes=config.notes)
             self._session_lock.enter_context(self.session.locked())  # held until stop()
         except BaseException:
             if self.listener is not None:

@@ -31,3 +31,52 @@ def test_a_wrong_port_and_a_silent_device_are_one_line_each_a_fault_and_a_failed
     assert check.returncode == 1
     assert sum("never answered" in line and "no data was recorded from it" in line
                for line in check.stdout.splitlines()) == 2, check.stdout
+
+
+def test_record_emulate_plays_the_walk_in_real_time_through_the_real_recorder(tmp_path):
+    """``h4lo record --emulate``: every device at its own real rate, all on the walk's clock, and a
+    session that replays from raw/ and passes ``h4lo check``."""
+    import numpy as np
+
+    from h4lo.record.emulate import walk_feed
+    from h4lo.record.helmet import walk_minutes
+    from h4lo.simulate import simulate_walk
+
+    seconds = 4.0
+    done = subprocess.run([*H4LO, "record", "--emulate", "--duration", str(seconds), "--quiet", "--out",
+                           str(tmp_path / "s")], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert "emulated helmet: " in done.stderr and "RPLIDAR A1 on " in done.stderr
+    session = Session.open(tmp_path / "s")
+    assert "emulated helmet" in session.manifest["notes"]
+    for command in ("check", "replay"):
+        assert subprocess.run([*H4LO, command, str(session.path)], capture_output=True).returncode == 0, command
+    walk = simulate_walk(seed=0, floors=1, minutes=walk_minutes(seconds))  # what the helmet walked
+    feed = walk_feed(walk)
+    scans, imu, rss = session.read_scans("lidar"), session.read_table("imu"), session.read_table("rss")
+    span = scans.t[-1] - scans.t[0]
+    assert abs(len(scans.angle) / (span + len(scans.scan(len(scans) - 1)[0]) / 2000.0) / 2000.0 - 1) < 0.1
+    assert abs((len(scans) - 1) / span / (2000.0 / 360) - 1) < 0.1  # the A1's 5.5 revolutions a second
+    assert len(imu["t"]) / np.ptp(imu["t"]) > 50  # polled at up to 100 Hz
+    # all three on the walk's clock: what each device sent at session time t is the walk at t
+    yaw = 2 * np.arctan2(imu["qz"], imu["qw"])
+    walk_yaw = 2 * np.arctan2(feed.quat[:, 3], feed.quat[:, 0])
+    lag = [np.argmin(np.abs(np.angle(np.exp(1j * (walk_yaw - y))))[: int(seconds * 150)]) / 100.0 - t
+           for t, y in zip(imu["t"][::25], yaw[::25])]
+    assert np.median(np.abs(lag)) < 0.2, lag
+    for i in range(1, len(scans) - 1, 5):
+        angle, ranges = scans.scan(i)
+        k = np.round(np.rad2deg(angle) % 360 / (360 / feed.ranges_m.shape[1])).astype(int) % feed.ranges_m.shape[1]
+        revs = np.arange(min(len(feed.ranges_m), int((seconds + 2) * feed.rev_hz)))
+        misfit = np.abs(feed.ranges_m[revs][:, k] - ranges[None, :]).mean(axis=1)
+        assert abs(revs[np.argmin(misfit)] / feed.rev_hz - scans.t[i]) < 0.3, (i, scans.t[i])
+    sent = walk.rss["t"] <= rss["t"][-1]
+    assert len(rss["t"]) == int(sent.sum()) and np.allclose(rss["rssi"], walk.rss["rssi"][sent])
+    assert np.all(np.abs(rss["t"] - walk.rss["t"][sent]) < 0.3)
+
+
+def test_emulate_with_device_ports_is_one_line(tmp_path):
+    done = subprocess.run([*H4LO, "record", "--emulate", "--lidar", "/dev/ttyUSB0", "--out", str(tmp_path / "s")],
+                          capture_output=True, text=True, timeout=60)
+    assert done.returncode == 2 and done.stderr.strip() == (
+        "error: --emulate records the built-in emulated devices; leave out --lidar and --imu")
