@@ -152,7 +152,7 @@ def _outcome_line(o: Any) -> str:
 @click.option("--poses", "poses_plugin", help="Poses plugin (default: grid for LiDAR sessions).")
 @click.option("--states", "states_plugin", help="States plugin (default: buffer).")
 @click.option("--fingerprints", "fingerprints_plugin", help="Fingerprints plugin (default: hmm).")
-@click.option("--set", "sets", multiple=True, metavar="STAGE.PARAM=VALUE", help="Override a parameter.")
+@click.option("--set", "sets", multiple=True, metavar="STAGE.PARAM=VALUE", help="Override a parameter (every plugin's: h4lo plugins list --params).")
 @click.option("--config", type=click.Path(path_type=Path), default=Path("h4lo.toml"), show_default=True,
               help="Optional per-stage configuration file.")
 @click.option("--report", "report_path", type=click.Path(path_type=Path),
@@ -181,7 +181,7 @@ def write_report(session: Path, out: Path | None) -> dict[str, str]:
 @click.command()
 @session_argument
 @click.option("--plugin", "plugin_name", default="grid", show_default=True, help="Poses plugin.")
-@click.option("--set", "sets", multiple=True, metavar="poses.PARAM=VALUE", help="Override a parameter.")
+@click.option("--set", "sets", multiple=True, metavar="poses.PARAM=VALUE", help="Override a parameter (every plugin's: h4lo plugins list --params).")
 @click.option("--json", "json_mode", is_flag=True)
 def poses(session: Path, plugin_name: str, sets: tuple[str, ...], json_mode: bool) -> None:
     """Estimate poses and a map of SESSION with one poses plugin (replaces earlier poses)."""
@@ -199,9 +199,9 @@ def poses(session: Path, plugin_name: str, sets: tuple[str, ...], json_mode: boo
 
 @click.command()
 @click.option("--out", type=click.Path(path_type=Path), required=True, help="New session folder.")
-@click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--seed", type=int, default=0, show_default=True, help="The building and walk (the same seed, the same session).")
 @click.option("--floors", type=int, default=1, show_default=True, help="1, or 2 with stairs.")
-@click.option("--minutes", type=float, default=2.0, show_default=True)
+@click.option("--minutes", type=float, default=2.0, show_default=True, help="Length of the walk.")
 @click.option("--access-points", type=int, default=8, show_default=True, help="6 to 12.")
 def simulate(out: Path, seed: int, floors: int, minutes: float, access_points: int) -> None:
     """Write a synthetic session (building, walk, LiDAR, IMU, RSS, wrist, ground truth) to OUT."""
@@ -229,13 +229,20 @@ class ImporterGroup(click.Group):
 
 
 def _option_for(field: dataclasses.Field, hint: Any) -> click.Option:
+    """The option of one parameter: its help, and its default when it has one worth showing; a
+    boolean that is off by default is a plain flag (``--no-odometry``), one that is on can be
+    switched off (``--keep/--no-keep``)."""
     flag = "--" + field.name.replace("_", "-")
     default = field.default if field.default is not dataclasses.MISSING else None
     help_text = field.metadata.get("help")
     if hint is bool:
-        return click.Option([f"{flag}/--no-{field.name.replace('_', '-')}"], default=default, show_default=True,
-                            help=help_text)
-    return click.Option([flag, field.name], default=None, show_default=str(default), help=help_text)
+        if not default:
+            return click.Option([flag, field.name], is_flag=True, default=None, help=help_text)
+        return click.Option([f"{flag}/--no-{field.name.replace('_', '-')}", field.name], default=True,
+                            show_default=True, help=help_text)
+    if default not in (None, ""):  # the value is only passed on when given, so the default is said here
+        help_text = f"{help_text or ''}  [default: {default}]".strip()
+    return click.Option([flag, field.name], default=None, help=help_text)
 
 
 def importer_command(name: str) -> click.Command:

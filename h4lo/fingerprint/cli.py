@@ -23,7 +23,8 @@ def _sets(values: tuple[str, ...]) -> dict[str, dict[str, str]]:
 @click.option("--states", "states_name", default="buffer", show_default=True, help="States plugin.")
 @click.option("--fingerprints", "fp_name", default="hmm", show_default=True, help="Fingerprints plugin.")
 @click.option("--out", type=click.Path(path_type=Path), required=True, help="Model folder to write.")
-@click.option("--set", "sets", multiple=True, help="states.NAME=VALUE or fingerprints.NAME=VALUE.")
+@click.option("--set", "sets", multiple=True, help="states.NAME=VALUE or fingerprints.NAME=VALUE "
+              "(every plugin's parameters: h4lo plugins list --params).")
 @click.option("--json", "json_mode", is_flag=True, help="Print the summary as JSON.")
 def train(sessions, states_name, fp_name, out, sets, json_mode):
     """Label SESSIONS with one shared state set and train a fingerprint model on them
@@ -47,7 +48,8 @@ def train(sessions, states_name, fp_name, out, sets, json_mode):
 @click.command()
 @click.argument("model_dir", type=click.Path(path_type=Path))
 @click.argument("session", type=click.Path(path_type=Path))
-@click.option("--set", "sets", multiple=True, help="fingerprints.NAME=VALUE (default: the model's own).")
+@click.option("--set", "sets", multiple=True, help="fingerprints.NAME=VALUE (default: the model's own; every "
+              "plugin's parameters: h4lo plugins list --params).")
 @click.option("--name", "output", metavar="NAME",
               help="Write to derived/localisation-NAME/ instead of derived/localisation/ (to compare models).")
 @click.option("--json", "json_mode", is_flag=True, help="Print the summary as JSON.")
