@@ -362,6 +362,10 @@ class Session:
         z = np.atleast_1d(np.asarray(z, dtype=float))
         return indices[np.argmin(np.abs(z[:, None] - heights[None, :]), axis=1)]
 
+    def rooms(self) -> list[dict[str, Any]]:
+        """Named rooms (``name``, ``floor``, ``polygon`` in building-frame metres); may be empty."""
+        return self.manifest.get("rooms", [])
+
     def access_points(self) -> dict[str, dict[str, Any]]:
         """Known access point positions by id (may be empty)."""
         return self.manifest.get("access_points", {})
