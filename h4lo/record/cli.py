@@ -42,7 +42,7 @@ def record(lidar, imu, rss_listen, rss_token, out, serve, serve_remote, name, ex
            stall_timeout, reserve_mb, duration, quiet, emulate) -> None:
     """Record a session from the helmet's devices (or, with --emulate, from the emulated helmet)
     until Ctrl-C, SIGTERM or --duration."""
-    from h4lo.record.recorder import Recorder, RecorderConfig
+    from h4lo.record.recorder import EXPECTED, Recorder, RecorderConfig
     from h4lo.record.status_page import StatusServer
 
     if emulate and (lidar or imu):
@@ -79,7 +79,7 @@ def record(lidar, imu, rss_listen, rss_token, out, serve, serve_remote, name, ex
             server.close()
         raise
     if helmet is not None:
-        helmet.start()  # the walk begins with the recording
+        helmet.start(recorder.t0)  # the walk begins with the recording, on its clock
     recorder.start()
     if helmet is not None:
         helmet.connect(recorder.listener.address)
@@ -102,8 +102,8 @@ def record(lidar, imu, rss_listen, rss_token, out, serve, serve_remote, name, ex
         if not warned and time.monotonic() - started >= ANSWER_WAIT_S:
             warned = True
             for name, port, why in recorder.unanswered():
-                click.echo(f"{chr(10) if tty else ''}warning: {name} on {port} has not answered yet ({why}); "
-                           f"still trying", err=True)
+                click.echo(f"{chr(10) if tty else ''}warning: {name} on {port} has not answered yet (expected "
+                           f"{EXPECTED[name]}; got {why}); still trying", err=True)
         if duration and time.monotonic() - started >= duration:
             break
     if tty and not quiet:

@@ -39,7 +39,7 @@ class GatewayEmulator:
         self.t = np.asarray(rss["t"], float)[order]
         self.lines = [json.dumps({"ap": str(a), "tag": str(g), "rssi": float(r)}).encode() + b"\n"
                       for a, g, r in zip(rss["ap"][order], rss["tag"][order], rss["rssi"][order])]
-        self.period = max(float(period), float(self.t[-1]) + 1.0 if len(self.t) else 1.0)
+        self.period = max(float(period), float(self.t[-1]) + 1.0) if len(self.t) else float(period)
         self.sent = 0
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -90,9 +90,10 @@ class EmulatedHelmet:
         self.imu = ImuEmulator(self.folder / "bno055", feed)
         self.gateway = GatewayEmulator(walk.rss, self.seconds)
 
-    def start(self) -> "EmulatedHelmet":
-        """Start the walk now: the serial devices answer from here on."""
-        self.origin = self.lidar.origin = self.imu.origin = time.monotonic()
+    def start(self, origin: float | None = None) -> "EmulatedHelmet":
+        """Start the walk at ``origin`` (a ``time.monotonic()``; default now, give the recorder's
+        session start to put the walk on the session clock): the serial devices answer from here on."""
+        self.origin = self.lidar.origin = self.imu.origin = time.monotonic() if origin is None else origin
         self.lidar.start()
         self.imu.start()
         return self

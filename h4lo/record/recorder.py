@@ -31,6 +31,7 @@ from h4lo.record.writer import DiskFull, EventLog, Flusher, RawLog
 from h4lo.session import Session
 
 DEVICE_ERRORS = (serial.SerialException, OSError, rplidar.ProtocolError, bno055.BnoError)
+EXPECTED = {"lidar": "an RPLIDAR A1 at 115200 baud", "imu": "a BNO055 in UART mode at 115200 baud"}
 
 
 @dataclass
@@ -232,8 +233,8 @@ class Recorder:
         for thread in self.threads:
             thread.join(timeout=5)
         for name, port, why in self.unanswered():
-            self.silent.append(f"{name} on {port} never answered ({why})")
-            self.event(name, "no_answer", 0, f"{port}: never answered ({why})")
+            self.silent.append(f"{name} on {port} never answered: expected {EXPECTED[name]}; got {why}")
+            self.event(name, "no_answer", 0, f"{port}: never answered (expected {EXPECTED[name]}; got {why})")
         self.flusher.stop()
         for log in self.logs.values():
             log.close()

@@ -22,15 +22,33 @@ def test_a_wrong_port_and_a_silent_device_are_one_line_each_a_fault_and_a_failed
     assert done.returncode == 1, done.stderr
     errors = [line for line in done.stderr.splitlines() if line.startswith("error: ")]
     assert len(errors) == 2 and "Traceback" not in done.stderr, done.stderr
-    assert f"error: lidar on {tmp_path / 'ttyUSB9'} never answered (cannot open {tmp_path / 'ttyUSB9'}: " \
-           f"No such file or directory)" in errors[0]
-    assert errors[1].startswith(f"error: imu on {silent} never answered (") and "BNO055" in errors[1]
+    assert f"error: lidar on {tmp_path / 'ttyUSB9'} never answered: expected an RPLIDAR A1 at 115200 baud; " \
+           f"got cannot open {tmp_path / 'ttyUSB9'}: No such file or directory;" in errors[0]
+    assert errors[1].startswith(f"error: imu on {silent} never answered: expected a BNO055 in UART mode at "
+                                f"115200 baud; got ") and "no reply" in errors[1], errors[1]
     drops = Session.open(tmp_path / "s").read_table("drops")
     assert sorted(drops["stream"][drops["kind"] == "no_answer"].tolist()) == ["imu", "lidar"]
     check = subprocess.run([*H4LO, "check", str(tmp_path / "s")], capture_output=True, text=True)
     assert check.returncode == 1
-    assert sum("never answered" in line and "no data was recorded from it" in line
+    assert sum("never answered" in line and "expected " in line and "no data was recorded from it" in line
                for line in check.stdout.splitlines()) == 2, check.stdout
+
+
+def test_a_lidar_on_a_silent_pty_names_the_port_and_the_device_expected(tmp_path):
+    """A port that opens (a real pty) but where no RPLIDAR answers: its protocol error, one line."""
+    master, slave = os.openpty()
+    silent = os.ttyname(slave)
+    try:
+        done = subprocess.run([*H4LO, "record", "--lidar", silent, "--duration", "2", "--quiet",
+                               "--out", str(tmp_path / "s")], capture_output=True, text=True, timeout=60)
+    finally:
+        os.close(master)
+        os.close(slave)
+    errors = [line for line in done.stderr.splitlines() if line.startswith("error: ")]
+    assert done.returncode == 1 and len(errors) == 1 and "Traceback" not in done.stderr, done.stderr
+    assert errors[0].startswith(f"error: lidar on {silent} never answered: expected an RPLIDAR A1 at 115200 "
+                                f"baud; got protocol: RPLIDAR: descriptor timed out"), errors[0]
+    assert errors[0].endswith(f"its stream is empty (fault 'no_answer' in {tmp_path / 's'}/streams/drops.csv)")
 
 
 def test_record_emulate_plays_the_walk_in_real_time_through_the_real_recorder(tmp_path):
@@ -70,9 +88,13 @@ def test_record_emulate_plays_the_walk_in_real_time_through_the_real_recorder(tm
         revs = np.arange(min(len(feed.ranges_m), int((seconds + 2) * feed.rev_hz)))
         misfit = np.abs(feed.ranges_m[revs][:, k] - ranges[None, :]).mean(axis=1)
         assert abs(revs[np.argmin(misfit)] / feed.rev_hz - scans.t[i]) < 0.3, (i, scans.t[i])
-    sent = walk.rss["t"] <= rss["t"][-1]
-    assert len(rss["t"]) == int(sent.sum()) and np.allclose(rss["rssi"], walk.rss["rssi"][sent])
-    assert np.all(np.abs(rss["t"] - walk.rss["t"][sent]) < 0.3)
+    # the gateway's advertisements arrive in the walk's order, none lost, each near its time in the walk
+    # (what fell due while the recorder was stopping may be missing: the loaded machine's last instants)
+    order = np.argsort(walk.rss["t"], kind="stable")
+    walk_t, walk_rssi, n = walk.rss["t"][order], walk.rss["rssi"][order], len(rss["t"])
+    assert n > 0 and np.allclose(rss["rssi"], walk_rssi[:n])
+    assert np.all(np.abs(rss["t"] - walk_t[:n]) < 0.3)
+    assert n == len(walk_t) or walk_t[n] > rss["t"][-1] - 0.3, (n, walk_t[n], rss["t"][-1])
 
 
 def test_emulate_with_device_ports_is_one_line(tmp_path):
