@@ -6,18 +6,13 @@ without a continuous ground truth.
 """
 from __future__ import annotations
 
-from pathlib import Path
 
 import numpy as np
 
-from h4lo.errors import H4loError
 from h4lo.evaluate.localisation import error_stats
 
 FLOOR_PENALTY_M = 15.0
 """The competition's (and IPIN's) cost of one floor of difference, in metres."""
-
-CHECKPOINT_COLUMNS = ("t", "x", "y", "floor")
-
 
 def room_index(xy: np.ndarray, floor: np.ndarray, rooms: list[dict]) -> np.ndarray:
     """Index into ``rooms`` of the room containing each point on its floor (-1 = none; the first
@@ -95,22 +90,6 @@ def estimates_at(t_est: np.ndarray, xy: np.ndarray, floor: np.ndarray, t: np.nda
                                           < np.abs(t - t_est[i - 1])), i, i - 1)
     nearest = np.clip(nearest, 0, len(t_est) - 1)
     return at, floor[nearest].astype(np.int64)
-
-
-def read_checkpoints(path: Path) -> dict[str, np.ndarray]:
-    """A ``checkpoints.csv`` (``t,x,y,floor``; building frame; sorted by ``t``), validated."""
-    from h4lo.tables import read_csv_table
-
-    cp = read_csv_table(Path(path), required=CHECKPOINT_COLUMNS, sorted_by="t")
-    for col in CHECKPOINT_COLUMNS:
-        bad = np.flatnonzero(~np.isfinite(cp[col]))
-        if len(bad):
-            raise H4loError(f"{path}:{int(bad[0]) + 2}: empty or non-numeric {col!r}; expected t,x,y,floor numbers")
-    bad = np.flatnonzero(cp["floor"] != np.round(cp["floor"]))
-    if len(bad):
-        raise H4loError(f"{path}:{int(bad[0]) + 2}: floor {cp['floor'][bad[0]]!r} is not an integer floor index")
-    cp["floor"] = cp["floor"].astype(np.int64)
-    return cp
 
 
 def score_checkpoints(estimates: dict, checkpoints: dict, rooms: list[dict] | None = None,

@@ -11,8 +11,10 @@ import numpy as np
 from h4lo.errors import H4loError
 from h4lo.frame import building_pose
 from h4lo.params import param
+from h4lo.rooms import room_names, rooms
 from h4lo.stage import PluginBase, Progress, StageResult, no_progress
 from h4lo.states.discretise import Cutting, assign, make_states
+from h4lo.states.edits import StateEditParams, apply_state_edits, remap
 from h4lo.states.files import states_json
 from h4lo.states.inputs import TagParams, tag_paths
 from h4lo.tables import format_csv_table
@@ -39,7 +41,9 @@ def label_sessions(sessions: list[Session], cutting: Cutting, params: LabelParam
                    progress: Progress = no_progress) -> list[StageResult]:
     """One state set for all ``sessions`` (their paths walked in order, cut by ``cutting``) and,
     per session, a StageResult with ``states.json`` and ``labels.csv``. With ``params.fill``, the
-    first session's layout polygon is covered with states where the paths never went."""
+    first session's layout polygon is covered with states where the paths never went; the
+    surveyor's edits (split, merge, exclude) are applied next, and each state takes the name of
+    the first session's room its centre lies in."""
     paths = tag_paths(sessions, params, lambda done, total: progress(done, total + 1))
     sep = np.full((1, 2), np.nan)
     xy = np.concatenate([np.concatenate([p.path_xy, sep]) for p in paths])
@@ -47,10 +51,19 @@ def label_sessions(sessions: list[Session], cutting: Cutting, params: LabelParam
     st, path_states = make_states(xy, fl, cutting, layout_polygon(sessions[0]) if params.fill else None)
     if len(st) == 0:
         raise H4loError(f"{sessions[0].path}: the poses give no states (empty trajectory?)")
+    by_assign, final_id, unmatched = st, None, 0
+    if params.any():
+        edited = apply_state_edits(st, path_states, xy, fl, cutting.reach, cutting.touch, params)
+        st, path_states, by_assign, final_id, unmatched = (edited.states, edited.path_states, edited.by_split,
+                                                           edited.final_id, edited.unmatched)
+    st.room = room_names(rooms(sessions[0]), st.centres, st.floor)
     results = []
     n_poses = np.bincount(path_states[path_states >= 0], minlength=len(st))
     for s, p in zip(sessions, paths):
-        cols = p.labels(assign(p.rss_xy, p.rss_floor, st, cutting.label_reach))
+        lab = assign(p.rss_xy, p.rss_floor, by_assign, cutting.label_reach)
+        if final_id is not None:
+            lab = remap(lab, final_id)
+        cols = p.labels(lab)
         lab = cols["state"]
         n_samples = np.bincount(lab[lab >= 0], minlength=len(st))
         unl = int(np.sum(lab < 0))
@@ -58,6 +71,8 @@ def label_sessions(sessions: list[Session], cutting: Cutting, params: LabelParam
         summary = {"states": len(st), "edges": int(len(st.adjacency)), "samples": int(len(lab)),
                    "labelled": int(len(lab) - unl), "unlabelled": unl,
                    "unlabelled_no_pose": int(np.sum(~p.rss_valid))}
+        if params.any():
+            summary["edits_unmatched"] = unmatched
         results.append(StageResult(files={"states.json": states_json(st, n_samples, n_poses, unl, extra),
                                           "labels.csv": format_csv_table(cols)}, summary=summary))
     progress(len(sessions) + 1, len(sessions) + 1)
@@ -65,9 +80,10 @@ def label_sessions(sessions: list[Session], cutting: Cutting, params: LabelParam
 
 
 @dataclass
-class LabelParams(TagParams):
+class LabelParams(TagParams, StateEditParams):
     """The parameters every path-states plugin has: where the tag was, when a sample has a pose
-    (:class:`TagParams`), and whether the layout is filled."""
+    (:class:`TagParams`), the surveyor's edits (:class:`StateEditParams`) and whether the layout
+    is filled."""
 
     fill: bool = param(False, "also cover the layout polygon where the path never went")
 

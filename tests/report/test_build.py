@@ -151,7 +151,7 @@ def test_radio_map_promises_no_stars_a_recorded_session_cannot_have(session_copy
 
 
 def test_not_a_session_is_a_one_line_error(tmp_path):
-    with pytest.raises(H4loError, match=r"neither a session .* nor a model dir"):
+    with pytest.raises(H4loError, match=r"neither a session .* a model dir .* nor a session's derived/localisation"):
         build_report(tmp_path)
     with pytest.raises(H4loError, match=r"not a folder"):
         build_report(tmp_path / "nope")
