@@ -9,48 +9,18 @@ from typing import TYPE_CHECKING, Any, ClassVar
 import numpy as np
 
 from h4lo.errors import H4loError
-from h4lo.frame import building_pose, frame_id, to_building
-from h4lo.geometry import interpolate_poses
-from h4lo.lever_arm import apply_lever_arm, tag_lever_arm
+from h4lo.frame import building_pose
 from h4lo.params import param
 from h4lo.rooms import room_names, rooms
-from h4lo.rss import read_rss
 from h4lo.stage import PluginBase, Progress, StageResult, no_progress
 from h4lo.states.discretise import Cutting, assign, make_states
 from h4lo.states.edits import StateEditParams, apply_state_edits, remap
 from h4lo.states.files import states_json
+from h4lo.states.inputs import TagParams, tag_paths
 from h4lo.tables import format_csv_table
 
 if TYPE_CHECKING:
     from h4lo.session import Session
-
-
-@dataclass
-class SessionPaths:
-    """One session's tag path (building frame) and its RSS rows with interpolated positions."""
-
-    path_xy: np.ndarray
-    path_floor: np.ndarray
-    rss: dict
-    rss_xy: np.ndarray
-    rss_floor: np.ndarray
-    rss_valid: np.ndarray
-    clock: dict
-
-
-def session_paths(session, lever: tuple[float, float], max_gap: float) -> SessionPaths:
-    """Tag path and RSS positions of a session, on the session clock and in the building frame."""
-    traj = session.poses()
-    poses = to_building(session, traj.poses)
-    rss, clock_report = read_rss(session)
-    t = rss["t"]
-    at, valid = interpolate_poses(traj.t, poses, t, max_gap)
-    z = np.interp(t, traj.t, traj.z) if len(traj) else np.zeros(len(t))
-    xy = np.full((len(t), 2), np.nan)
-    if valid.any():
-        xy[valid] = apply_lever_arm(at[valid], lever)
-    return SessionPaths(apply_lever_arm(poses, lever), session.floor_of(traj.z), rss, xy,
-                        session.floor_of(z) if len(z) else np.zeros(0, np.int64), valid, clock_report)
 
 
 def layout_polygon(session) -> np.ndarray:
@@ -74,14 +44,7 @@ def label_sessions(sessions: list[Session], cutting: Cutting, params: LabelParam
     first session's layout polygon is covered with states where the paths never went; the
     surveyor's edits (split, merge, exclude) are applied next, and each state takes the name of
     the first session's room its centre lies in."""
-    frames = {frame_id(s) for s in sessions}
-    if len(frames) > 1:
-        raise H4loError(f"{sessions[0].path}: the sessions are in different frames ({', '.join(sorted(frames))}); "
-                        f"put them into one building frame with 'h4lo frame' first")
-    paths = []
-    for i, s in enumerate(sessions):
-        paths.append(session_paths(s, tag_lever_arm(s, params.lever_x, params.lever_y), params.max_gap))
-        progress(i + 1, len(sessions) + 1)
+    paths = tag_paths(sessions, params, lambda done, total: progress(done, total + 1))
     sep = np.full((1, 2), np.nan)
     xy = np.concatenate([np.concatenate([p.path_xy, sep]) for p in paths])
     fl = np.concatenate([np.r_[p.path_floor, -1] for p in paths])
@@ -100,16 +63,11 @@ def label_sessions(sessions: list[Session], cutting: Cutting, params: LabelParam
         lab = assign(p.rss_xy, p.rss_floor, by_assign, cutting.label_reach)
         if final_id is not None:
             lab = remap(lab, final_id)
-        lab[~p.rss_valid] = -1
+        cols = p.labels(lab)
+        lab = cols["state"]
         n_samples = np.bincount(lab[lab >= 0], minlength=len(st))
         unl = int(np.sum(lab < 0))
-        cols = {"t": p.rss["t"], "ap": p.rss["ap"], "tag": p.rss["tag"], "rssi": p.rss["rssi"],
-                "x": p.rss_xy[:, 0], "y": p.rss_xy[:, 1],
-                "floor": np.where(p.rss_valid, p.rss_floor, -1), "state": lab}
-        extra = {"method": cutting.method, "frame": frame_id(s),
-                 "lever_arm": list(tag_lever_arm(s, params.lever_x, params.lever_y)),
-                 "unlabelled_no_pose": int(np.sum(~p.rss_valid)), "rss_clock": p.clock,
-                 "sessions": [str(x.manifest.get("name")) for x in sessions]}
+        extra = {"method": cutting.method, **p.about(), "sessions": [str(x.manifest.get("name")) for x in sessions]}
         summary = {"states": len(st), "edges": int(len(st.adjacency)), "samples": int(len(lab)),
                    "labelled": int(len(lab) - unl), "unlabelled": unl,
                    "unlabelled_no_pose": int(np.sum(~p.rss_valid))}
@@ -122,13 +80,11 @@ def label_sessions(sessions: list[Session], cutting: Cutting, params: LabelParam
 
 
 @dataclass
-class LabelParams(StateEditParams):
-    """The parameters every path-states plugin has: where the tag was, when a sample has a pose,
-    and the surveyor's edits."""
+class LabelParams(TagParams, StateEditParams):
+    """The parameters every path-states plugin has: where the tag was, when a sample has a pose
+    (:class:`TagParams`), the surveyor's edits (:class:`StateEditParams`) and whether the layout
+    is filled."""
 
-    max_gap: float = param(1.0, "RSS samples further than this (s) from two poses stay unlabelled", gt=0)
-    lever_x: float = param(float("nan"), "tag position in the pose frame, x forward (m); NaN = manifest", finite=False)
-    lever_y: float = param(float("nan"), "tag position in the pose frame, y left (m); NaN = manifest, else 0", finite=False)
     fill: bool = param(False, "also cover the layout polygon where the path never went")
 
 

@@ -125,8 +125,33 @@ def test_model_dir_report(synthetic_session, tmp_path):
     assert len(states_json(page)) > 0
 
 
+def test_a_trained_model_keeps_the_floors_names_and_maps_for_its_report(session_copy, tmp_path):
+    from h4lo.pipeline import train
+    from h4lo.report import ReportContext
+    from h4lo.session import Session
+
+    session = Session.open(session_copy)
+    session.update_manifest(floors=[{"index": 0, "name": "ground", "height": 0.0}])
+    train([session], "buffer", "knn", {}, tmp_path / "model")
+    ctx = ReportContext(tmp_path / "model")
+    assert ctx.floor_name(0) == "floor 0 (ground)"
+    walls = ctx.occupancy_map(0)  # drawn under the model's radio maps
+    assert walls.image.shape == ReportContext(session_copy).occupancy_map(0).image.shape
+    page = build_report(tmp_path / "model", only=["map", "radio_map"]).read_text()
+    assert "RSS heat maps, floor 0 (ground)" in page and 'class="missing"' not in page
+
+
+def test_radio_map_promises_no_stars_a_recorded_session_cannot_have(session_copy):
+    from h4lo.session import Session
+
+    Session.open(session_copy).update_manifest(frame={"x": 0.0, "y": 0.0, "yaw_deg": 0.0, "reference": "B7"})
+    page = build_report(session_copy, session_copy / "r.html", only=["radio_map"]).read_text()
+    assert "stars are the known access point positions" not in page
+    assert "positions are not known" in page and "[access_points]" in page
+
+
 def test_not_a_session_is_a_one_line_error(tmp_path):
-    with pytest.raises(H4loError, match=r"neither a session .* nor a model dir"):
+    with pytest.raises(H4loError, match=r"neither a session .* a model dir .* nor a session's derived/localisation"):
         build_report(tmp_path)
     with pytest.raises(H4loError, match=r"not a folder"):
         build_report(tmp_path / "nope")
@@ -141,7 +166,9 @@ def test_comparison_side_by_side(synthetic_session, session_copy, tmp_path):
     assert headings(page) == ["Error statistics per experiment", "Error CDFs", "States side by side"]
     assert "<td>h4lo poses</td>" in page and "<td>reference labels</td>" in page
     assert "reference labels: missing: derived/localisation/estimates.csv" in page
-    assert page.count("data:image/png;base64,") == 3  # one CDF + two state maps
+    # one CDF and one map: both experiments have the same states on the same walk
+    assert page.count("data:image/png;base64,") == 2
+    assert "<p>states of h4lo poses (synthetic → synthetic), reference labels (synthetic → ?)</p>" in page
     with pytest.raises(H4loError, match="at least two"):
         build_comparison([synthetic_session], tmp_path / "x.html")
 
