@@ -50,8 +50,9 @@ def test_status_page_loads_updates_and_shows_a_device_fault(live):
             page.on("pageerror", lambda exc: errors.append(str(exc)))
             page.goto(server.url)
             wait(page, "Number(document.body.dataset.updates || 0) >= 1")
-            wait(page, "document.getElementById('banner').className === 'ok'")
-            assert "all devices OK" in page.inner_text("#banner")
+            # one condition, read at one instant: a device's momentary fault under load clears again
+            wait(page, "document.getElementById('banner').className === 'ok' && "
+                       "document.getElementById('banner').innerText.includes('all devices OK')")
             first = int(page.evaluate("document.body.dataset.updates"))
             wait(page, f"Number(document.body.dataset.updates) >= {first + 3}")
             lidar_row = page.locator("#streams tr[data-stream=lidar]").inner_text()
@@ -63,9 +64,9 @@ def test_status_page_loads_updates_and_shows_a_device_fault(live):
             assert "GB" in page.inner_text("#disk")
             wait(page, "document.getElementById('occupancy').naturalWidth > 16")
             lidar.inject("unplug", seconds=60)  # the page must say so
-            wait(page, "document.getElementById('banner').className === 'fault'")
-            banner = page.inner_text("#banner")
-            assert "DEVICE FAULT" in banner and "lidar" in banner
+            wait(page, "document.getElementById('banner').className === 'fault' && "
+                       "document.getElementById('banner').innerText.includes('lidar')")
+            assert "DEVICE FAULT" in page.inner_text("#banner")
             assert "disconnected" in page.locator("#streams tr[data-stream=lidar]").inner_text()
             assert errors == []
         finally:
