@@ -70,7 +70,7 @@ def resolve_mine(value, mine):
     return str(mine / "victim.txt") if value == "MINE" else value
 
 
-@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
 @given(data=st.data())
 def test_fuzz_manifests_never_traceback_or_write_outside(tmp_path_factory, template, data):
     root = tmp_path_factory.mktemp("fuzz")

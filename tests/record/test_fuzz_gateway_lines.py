@@ -36,7 +36,7 @@ def gateway_line(draw) -> bytes:
     return text.encode("utf-8", "surrogatepass").replace(b"\n", b" ")
 
 
-@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
 @given(st.lists(gateway_line(), min_size=1, max_size=25), st.sampled_from([None, "s3cret"]))
 def test_fuzz_gateway_lines_to_streams(tmp_path_factory, lines, token):
     root = tmp_path_factory.mktemp("fuzz")
