@@ -26,6 +26,9 @@ def frame(session, ref, points, transform, reference, json_mode):
                           points=fr.read_control_points(points) if points is not None else None,
                           transform=fr.parse_transform(transform) if transform is not None else None,
                           reference=reference)
-    emit(out, json_mode, [f"{session}: frame {out['reference']!r} by {out['method']}: x {out['x']:.3f} m, "
-                           f"y {out['y']:.3f} m, yaw {out['yaw_deg']:.2f} deg"
-                           + (f" ({out['warning']})" if "warning" in out else "")])
+    lines = [f"{session}: frame {out['reference']!r} by {out['method']}: x {out['x']:.3f} m, "
+             f"y {out['y']:.3f} m, yaw {out['yaw_deg']:.2f} deg" + (f" ({out['warning']})" if "warning" in out else "")]
+    if out["reference"].startswith("own:"):
+        lines.append(f"note: {ref} is not registered to a building, so {session} is now in its own frame "
+                     f"{out['reference']!r}; after registering {ref} (--points or --transform), frame {session} to it again")
+    emit(out, json_mode, lines)

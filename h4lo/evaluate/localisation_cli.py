@@ -1,4 +1,4 @@
-"""Command ``h4lo eval localisation SESSION [--checkpoints FILE] [--json]``."""
+"""Command ``h4lo eval localisation SESSION [--checkpoints FILE] [--name NAME] [--json]``."""
 from __future__ import annotations
 
 import json
@@ -23,22 +23,24 @@ def _line(name: str, s: dict) -> str:
 @click.argument("session", type=click.Path(path_type=Path))
 @click.option("--checkpoints", type=click.Path(path_type=Path),
               help="t,x,y,floor file to score at (default: the session's checkpoints.csv, when it has one).")
+@click.option("--name", "output", metavar="NAME", help="The named output of 'h4lo localise --name NAME'.")
 @click.option("--json", "json_mode", is_flag=True, help="Print the statistics as JSON.")
-def localisation(session, checkpoints, json_mode):
-    """Localisation error of SESSION's derived/localisation/estimates.csv: against its ground
-    truth at every estimate, and at its checkpoints (mean, median, p75, p90, RMSE, CE95, the
-    competition score with 15 m per floor, floor and room hit rates, per floor)."""
-    from h4lo.evaluate.localisation import error_stats, position_errors
+def localisation(session, checkpoints, output, json_mode):
+    """Localisation error of SESSION's derived/localisation/estimates.csv (derived/localisation-NAME/
+    with --name): against its ground truth at every estimate, and at its checkpoints (mean, median,
+    p75, p90, RMSE, CE95, the competition score with 15 m per floor, floor and room hit rates, per floor)."""
     from h4lo.evaluate.checkpoints import read_checkpoints
+    from h4lo.evaluate.localisation import error_stats, localisation_stage, position_errors
     from h4lo.evaluate.scores import localisation_scores, score_checkpoints
     from h4lo.fingerprint.data import ground_truth_at, ground_truth_floor_at
     from h4lo.session import Session
     from h4lo.tables import read_csv_table
 
     opened = Session.open(session)
-    path = opened.derived_dir("localisation") / "estimates.csv"
+    path = opened.derived_dir(localisation_stage(output)) / "estimates.csv"
     if not path.is_file():
-        raise H4loError(f"{path}: no estimates (run 'h4lo localise MODEL_DIR {session}' first)")
+        raise H4loError(f"{path}: no estimates (run 'h4lo localise MODEL_DIR {session}"
+                        f"{f' --name {output}' if output else ''}' first)")
     est = read_csv_table(path, required=("t", "x", "y", "floor", "state", "p"), sorted_by="t")
     cp_path = checkpoints or (opened.path / "checkpoints.csv")
     if checkpoints is not None and not checkpoints.is_file():

@@ -10,6 +10,7 @@ Faults (stalls, disconnects, health errors, protocol errors, gateway problems) g
 from __future__ import annotations
 
 import json
+import os
 import threading
 import time
 from collections import OrderedDict
@@ -30,6 +31,7 @@ from h4lo.record.writer import DiskFull, EventLog, Flusher, RawLog
 from h4lo.session import Session
 
 DEVICE_ERRORS = (serial.SerialException, OSError, rplidar.ProtocolError, bno055.BnoError)
+EXPECTED = {"lidar": "an RPLIDAR A1 at 115200 baud", "imu": "a BNO055 in UART mode at 115200 baud"}
 
 
 @dataclass
@@ -50,6 +52,7 @@ class RecorderConfig:
     reconnect_interval_s: float = 0.5
     fsync_interval_s: float = 0.5
     reserve_mb: float = 64.0
+    notes: str = "recorded by h4lo record"
     rss_max_line: int = 1024
     rss_max_rate: float = 200.0
     rss_max_total_rate: float = 2000.0
@@ -107,7 +110,7 @@ class Recorder:
         out = Path(config.out)
         self._session_lock = ExitStack()
         try:
-            self.session = Session.create(out, config.name or out.name, devices=self._devices(), notes="recorded by h4lo record")
+            self.session = Session.create(out, config.name or out.name, devices=self._devices(), notes=config.notes)
             self._session_lock.enter_context(self.session.locked())  # held until stop()
         except BaseException:
             if self.listener is not None:
@@ -119,6 +122,7 @@ class Recorder:
         write_new(self.raw_dir / "recorder.json", json.dumps({"t0_epoch": self.t0_epoch, "t0_monotonic": self.t0, "clock": "monotonic"}) + "\n")
         self.stop_event = threading.Event()
         self.stop_reason = "stopped"
+        self.silent: list[str] = []  # the serial devices that never answered, said at stop()
         self.events = EventLog(self.raw_dir / "events.csv")
         self.status: dict[str, StreamStatus] = {}
         self.logs: dict[str, RawLog] = {}
@@ -220,18 +224,29 @@ class Recorder:
         self.threads.append(thread)
 
     def stop(self) -> list[str]:
-        """Stop the devices, fsync, decode raw/ into streams/; returns the rebuild messages."""
+        """Stop the devices, fsync, decode raw/ into streams/; returns the rebuild messages.
+
+        A serial device that never delivered a sample is a ``no_answer`` fault (see :attr:`silent`)."""
         self.stop_event.set()
         if self.listener is not None:
             self.listener.close()
         for thread in self.threads:
             thread.join(timeout=5)
+        for name, port, why in self.unanswered():
+            self.silent.append(f"{name} on {port} never answered: expected {EXPECTED[name]}; got {why}")
+            self.event(name, "no_answer", 0, f"{port}: never answered (expected {EXPECTED[name]}; got {why})")
         self.flusher.stop()
         for log in self.logs.values():
             log.close()
         self.events.close()
         with self._session_lock:  # released after the streams are decoded
             return rebuild_streams(Session.open(self.session.path))
+
+    def unanswered(self) -> list[tuple[str, str, str]]:
+        """``(stream, port, why)`` of every serial device that has not delivered a sample yet."""
+        return [(name, port, self.status[name].fault or "no reply")
+                for name, port in (("lidar", self.config.lidar), ("imu", self.config.imu))
+                if port and self.status[name].samples == 0]
 
     # -- the LiDAR -------------------------------------------------------------------------------
     def _open(self, stream: str, port_name: str, timeout: float):
@@ -250,7 +265,8 @@ class Recorder:
                 if lost_at is None:
                     lost_at = self.now()
                     status.state = "disconnected"
-                    status.fault, status.fault_t = f"cannot open {port_name}: {exc}", time.monotonic()
+                    reason = os.strerror(exc.errno) if isinstance(exc.errno, int) else str(exc)
+                    status.fault, status.fault_t = f"cannot open {port_name}: {reason}", time.monotonic()
             self.stop_event.wait(self.config.reconnect_interval_s)
         return None
 
