@@ -10,10 +10,12 @@ from typing import Any, Callable
 
 import click
 
+from h4lo.batch.tasks import Task, import_source, run_session
 from h4lo.check import check_session
+from h4lo.cli_batch import batch_options, batch_params, check_batch, run_batch
 from h4lo.cli_output import emit
 from h4lo.errors import H4loError
-from h4lo.pipeline import load_config, parse_sets, quiet, run_pipeline, run_stage, streams_digest
+from h4lo.pipeline import StageOutcome, load_config, parse_sets, quiet, run_stage, streams_digest
 from h4lo.params import describe, make_params
 from h4lo.plugins import check_plugins, list_plugins, load_plugin
 from h4lo.stage import Progress
@@ -143,7 +145,7 @@ def _outcome_line(o: Any) -> str:
 
 
 @click.command()
-@session_argument
+@click.argument("sessions", nargs=-1, required=True, type=click.Path(path_type=Path))
 @click.option("--poses", "poses_plugin", help="Poses plugin (default: grid for LiDAR sessions).")
 @click.option("--states", "states_plugin", help="States plugin (default: buffer).")
 @click.option("--fingerprints", "fingerprints_plugin", help="Fingerprints plugin (default: hmm).")
@@ -151,25 +153,31 @@ def _outcome_line(o: Any) -> str:
 @click.option("--config", type=click.Path(path_type=Path), default=Path("h4lo.toml"), show_default=True,
               help="Optional per-stage configuration file.")
 @click.option("--report", "report_path", type=click.Path(path_type=Path),
-              help="Where to write the HTML report (default SESSION/derived/report/report.html).")
+              help="Where to write the HTML report of one session (default SESSION/derived/report/report.html).")
+@batch_options
 @click.option("--json", "json_mode", is_flag=True, help="Print the outcome as JSON, no progress bars.")
-def run(session: Path, poses_plugin: str | None, states_plugin: str | None, fingerprints_plugin: str | None,
-        sets: tuple[str, ...], config: Path, report_path: Path | None, json_mode: bool) -> None:
-    """Run every stage on SESSION in order, skipping stages whose inputs have not changed."""
-    opened = Session.open(session)
+def run(sessions: tuple[Path, ...], poses_plugin: str | None, states_plugin: str | None,
+        fingerprints_plugin: str | None, sets: tuple[str, ...], config: Path, report_path: Path | None,
+        jobs: int | None, dask: str | None, json_mode: bool) -> None:
+    """Run every stage on each SESSION in order, skipping stages whose inputs have not changed;
+    several sessions are processed in parallel (--jobs, --dask), with a summary table at the end."""
     choices = {"poses": poses_plugin, "states": states_plugin, "fingerprints": fingerprints_plugin}
     config_data = load_config(config if config.is_file() else None)
-    outcomes = run_pipeline(opened, choices, parse_sets(sets), config_data, config, progress_factory(json_mode))
-    report = write_report(session, report_path)
-    emit({"session": str(session), "stages": [dataclasses.asdict(o) for o in outcomes], "report": report},
-         json_mode, [_outcome_line(o) for o in outcomes] + [f"report        {report['status']}  {report['path']}"])
-
-
-def write_report(session: Path, out: Path | None) -> dict[str, str]:
-    """Render the session's HTML report (the pipeline's last step)."""
-    from h4lo.report.build import build_report
-
-    return {"status": "written", "path": str(build_report(session, out))}
+    args = {"choices": choices, "sets": parse_sets(sets), "config": config_data, "config_path": str(config)}
+    if len(sessions) == 1 and dask is None:
+        document = run_session(str(sessions[0]), **args, report=str(report_path) if report_path else None,
+                               progress_for=progress_factory(json_mode))
+        outcomes = [StageOutcome(**o) for o in document["stages"]]
+        report = document["report"]
+        emit(document, json_mode,
+             [_outcome_line(o) for o in outcomes] + [f"report        {report['status']}  {report['path']}"])
+        return
+    if report_path is not None:
+        raise H4loError("--report: names the report of one session; with several, each goes to SESSION/derived/report/")
+    check_batch(list(sessions), jobs, dask)
+    tasks = [Task(str(p), run_session, {"session": str(p.resolve() if dask else p), **args, "report": None})
+             for p in sessions]
+    run_batch(tasks, jobs, dask, json_mode)
 
 
 @click.command()
@@ -237,22 +245,43 @@ def importer_command(name: str) -> click.Command:
     hints = typing.get_type_hints(plugin.Params)
     fields = [f for f in dataclasses.fields(plugin.Params) if f.init]
 
-    def callback(source: Path, out: Path, **options: Any) -> None:
+    def callback(sources: tuple[Path, ...], out: Path, jobs: int | None, dask: str | None, json_mode: bool,
+                 **options: Any) -> None:
         given = {k: v for k, v in options.items() if v is not None}
-        params = make_params(plugin, given, f"h4lo import {name} --option")
-        if not source.exists():
-            raise H4loError(f"{source}: no such file or folder")
-        session = plugin.import_session(source, out, params)
-        click.echo(f"imported {source} -> {session.path} ({', '.join(session.streams())})")
+        make_params(plugin, given, f"h4lo import {name} --option")  # a wrong option: one line, before any work
+        if len(sources) == 1 and dask is None:
+            document = import_source(name, str(sources[0]), str(out), given, quiet)
+            emit(document, json_mode, [f"imported {sources[0]} -> {document['session']} "
+                                       f"({', '.join(document['streams'])})"])
+            return
+        check_batch(list(sources), jobs, dask)
+        targets = [out / session_name(source) for source in sources]
+        for i, target in enumerate(targets):
+            if target in targets[:i]:
+                raise H4loError(f"{sources[targets.index(target)]} and {sources[i]}: both would be imported to {target}; "
+                                f"import them with separate --out folders")
+        tasks = [Task(str(source), import_source, {"importer": name, "source": str(source.resolve() if dask else source),
+                                                   "out": str(target.resolve() if dask else target), "options": given},
+                      steps=("import",)) for source, target in zip(sources, targets)]
+        run_batch(tasks, jobs, dask, json_mode, noun="source")
 
     return click.Command(
         name,
         callback=callback,
-        params=[click.Argument(["source"], type=click.Path(path_type=Path)),
-                click.Option(["--out"], type=click.Path(path_type=Path), required=True, help="New session folder.")]
+        params=[click.Argument(["sources"], nargs=-1, required=True, type=click.Path(path_type=Path)),
+                click.Option(["--out"], type=click.Path(path_type=Path), required=True,
+                             help="New session folder; with several sources, the folder of their sessions (one per "
+                                  "source, named after it).")]
+        + batch_params()
+        + [click.Option(["--json", "json_mode"], is_flag=True, help="Print the outcome as JSON.")]
         + [_option_for(f, hints.get(f.name)) for f in fields],
         help=(plugin.__doc__ or f"Import with the {name} importer.").strip().splitlines()[0],
     )
+
+
+def session_name(source: Path) -> str:
+    """The session folder name of a source: its name without the file extension."""
+    return source.name if source.is_dir() else source.stem
 
 
 import_group = ImporterGroup("import", help="Import a foreign recording (bag, log, dataset) as a session.")

@@ -17,7 +17,7 @@ import time
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Mapping
+from typing import Any, Callable, Iterable, Mapping
 
 from h4lo import provenance
 from h4lo.check import stale_outputs
@@ -75,19 +75,63 @@ def load_config(path: Path | None) -> dict[str, dict[str, Any]]:
     return config
 
 
+UNREAD_MANIFEST = ("notes", "created")
+"""Manifest fields no stage reads (the report shows them); every other one is part of the key."""
+
+
 def streams_digest(session: Session) -> str:
-    """A hash over every stream file's contents and its manifest entry."""
+    """A hash over the manifest a stage may read (streams, clocks, frame, floors, access points,
+    the devices with the tag's lever arm, the name...) and the contents of every stream file and
+    every other file under ``streams/`` (a layout polygon, walls)."""
     digest = hashlib.sha256()
-    for name, entry in sorted(session.streams().items()):
-        digest.update(json.dumps([name, entry], sort_keys=True, default=str).encode())
-        path = session.path / entry["file"]
-        if path.is_file():
-            with path.open("rb") as handle:
-                for chunk in iter(lambda: handle.read(1 << 20), b""):
-                    digest.update(chunk)
-    digest.update(json.dumps(session.manifest.get("clocks", {}), sort_keys=True).encode())
-    digest.update(json.dumps(session.manifest.get("frame", {}), sort_keys=True).encode())
+    read = {k: v for k, v in session.manifest.items() if k not in UNREAD_MANIFEST}
+    digest.update(json.dumps(read, sort_keys=True, default=str).encode())
+    folder = session.path / "streams"
+    files = {session.path / entry["file"] for entry in session.streams().values()}
+    files |= {p for p in folder.rglob("*") if not p.name.startswith(".")} if folder.is_dir() else set()
+    for path in sorted(p for p in files if p.is_file()):
+        digest.update(str(path.relative_to(session.path)).encode())
+        with path.open("rb") as handle:
+            for chunk in iter(lambda: handle.read(1 << 20), b""):
+                digest.update(chunk)
     return digest.hexdigest()
+
+
+def report_key(session: Session) -> str:
+    """The key of what a session's report shows: its whole manifest and streams, the provenance
+    of every other folder in ``derived/``, and the code that draws it (h4lo's version and the
+    installed report sections)."""
+    from h4lo import __version__
+
+    derived = session.path / "derived"
+    folders = sorted(p for p in derived.iterdir() if p.is_dir() and p.name != "report" and not p.name.startswith(".")) \
+        if derived.is_dir() else []
+    stages = [(p.name, hashlib.sha256((p / "provenance.json").read_bytes()).hexdigest()
+               if (p / "provenance.json").is_file() else None) for p in folders]
+    sections = [(p.name, p.distribution, p.version) for p in list_plugins("report_sections")]
+    return digest(json.dumps(session.manifest, sort_keys=True, default=str), streams_digest(session), stages,
+                  sections, __version__)
+
+
+def run_report(session: Session, out: Path | None = None, force: bool = False) -> StageOutcome:
+    """The session's HTML report: into ``derived/report/`` with its provenance, skipped while what
+    it shows has not changed; or to ``out`` (always drawn). Its summary has the report's path."""
+    from h4lo.report.build import build_report, render_report
+
+    started = time.perf_counter()
+    if out is not None:
+        path = build_report(session.path, out)
+        return StageOutcome("report", "report", "written", round(time.perf_counter() - started, 3), {"path": str(path)})
+    folder = session.derived_dir("report")
+    key = report_key(session)
+    previous = _provenance(folder, "report")
+    if not force and previous is not None and previous.get("key") == key and (folder / "report.html").is_file():
+        return StageOutcome("report", "report", "cached", summary=previous.get("summary", {}))
+    page = render_report(session.path)
+    seconds = round(time.perf_counter() - started, 3)
+    summary = {"path": str(folder / "report.html"), "bytes": len(page.encode())}
+    write_stage_dir(folder, "report", StageResult({"report.html": page}, summary), provenance.report(key, seconds))
+    return StageOutcome("report", "report", "written", seconds, summary)
 
 
 def stage_key(stage: str, plugin: str, version: str, params: Mapping[str, Any], upstream: str) -> str:
@@ -116,22 +160,25 @@ def model_digest(model_dir: Path) -> str:
 
 
 def run_cached(stage: str, group: str, plugin_name: str, params: Any, upstreams: list[str], folders: list[Path],
-               call: Callable[[], list[StageResult]], force: bool = False,
+               call: Callable[[], Iterable[StageResult]], force: bool = False,
                inputs: Mapping[str, Any] | None = None) -> tuple[list[StageOutcome], list[str]]:
-    """Run ``call`` (one result per folder) unless every folder's provenance already holds this
-    run's key, then write each result and its provenance (``inputs`` added) into its folder."""
+    """Run ``call`` (one result per folder, in order) unless every folder's provenance already
+    holds this run's key, and write each result with its provenance (``inputs`` added) into its
+    folder as it comes: a generator's results are never all held at once. Each provenance's
+    ``seconds`` is the time from the start of the run to that result."""
     info = plugin_info(group, plugin_name)
     keys = [stage_key(stage, plugin_name, info.version, params_dict(params), up) for up in upstreams]
     previous = [_provenance(folder, stage) for folder in folders]
     if not force and all(p is not None and p.get("key") == k for p, k in zip(previous, keys)):
         return [StageOutcome(stage, plugin_name, "cached", summary=p.get("summary", {})) for p in previous], keys
     started = time.perf_counter()
-    results = call()
-    seconds = round(time.perf_counter() - started, 3)
-    for folder, result, key, upstream in zip(folders, results, keys, upstreams):
+    outcomes = []
+    for folder, result, key, upstream in zip(folders, call(), keys, upstreams, strict=True):
+        seconds = round(time.perf_counter() - started, 3)
         write_stage_dir(folder, stage, result, provenance.record(group, plugin_name, params, key=key, upstream=upstream,
                                                                  seconds=seconds, **(inputs or {})))
-    return [StageOutcome(stage, plugin_name, "ran", seconds, r.summary) for r in results], keys
+        outcomes.append(StageOutcome(stage, plugin_name, "ran", seconds, result.summary))
+    return outcomes, keys
 
 
 def _provenance(folder: Path, stage: str) -> dict[str, Any] | None:

@@ -22,6 +22,15 @@ def record(group: str, plugin: str, params: Any, **inputs: Any) -> dict[str, Any
             "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
 
 
+def report(key: str, seconds: float) -> dict[str, Any]:
+    """The provenance of a session's report (``derived/report/``): h4lo's version and the key of
+    what it shows (see :func:`h4lo.pipeline.report_key`)."""
+    from h4lo import __version__
+
+    return {"plugin": "report", "distribution": "h4lo", "version": __version__, "key": key, "seconds": seconds,
+            "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
+
+
 def imported(importer: str, params: Any, **inputs: Any) -> dict[str, Any]:
     """The provenance of a stage an importer wrote: kept by the pipeline until a plugin is named."""
     return record("importers", importer, params, imported_by=importer, **inputs)

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Callable, ClassVar, Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Any, Callable, ClassVar, Iterable, Iterator, Protocol, runtime_checkable
 
 from h4lo.errors import H4loError
 
@@ -89,8 +89,9 @@ class PosesPlugin(Plugin, Protocol):
 class StatesPlugin(Plugin, Protocol):
     """Group ``h4lo.states``: location states over one or several sessions of one building."""
 
-    def run_many(self, sessions: list["Session"], params: Any, progress: Progress) -> list[StageResult]:
-        """One state set shared by ``sessions``; ``states.json`` and ``labels.csv`` per session."""
+    def run_many(self, sessions: list["Session"], params: Any, progress: Progress) -> Iterable[StageResult]:
+        """One state set shared by ``sessions``; ``states.json`` and ``labels.csv`` per session, in
+        their order (a generator lets the pipeline write each as it comes: bounded memory)."""
 
 
 @runtime_checkable
@@ -126,17 +127,27 @@ GROUP_PROTOCOLS: dict[str, type] = {
 
 
 def run_plugin(group: str, plugin: Any, sessions: list["Session"], params: Any,
-               progress: Progress = no_progress) -> list[StageResult]:
+               progress: Progress = no_progress) -> Iterator[StageResult]:
     """Run a stage plugin of ``group`` as its Protocol says: a states plugin once over all
-    ``sessions`` (one result each), any other on its one session."""
-    if group == "states":
-        results = list(plugin.run_many(sessions, params, progress))
-        if len(results) != len(sessions):
-            raise H4loError(f"states plugin {plugin.name!r} returned {len(results)} results for {len(sessions)} sessions")
-        return results
-    if len(sessions) != 1:
-        raise H4loError(f"a {group} plugin runs on one session at a time, got {len(sessions)}")
-    return [plugin.run(sessions[0], params, progress)]
+    ``sessions`` (one result each, yielded as the plugin gives them), any other on its one session."""
+    if group != "states":
+        if len(sessions) != 1:
+            raise H4loError(f"a {group} plugin runs on one session at a time, got {len(sessions)}")
+        return iter([plugin.run(sessions[0], params, progress)])
+    return _one_each(plugin, plugin.run_many(sessions, params, progress), len(sessions))
+
+
+def _one_each(plugin: Any, results: Iterable[StageResult], expected: int) -> Iterator[StageResult]:
+    """``results``, refusing a plugin that gives more or fewer than one per session."""
+    count = 0
+    for result in results:
+        count += 1
+        if count > expected:
+            break
+        yield result
+    if count != expected:
+        raise H4loError(f"states plugin {plugin.name!r} returned {'more than ' if count > expected else ''}"
+                        f"{min(count, expected)} results for {expected} sessions")
 
 
 def required_methods(group: str) -> tuple[str, ...]:

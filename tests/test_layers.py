@@ -17,8 +17,8 @@ LAYERS = {  # layer -> the modules and packages in it (a longer name wins: h4lo.
                "h4lo.check", "h4lo.provenance", "h4lo.states.files"),
     "stages": ("h4lo.importers", "h4lo.slam", "h4lo.reference_poses", "h4lo.states", "h4lo.fingerprint",
                "h4lo.report", "h4lo.record", "h4lo.simulate"),
-    "pipeline": ("h4lo.pipeline",),
-    "cli": ("h4lo.cli", "h4lo.cli_core", "h4lo.frame_cli", "h4lo.fingerprint.cli", "h4lo.report.cli",
+    "pipeline": ("h4lo.pipeline", "h4lo.batch"),
+    "cli": ("h4lo.cli", "h4lo.cli_core", "h4lo.cli_batch", "h4lo.frame_cli", "h4lo.fingerprint.cli", "h4lo.report.cli",
             "h4lo.record.cli", "h4lo.evaluate.slam_cli", "h4lo.evaluate.localisation_cli"),
     "testing": ("h4lo.testing",),
 }

@@ -14,7 +14,8 @@ from h4lo.errors import H4loError
 from h4lo.evaluate.localisation import error_stats, position_errors
 from h4lo.fingerprint.data import (RX_SEP, ap_positions, bin_states, ground_truth_at, labels_with_rx,
                                    read_labels, read_states, receiver_channels, steps)
-from h4lo.fingerprint.model import Observations, RadioMap, bin_observations, load_model, model_files, train_radio_map
+from h4lo.fingerprint.model import (LabelledSums, Observations, RadioMap, bin_observations, load_model, model_files,
+                                    radio_map_from_sums)
 from h4lo.frame import frame_id
 from h4lo.params import params_dict
 from h4lo.rss import read_rss
@@ -44,6 +45,16 @@ def evaluation(cols: dict, extra: dict) -> dict:
     return {**error_stats(cols["error"]), **extra}
 
 
+def check_same_states(session, states: States, first, first_states: States) -> None:
+    """Refuse a session labelled with other states, or in another frame, than the first one."""
+    if states.centres.shape != first_states.centres.shape or not np.allclose(states.centres, first_states.centres):
+        raise H4loError(f"{session.path}: its states differ from those of {first.path}; "
+                        f"label all sessions together ('h4lo train' does)")
+    if states.frame != first_states.frame:
+        raise H4loError(f"{session.path}: in frame {states.frame!r}, but {first.path} is in "
+                        f"{first_states.frame!r}; register both with 'h4lo frame'")
+
+
 class FingerprintPlugin(PluginBase):
     """Shared ``run`` / ``train`` / ``localise``; a subclass declares its ``name`` (a class
     keyword) and defines ``Params`` and ``infer``."""
@@ -70,8 +81,13 @@ class FingerprintPlugin(PluginBase):
             ap_pos: np.ndarray | None = None) -> RadioMap:
         """The radio map from labelled observations (``ap_pos``: access point positions, for the
         path-loss prior of states nobody measured near)."""
-        return train_radio_map(rss, state, states.centres, states.floor, states.adjacency,
-                               aps, params.std_floor, params.shrinkage, ap_pos)
+        return self.fit_sums(LabelledSums.of(rss, state, len(states), aps), states, params, ap_pos)
+
+    def fit_sums(self, sums: LabelledSums, states: States, params, ap_pos: np.ndarray | None = None) -> RadioMap:
+        """The radio map from the sums of labelled observations (what :meth:`fit` and
+        :meth:`train` share; a plugin with its own prior overrides this)."""
+        return radio_map_from_sums(sums, states.centres, states.floor, states.adjacency,
+                                   params.std_floor, params.shrinkage, ap_pos)
 
     def _meta(self, params, states: States, sessions: list, n_obs: int) -> dict:
         return {"plugin": self.name, "params": params_dict(params), "frame": states.frame,
@@ -79,34 +95,28 @@ class FingerprintPlugin(PluginBase):
                 "sessions_paths": [str(s.path) for s in sessions], "n_observations": int(n_obs)}
 
     def train(self, sessions: list, params, progress: Progress = no_progress):
-        """A model from several sessions labelled with one shared state set."""
+        """A model from several sessions labelled with one shared state set, streamed: each
+        session's observations are added to the sums per state and access point and dropped, so
+        memory does not grow with the number of sessions. The model is the one the observations
+        of all sessions at once would give, to the bit."""
         states = read_states(sessions[0])
-        rss_all, st_all, aps_all = [], [], set()
-        per = []
-        for s in sessions:
-            other = read_states(s)
-            if other.centres.shape != states.centres.shape or not np.allclose(other.centres, states.centres):
-                raise H4loError(f"{s.path}: its states differ from those of {sessions[0].path}; "
-                                f"label all sessions together ('h4lo train' does)")
-            if other.frame != states.frame:
-                raise H4loError(f"{s.path}: in frame {other.frame!r}, but {sessions[0].path} is in "
-                                f"{states.frame!r}; register both with 'h4lo frame'")
+        sums = LabelledSums.empty(len(states))
+        labelled_aps: set[str] = set()
+        for i, s in enumerate(sessions):
+            check_same_states(s, read_states(s), sessions[0], states)
             labels = receiver_channels(labels_with_rx(s, read_labels(s)), self._split_rx(params))
-            per.append(labels)
-            aps_all |= set(labels["ap"][labels["state"] >= 0].tolist())
-        aps = sorted(aps_all)
-        for i, labels in enumerate(per):
-            obs = bin_observations(labels["t"], labels["ap"], labels["tag"], labels["rssi"], aps, params.bin_s)
-            rss_all.append(obs.rss)
-            st_all.append(bin_states(obs.row_bin, labels["state"].astype(np.int64), len(obs)))
-            progress(i + 1, len(per) + 1)
-        rss, state = np.concatenate(rss_all), np.concatenate(st_all)
-        if not np.any(state >= 0):
+            labelled_aps |= set(labels["ap"][labels["state"] >= 0].tolist())
+            heard = sorted(set(labels["ap"].tolist()))  # a labelled bin may hold one only heard in unlabelled rows
+            obs = bin_observations(labels["t"], labels["ap"], labels["tag"], labels["rssi"], heard, params.bin_s)
+            sums.add(obs.rss, bin_states(obs.row_bin, labels["state"].astype(np.int64), len(obs)), heard)
+            progress(i + 1, len(sessions) + 1)
+        if not sums.occupancy.any():
             raise H4loError(f"{sessions[0].path}: no labelled RSS samples to train on")
-        rm = self.fit(rss, state, states, aps, params, ap_positions(sessions[0], aps))
-        progress(len(per) + 1, len(per) + 1)
-        return StageResult(files=model_files(rm, self._meta(params, states, sessions, len(rss))),
-                           summary={"states": rm.n_states, "aps": len(aps), "observations": int(np.sum(state >= 0))})
+        aps = sorted(labelled_aps)
+        rm = self.fit_sums(sums.select(aps), states, params, ap_positions(sessions[0], aps))
+        progress(len(sessions) + 1, len(sessions) + 1)
+        return StageResult(files=model_files(rm, self._meta(params, states, sessions, sums.observations)),
+                           summary={"states": rm.n_states, "aps": len(aps), "observations": int(sums.occupancy.sum())})
 
     # -- localisation --------------------------------------------------------------------
     def localise_rows(self, rss_rows: dict, rm: RadioMap, params, source: str) -> tuple[Observations, dict, np.ndarray, list[str]]:

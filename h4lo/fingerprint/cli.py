@@ -5,6 +5,7 @@ from pathlib import Path
 
 import click
 
+from h4lo.cli_batch import batch_options
 from h4lo.cli_output import emit
 from h4lo.errors import H4loError
 
@@ -46,19 +47,28 @@ def train(sessions, states_name, fp_name, out, sets, json_mode):
 
 @click.command()
 @click.argument("model_dir", type=click.Path(path_type=Path))
-@click.argument("session", type=click.Path(path_type=Path))
+@click.argument("sessions", nargs=-1, required=True, type=click.Path(path_type=Path))
 @click.option("--set", "sets", multiple=True, help="fingerprints.NAME=VALUE (default: the model's own).")
+@batch_options
 @click.option("--json", "json_mode", is_flag=True, help="Print the summary as JSON.")
-def localise(model_dir, session, sets, json_mode):
-    """Localise every RSS sample of SESSION with the model in MODEL_DIR
-    (writes derived/localisation/estimates.csv)."""
-    from h4lo.pipeline import localise as localise_session
-    from h4lo.session import Session
+def localise(model_dir, sessions, sets, jobs, dask, json_mode):
+    """Localise every RSS sample of each SESSION with the model in MODEL_DIR
+    (writes derived/localisation/estimates.csv); several sessions in parallel (--jobs, --dask)."""
+    from h4lo.batch.tasks import Task, localise_session
+    from h4lo.cli_batch import check_batch, run_batch
+    from h4lo.pipeline import quiet
 
-    opened = Session.open(session)
-    s = localise_session(model_dir, opened, _sets(sets)).summary
-    lines = [f"localised {s['rows']} RSS samples ({s['observations']} observations) -> "
-             f"{opened.derived_dir('localisation') / 'estimates.csv'}"]
+    parsed = _sets(sets)
+    if len(sessions) > 1 or dask is not None:
+        check_batch(list(sessions), jobs, dask)
+        model = str(model_dir.resolve() if dask else model_dir)
+        tasks = [Task(str(p), localise_session, {"model": model, "session": str(p.resolve() if dask else p),
+                                                 "sets": parsed}, steps=("localisation",)) for p in sessions]
+        run_batch(tasks, jobs, dask, json_mode)
+        return
+    document = localise_session(str(model_dir), str(sessions[0]), parsed, quiet)
+    s = document["stages"][0]["summary"]
+    lines = [f"localised {s['rows']} RSS samples ({s['observations']} observations) -> {document['estimates']}"]
     if s["unexplained_fraction"] > 0.2:
         lines.append(f"warning: the model cannot explain {100 * s['unexplained_fraction']:.0f} % of the "
                      f"observations (state -1, p 0 in estimates.csv)")

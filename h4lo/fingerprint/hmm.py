@@ -21,7 +21,8 @@ import numpy as np
 
 from h4lo.fingerprint.base import FingerprintPlugin
 from h4lo.params import Params, param
-from h4lo.fingerprint.model import RadioMap, emission_loglik, explained, neighbour_matrix, train_radio_map
+from h4lo.fingerprint.model import (LabelledSums, RadioMap, emission_loglik, explained, neighbour_matrix,
+                                    radio_map_from_sums)
 from h4lo.states.files import States
 
 
@@ -183,13 +184,12 @@ class HmmFingerprints(FingerprintPlugin, name="hmm"):
 
     Params = HmmParams
 
-    def fit(self, rss: np.ndarray, state: np.ndarray, states: States, aps: list[str], params: HmmParams,
-            ap_pos: np.ndarray | None = None) -> RadioMap:
+    def fit_sums(self, sums: LabelledSums, states: States, params: HmmParams,
+                 ap_pos: np.ndarray | None = None) -> RadioMap:
         """The radio map, with the spatial kernel prior when ``params.smooth_m > 0`` and the
         path-loss residual variance scaled by ``params.trend_var``."""
-        return train_radio_map(rss, state, states.centres, states.floor, states.adjacency,
-                               aps, params.std_floor, params.shrinkage, ap_pos, params.smooth_m,
-                               params.trend_var)
+        return radio_map_from_sums(sums, states.centres, states.floor, states.adjacency, params.std_floor,
+                                   params.shrinkage, ap_pos, params.smooth_m, params.trend_var)
 
     def infer(self, rss: np.ndarray, dt: np.ndarray, new_seq: np.ndarray, rm: RadioMap,
               params: HmmParams) -> dict[str, np.ndarray]:

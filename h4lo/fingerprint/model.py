@@ -112,11 +112,76 @@ def path_loss_prior(centres: np.ndarray, ap_pos: np.ndarray, mean: np.ndarray,
     return pred, resid
 
 
+@dataclass
+class LabelledSums:
+    """Sufficient statistics of labelled observations per state and access point, added up
+    observation by observation (so a model over hundreds of sessions never holds their samples):
+    ``n`` how often each access point was heard in each state, ``sx`` and ``sxx`` the sums of its
+    RSS and of its square (dB), all ``(S, A)`` with columns ``aps``; ``occupancy (S,)`` the
+    labelled observations of each state; ``observations`` every observation added."""
+
+    aps: list[str]
+    n: np.ndarray
+    sx: np.ndarray
+    sxx: np.ndarray
+    occupancy: np.ndarray
+    observations: int = 0
+
+    @classmethod
+    def empty(cls, n_states: int) -> "LabelledSums":
+        """No observations yet, over ``n_states`` states and no access point."""
+        zeros = np.zeros((n_states, 0))
+        return cls([], zeros, zeros.copy(), zeros.copy(), np.zeros(n_states, np.int64))
+
+    @classmethod
+    def of(cls, rss: np.ndarray, state: np.ndarray, n_states: int, aps: list[str]) -> "LabelledSums":
+        """The sums of observations ``rss (B, A)`` (columns ``aps``) labelled ``state (B,)``."""
+        sums = cls.empty(n_states)
+        sums.add(rss, state, aps)
+        return sums
+
+    def add(self, rss: np.ndarray, state: np.ndarray, aps: list[str]) -> None:
+        """Add observations ``rss (B, len(aps))`` labelled ``state`` (-1 = unlabelled). The sums
+        grow in the order the observations come, exactly as if they had been added all at once."""
+        new = [a for a in aps if a not in self.aps]
+        if new:
+            grow = np.zeros((len(self.occupancy), len(new)))
+            self.aps = self.aps + new
+            self.n, self.sx, self.sxx = (np.hstack([a, grow]) for a in (self.n, self.sx, self.sxx))
+        column = {a: i for i, a in enumerate(self.aps)}
+        ok = np.asarray(state) >= 0
+        s = np.asarray(state)[ok]
+        x = np.full((len(s), len(self.aps)), np.nan)
+        x[:, [column[a] for a in aps]] = np.asarray(rss)[ok]
+        heard = np.isfinite(x)
+        xv = np.where(heard, x, 0.0)
+        np.add.at(self.n, s, heard.astype(float))
+        np.add.at(self.sx, s, xv)
+        np.add.at(self.sxx, s, xv * xv)
+        self.occupancy += np.bincount(s, minlength=len(self.occupancy))
+        self.observations += len(rss)
+
+    def select(self, aps: list[str]) -> "LabelledSums":
+        """The sums of the access points ``aps`` only, in that order."""
+        idx = [self.aps.index(a) for a in aps]
+        n, sx, sxx = (np.take(a, idx, axis=1) for a in (self.n, self.sx, self.sxx))  # C order, as added
+        return LabelledSums(list(aps), n, sx, sxx, self.occupancy.copy(), self.observations)
+
+
 def train_radio_map(rss: np.ndarray, state: np.ndarray, centres: np.ndarray, floor: np.ndarray,
                     adjacency: np.ndarray, aps: list[str], std_floor: float,
                     shrinkage: float, ap_pos: np.ndarray | None = None,
                     smooth_m: float = 0.0, trend_var: float = 1.0) -> RadioMap:
-    """Gaussian per state and access point from observations ``rss (B, A)`` labelled ``state``.
+    """Gaussian per state and access point from observations ``rss (B, A)`` labelled ``state``
+    (see :func:`radio_map_from_sums`)."""
+    return radio_map_from_sums(LabelledSums.of(rss, state, len(centres), aps), centres, floor, adjacency,
+                               std_floor, shrinkage, ap_pos, smooth_m, trend_var)
+
+
+def radio_map_from_sums(sums: LabelledSums, centres: np.ndarray, floor: np.ndarray, adjacency: np.ndarray,
+                        std_floor: float, shrinkage: float, ap_pos: np.ndarray | None = None,
+                        smooth_m: float = 0.0, trend_var: float = 1.0) -> RadioMap:
+    """Gaussian per state and access point from the sums of labelled observations.
 
     Each state's mean and variance are shrunk towards a prior with the weight of ``shrinkage``
     samples: the prior mean is the sample-weighted mean of the adjacent states; where no
@@ -131,17 +196,8 @@ def train_radio_map(rss: np.ndarray, state: np.ndarray, centres: np.ndarray, flo
     regression over space (see :func:`smooth_prior`): such a state borrows from the measured
     states on its floor within a few ``smooth_m``, around the path-loss (or global-mean) trend.
     """
+    aps, n, sx, sxx = sums.aps, sums.n, sums.sx, sums.sxx
     S, A = len(centres), len(aps)
-    ok = state >= 0
-    x, s = rss[ok], state[ok]
-    heard = np.isfinite(x)
-    xv = np.where(heard, x, 0.0)
-    n = np.zeros((S, A))
-    sx = np.zeros((S, A))
-    sxx = np.zeros((S, A))
-    np.add.at(n, s, heard.astype(float))
-    np.add.at(sx, s, xv)
-    np.add.at(sxx, s, xv * xv)
     with np.errstate(invalid="ignore", divide="ignore"):
         m = sx / n
         v = np.maximum(sxx / n - m * m, 0.0)
@@ -175,7 +231,7 @@ def train_radio_map(rss: np.ndarray, state: np.ndarray, centres: np.ndarray, flo
     mean = (n * m0 + k * prior_m) / np.maximum(n + k, 1e-12)
     var = (n * v0 + k * prior_v) / np.maximum(n + k, 1e-12)
     std = np.maximum(np.sqrt(var), std_floor)
-    occ = np.bincount(s, minlength=S).astype(float)
+    occ = sums.occupancy.astype(float)
     return RadioMap(list(aps), np.asarray(centres, float), np.asarray(floor, np.int64),
                     np.asarray(adjacency, np.int64).reshape(-1, 2), mean, std, n, occ)
 

@@ -58,10 +58,15 @@ def build_report(
     ``settings`` maps a section name to its parameter overrides (``{"coverage": {"min_samples": 5}}``);
     ``only`` names the sections to render (default: all installed). Returns the written path.
     """
+    out = _writable(out or default_out(Path(target)))
+    return _write(out, render_report(target, settings, only))
+
+
+def render_report(target: Path, settings: Settings | None = None, only: Collection[str] | None = None) -> str:
+    """The HTML page of the report of a session or model dir (see :func:`build_report`)."""
     ctx = ReportContext(Path(target))
-    out = _writable(out or default_out(ctx.target))
     sections = render_sections(ctx, settings or {}, only)
-    page = _env.get_template("report.html.j2").render(
+    return _env.get_template("report.html.j2").render(
         title=f"h4lo report: {ctx.name}",
         subtitle=f"{'session' if ctx.kind == 'session' else 'model'} {ctx.target}",
         summary=summary_mod.summary_cards(ctx),
@@ -71,7 +76,6 @@ def build_report(
         version=__version__,
         generated=_now(),
     )
-    return _write(out, page)
 
 
 def build_comparison(

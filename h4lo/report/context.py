@@ -267,7 +267,7 @@ class ReportContext:
     def svg(fig: Any, alt: str) -> str:
         """The matplotlib figure as inline SVG (keeps element ids for interaction)."""
         buffer = io.StringIO()
-        fig.savefig(buffer, format="svg")
+        fig.savefig(buffer, format="svg", metadata={"Date": None})  # no timestamp: a report is reproducible
         text = buffer.getvalue()
         text = text[text.index("<svg") :]
         return f'<div class="figure svg" role="img" aria-label="{_attr(alt)}">{text}</div>'

@@ -4,7 +4,7 @@ labelled with it: the shared body of the states plugins that cut the path into s
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar, Iterator
 
 import numpy as np
 
@@ -24,20 +24,24 @@ if TYPE_CHECKING:
 
 
 @dataclass
-class SessionPaths:
-    """One session's tag path (building frame) and its RSS rows with interpolated positions."""
+class SessionRss:
+    """One session's RSS rows with their tag positions (building frame) and floors."""
 
-    path_xy: np.ndarray
-    path_floor: np.ndarray
     rss: dict
-    rss_xy: np.ndarray
-    rss_floor: np.ndarray
-    rss_valid: np.ndarray
+    xy: np.ndarray
+    floor: np.ndarray
+    valid: np.ndarray
     clock: dict
 
 
-def session_paths(session, lever: tuple[float, float], max_gap: float) -> SessionPaths:
-    """Tag path and RSS positions of a session, on the session clock and in the building frame."""
+def tag_path(session, lever: tuple[float, float]) -> tuple[np.ndarray, np.ndarray]:
+    """The tag's path ``(N, 2)`` in the building frame and the floor of every pose."""
+    traj = session.poses()
+    return apply_lever_arm(to_building(session, traj.poses), lever), session.floor_of(traj.z)
+
+
+def session_rss(session, lever: tuple[float, float], max_gap: float) -> SessionRss:
+    """The session's RSS rows on the session clock, placed where the tag was (building frame)."""
     traj = session.poses()
     poses = to_building(session, traj.poses)
     rss, clock_report = read_rss(session)
@@ -47,8 +51,7 @@ def session_paths(session, lever: tuple[float, float], max_gap: float) -> Sessio
     xy = np.full((len(t), 2), np.nan)
     if valid.any():
         xy[valid] = apply_lever_arm(at[valid], lever)
-    return SessionPaths(apply_lever_arm(poses, lever), session.floor_of(traj.z), rss, xy,
-                        session.floor_of(z) if len(z) else np.zeros(0, np.int64), valid, clock_report)
+    return SessionRss(rss, xy, session.floor_of(z) if len(z) else np.zeros(0, np.int64), valid, clock_report)
 
 
 def layout_polygon(session) -> np.ndarray:
@@ -66,45 +69,50 @@ def layout_polygon(session) -> np.ndarray:
 
 
 def label_sessions(sessions: list[Session], cutting: Cutting, params: LabelParams,
-                   progress: Progress = no_progress) -> list[StageResult]:
+                   progress: Progress = no_progress) -> Iterator[StageResult]:
     """One state set for all ``sessions`` (their paths walked in order, cut by ``cutting``) and,
-    per session, a StageResult with ``states.json`` and ``labels.csv``. With ``params.fill``, the
-    first session's layout polygon is covered with states where the paths never went."""
+    per session in order, a StageResult with ``states.json`` and ``labels.csv``. With
+    ``params.fill``, the first session's layout polygon is covered with states where the paths
+    never went.
+
+    Two passes keep memory bounded over hundreds of sessions: the paths (poses only) make the
+    states, then each session's RSS is read, labelled and yielded before the next is read."""
     frames = {frame_id(s) for s in sessions}
     if len(frames) > 1:
         raise H4loError(f"{sessions[0].path}: the sessions are in different frames ({', '.join(sorted(frames))}); "
                         f"put them into one building frame with 'h4lo frame' first")
-    paths = []
-    for i, s in enumerate(sessions):
-        paths.append(session_paths(s, tag_lever_arm(s, params.lever_x, params.lever_y), params.max_gap))
-        progress(i + 1, len(sessions) + 1)
-    sep = np.full((1, 2), np.nan)
-    xy = np.concatenate([np.concatenate([p.path_xy, sep]) for p in paths])
-    fl = np.concatenate([np.r_[p.path_floor, -1] for p in paths])
-    st, path_states = make_states(xy, fl, cutting, layout_polygon(sessions[0]) if params.fill else None)
+    total = 2 * len(sessions) + 1
+    levers = [tag_lever_arm(s, params.lever_x, params.lever_y) for s in sessions]
+    xy_parts, floor_parts = [], []
+    for i, (s, lever) in enumerate(zip(sessions, levers)):
+        xy, floor = tag_path(s, lever)
+        xy_parts += [xy, np.full((1, 2), np.nan)]
+        floor_parts += [floor, np.full(1, -1)]
+        progress(i + 1, total)
+    st, path_states = make_states(np.concatenate(xy_parts), np.concatenate(floor_parts), cutting,
+                                  layout_polygon(sessions[0]) if params.fill else None)
+    del xy_parts, floor_parts
     if len(st) == 0:
         raise H4loError(f"{sessions[0].path}: the poses give no states (empty trajectory?)")
-    results = []
     n_poses = np.bincount(path_states[path_states >= 0], minlength=len(st))
-    for s, p in zip(sessions, paths):
-        lab = assign(p.rss_xy, p.rss_floor, st, cutting.label_reach)
-        lab[~p.rss_valid] = -1
+    names = [str(x.manifest.get("name")) for x in sessions]
+    for i, (s, lever) in enumerate(zip(sessions, levers)):
+        p = session_rss(s, lever, params.max_gap)
+        lab = assign(p.xy, p.floor, st, cutting.label_reach)
+        lab[~p.valid] = -1
         n_samples = np.bincount(lab[lab >= 0], minlength=len(st))
         unl = int(np.sum(lab < 0))
         cols = {"t": p.rss["t"], "ap": p.rss["ap"], "tag": p.rss["tag"], "rssi": p.rss["rssi"],
-                "x": p.rss_xy[:, 0], "y": p.rss_xy[:, 1],
-                "floor": np.where(p.rss_valid, p.rss_floor, -1), "state": lab}
-        extra = {"method": cutting.method, "frame": frame_id(s),
-                 "lever_arm": list(tag_lever_arm(s, params.lever_x, params.lever_y)),
-                 "unlabelled_no_pose": int(np.sum(~p.rss_valid)), "rss_clock": p.clock,
-                 "sessions": [str(x.manifest.get("name")) for x in sessions]}
+                "x": p.xy[:, 0], "y": p.xy[:, 1], "floor": np.where(p.valid, p.floor, -1), "state": lab}
+        extra = {"method": cutting.method, "frame": frame_id(s), "lever_arm": list(lever),
+                 "unlabelled_no_pose": int(np.sum(~p.valid)), "rss_clock": p.clock, "sessions": names}
         summary = {"states": len(st), "edges": int(len(st.adjacency)), "samples": int(len(lab)),
                    "labelled": int(len(lab) - unl), "unlabelled": unl,
-                   "unlabelled_no_pose": int(np.sum(~p.rss_valid))}
-        results.append(StageResult(files={"states.json": states_json(st, n_samples, n_poses, unl, extra),
-                                          "labels.csv": format_csv_table(cols)}, summary=summary))
-    progress(len(sessions) + 1, len(sessions) + 1)
-    return results
+                   "unlabelled_no_pose": int(np.sum(~p.valid))}
+        progress(len(sessions) + i + 1, total)
+        yield StageResult(files={"states.json": states_json(st, n_samples, n_poses, unl, extra),
+                                 "labels.csv": format_csv_table(cols)}, summary=summary)
+    progress(total, total)
 
 
 @dataclass
@@ -130,6 +138,6 @@ class PathStates(PluginBase):
         """How these parameters cut a path into states."""
         raise NotImplementedError
 
-    def run_many(self, sessions: list[Session], params: Any, progress: Progress = no_progress) -> list[StageResult]:
-        """One state set shared by ``sessions`` (one building frame); a result per session."""
+    def run_many(self, sessions: list[Session], params: Any, progress: Progress = no_progress) -> Iterator[StageResult]:
+        """One state set shared by ``sessions`` (one building frame); a result per session, in order."""
         return label_sessions(sessions, self.cutting(params), params, progress)

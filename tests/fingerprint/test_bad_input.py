@@ -81,7 +81,7 @@ def test_bad_parameters_and_missing_model(model, tmp_path):
     assert out.exit_code == 2 and "not a fingerprint model" in out.output
     with pytest.raises(H4loError, match="no poses yet"):
         from h4lo.states.buffer import BufferStates
-        BufferStates().run_many([s], BufferStates.Params())[0]
+        next(BufferStates().run_many([s], BufferStates.Params()))
 
 
 def test_training_sessions_in_different_frames_are_refused(imported, tmp_path):

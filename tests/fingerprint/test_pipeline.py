@@ -17,7 +17,7 @@ from h4lo.testing import check_fingerprints_plugin
 
 def test_stages_on_a_simulated_walk(h4lo_session_with_poses, tmp_path):
     s = h4lo_session_with_poses
-    s.write_derived("states", BufferStates().run_many([s], BufferStates.Params())[0], {"plugin": "buffer"})
+    s.write_derived("states", next(BufferStates().run_many([s], BufferStates.Params())), {"plugin": "buffer"})
     res = check_fingerprints_plugin(HmmFingerprints(), s, tmp_path)
     ev = json.loads(res.files["evaluation.json"])
     assert ev["truth"] == "ground_truth" and ev["folds"] >= 2

@@ -17,7 +17,7 @@ def test_states_stage_estimates_an_unknown_wearable_clock(h4lo_session_with_pose
     streams = dict(s.streams())
     streams["rss"] = {**streams["rss"], "clock": "wrist"}
     s.update_manifest(streams=streams, clocks={"wrist": {"offset_s": 0.0, "drift_ppm": 0.0, "known": False}})
-    res = BufferStates().run_many([s], BufferStates.Params())[0]
+    res = next(BufferStates().run_many([s], BufferStates.Params()))
     clock = json.loads(res.files["states.json"])["rss_clock"]
     assert clock["method"] == "motion-energy cross-correlation"
     assert abs(clock["estimated_offset_s"] - true_offset) < 0.05 and clock["confidence"] > 0.3
