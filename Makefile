@@ -11,7 +11,7 @@ TEMPLATE    := examples/plugin-template
 $(STAMP): pyproject.toml $(addsuffix /pyproject.toml,$(PLUGIN_DIRS)) $(TEMPLATE)/pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
-	$(BIN)/python -m pip install -q -e '.[test]' $(foreach d,$(PLUGIN_DIRS),-e ./$(d)) -e ./$(TEMPLATE)
+	$(BIN)/python -m pip install -q -e '.[test,dask]' $(foreach d,$(PLUGIN_DIRS),-e ./$(d)) -e ./$(TEMPLATE)
 	touch $@
 
 setup: $(STAMP)

@@ -170,7 +170,7 @@ def run(sessions: tuple[Path, ...], poses_plugin: str | None, states_plugin: str
         outcomes = [StageOutcome(**o) for o in document["stages"]]
         report = document["report"]
         emit(document, json_mode,
-             [_outcome_line(o) for o in outcomes] + [f"report        {report['status']}  {report['path']}"])
+             [_outcome_line(o) for o in outcomes] + [f"report        {report['status']:<8} {report['path']}"])
         return
     if report_path is not None:
         raise H4loError("--report: names the report of one session; with several, each goes to SESSION/derived/report/")

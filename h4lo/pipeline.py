@@ -98,19 +98,27 @@ def streams_digest(session: Session) -> str:
 
 
 def report_key(session: Session) -> str:
-    """The key of what a session's report shows: its whole manifest and streams, the provenance
-    of every other folder in ``derived/``, and the code that draws it (h4lo's version and the
-    installed report sections)."""
+    """The key of what a session's report shows: its whole manifest and streams, the key of every
+    other folder in ``derived/``, and the code that draws it (h4lo's version and the installed
+    report sections)."""
     from h4lo import __version__
 
     derived = session.path / "derived"
     folders = sorted(p for p in derived.iterdir() if p.is_dir() and p.name != "report" and not p.name.startswith(".")) \
         if derived.is_dir() else []
-    stages = [(p.name, hashlib.sha256((p / "provenance.json").read_bytes()).hexdigest()
-               if (p / "provenance.json").is_file() else None) for p in folders]
+    stages = [(p.name, _stage_identity(p)) for p in folders]
     sections = [(p.name, p.distribution, p.version) for p in list_plugins("report_sections")]
     return digest(json.dumps(session.manifest, sort_keys=True, default=str), streams_digest(session), stages,
                   sections, __version__)
+
+
+def _stage_identity(folder: Path) -> str | None:
+    """A derived folder's cache key (its provenance without the times, for a stage an importer
+    wrote without one); None when it has no provenance."""
+    record = _provenance(folder, folder.name)
+    if record is None:
+        return None
+    return record.get("key") or digest({k: v for k, v in record.items() if k not in ("created", "seconds")})
 
 
 def run_report(session: Session, out: Path | None = None, force: bool = False) -> StageOutcome:

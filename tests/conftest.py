@@ -2,6 +2,7 @@
 the ``h4lo.testing`` pytest plugin; runs of the BLE-RSS robot dataset are imported once per test
 session)."""
 
+import shutil
 from pathlib import Path
 
 import pytest
@@ -35,3 +36,17 @@ def imported(ble_dataset, tmp_path_factory):
         return done[run]
 
     return get
+
+
+@pytest.fixture
+def session_copies(_h4lo_session_template: Path, tmp_path: Path):
+    """``session_copies(folder, n)``: ``n`` fresh copies of the 30-second simulated session in
+    ``tmp_path/folder`` (named s0, s1, ...)."""
+
+    def make(folder: str, n: int) -> list[Path]:
+        paths = [tmp_path / folder / f"s{i}" for i in range(n)]
+        for path in paths:
+            shutil.copytree(_h4lo_session_template, path)
+        return paths
+
+    return make

@@ -9,6 +9,7 @@ session.
 """
 from __future__ import annotations
 
+import logging
 import queue
 import uuid
 from contextlib import contextmanager
@@ -37,12 +38,12 @@ def connect(address: str, jobs: int) -> Iterator[Any]:
     distributed = import_distributed()
     if address == LOCAL:
         with distributed.LocalCluster(n_workers=jobs, threads_per_worker=1, processes=True,
-                                      dashboard_address=None, silence_logs="error") as cluster:
+                                      dashboard_address=None, silence_logs=logging.ERROR) as cluster:
             with distributed.Client(cluster) as client:
                 yield client
         return
     try:
-        client = distributed.Client(address, timeout="10s")
+        client = distributed.Client(address, timeout="5s")
     except (OSError, TimeoutError, ValueError) as exc:
         raise H4loError(f"--dask {address}: no dask scheduler answered there ({' '.join(str(exc).split())})") from None
     with client:

@@ -4,7 +4,7 @@ Dask worker).
 
 A task's work is a module-level function (so a worker process can be handed it by reference); its
 progress goes to a *sink*, a callable taking one message ``[kind, index, payload]``:
-``["start", i, None]``, ``["stage", i, name]``, ``["progress", i, [stage, done, total]]``. A user
+``["start", i, pid]``, ``["stage", i, name]``, ``["progress", i, [stage, done, total]]``. A user
 mistake in one session (an :class:`H4loError`) or a bug becomes that session's one-line error;
 the other sessions go on.
 """
@@ -56,7 +56,7 @@ class TaskResult:
 
     def count(self, *statuses: str) -> int:
         """How many of the task's stages (and its report) ended with one of ``statuses``."""
-        steps = self.document.get("stages", []) + [self.document["report"]] * ("report" in self.document)
+        steps = self.document.get("stages", []) + ([self.document["report"]] if "report" in self.document else [])
         return sum(1 for s in steps if s.get("status") in statuses)
 
 
@@ -75,7 +75,7 @@ def limit_threads(threads: int) -> None:
 def execute(task: Task, index: int, sink: Sink) -> TaskResult:
     """Run one task, reporting to ``sink``; never raises for a failing session."""
     started = time.perf_counter()
-    sink(["start", index, None])
+    sink(["start", index, os.getpid()])
     try:
         document = task.work(**task.args, progress_for=reporter(index, sink))
     except H4loError as exc:

@@ -145,3 +145,27 @@ def test_train_and_localise_go_through_the_cached_stage_runner(h4lo_session_with
     (tmp_path / "other" / "notes.txt").write_text("mine")
     with pytest.raises(H4loError, match="is not a model; refusing to overwrite it"):
         train([s], "buffer", "knn", {}, tmp_path / "other")
+
+
+def test_the_whole_manifest_and_every_file_under_streams_are_the_first_stage_input(walked):
+    run(walked)
+    walked.update_manifest(notes="walked twice")  # read by no stage
+    assert stages(run(walked)) == [("poses", "cached"), ("states", "cached")]
+    walked.update_manifest(floors=[{"index": 0, "name": "ground floor", "height": 0.0}])
+    assert stages(run(walked)) == [("poses", "ran"), ("states", "ran")]
+    (walked.path / "streams" / "walls.geojson").write_text('{"type": "FeatureCollection", "features": []}\n')
+    assert stages(run(walked)) == [("poses", "ran"), ("states", "ran")]
+    assert stages(run(walked)) == [("poses", "cached"), ("states", "cached")]
+
+
+def test_the_report_is_drawn_again_only_when_what_it_shows_changed(h4lo_session_with_poses):
+    from h4lo.pipeline import run_report
+
+    session = h4lo_session_with_poses
+    assert run_report(session).status == "written"
+    page = session.derived_dir("report") / "report.html"
+    drawn = page.stat().st_mtime_ns
+    assert run_report(session).status == "cached" and page.stat().st_mtime_ns == drawn
+    session.update_manifest(notes="a note the report shows")
+    assert run_report(session).status == "written" and "a note the report shows" in page.read_text()
+    assert run_report(session, force=True).status == "written"

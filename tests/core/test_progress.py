@@ -1,29 +1,6 @@
 """Progress bars appear on a terminal and never in --json mode."""
 
-import os
-import pty
-import subprocess
-import sys
-
-
-def run_on_terminal(args):
-    """Run the CLI with stdout and stderr on a real pseudo-terminal; return what it printed."""
-    leader, follower = pty.openpty()
-    proc = subprocess.Popen([sys.executable, "-m", "h4lo.cli", *args], stdout=follower, stderr=follower,
-                            stdin=subprocess.DEVNULL, env={**os.environ, "COLUMNS": "100"})
-    os.close(follower)
-    chunks = []
-    while True:
-        try:
-            data = os.read(leader, 4096)
-        except OSError:
-            break
-        if not data:
-            break
-        chunks.append(data)
-    proc.wait(timeout=60)
-    os.close(leader)
-    return proc.returncode, b"".join(chunks).decode(errors="replace")
+from terminal import run_on_terminal
 
 
 def test_terminal_shows_a_bar_and_json_mode_does_not(walked):
