@@ -15,7 +15,7 @@ from h4lo.check import check_session
 from h4lo.cli_batch import batch_options, batch_params, check_batch, run_batch
 from h4lo.cli_output import emit
 from h4lo.errors import H4loError
-from h4lo.pipeline import StageOutcome, load_config, parse_sets, quiet, run_stage, streams_digest
+from h4lo.pipeline import StageOutcome, load_config, parse_sets, quiet, resolve_params, run_stage, streams_digest
 from h4lo.params import describe, make_params
 from h4lo.plugins import check_plugins, list_plugins, load_plugin
 from h4lo.stage import Progress
@@ -57,8 +57,13 @@ def check(session: Path, repair: bool, json_mode: bool) -> None:
     if repair:
         from h4lo.record.replay import repair_session
 
-        actions = repair_session(Session.open(session))
-    problems = check_session(session)
+        opened = Session.open(session)
+        with opened.locked():
+            actions = repair_session(opened)
+            actions += [f"removed {path}, left behind by an interrupted write" for path in opened.clear_leftovers()]
+            problems = check_session(session)
+    else:
+        problems = check_session(session)
     emit({"session": str(session), "repaired": actions, "problems": problems}, json_mode,
          [f"repaired: {a}" for a in actions] + problems + ([] if problems else [f"{session}: ok"]))
     sys.exit(1 if problems else 0)
@@ -154,23 +159,28 @@ def _outcome_line(o: Any) -> str:
               help="Optional per-stage configuration file.")
 @click.option("--report", "report_path", type=click.Path(path_type=Path),
               help="Where to write the HTML report of one session (default SESSION/derived/report/report.html).")
+@click.option("--dry-run", is_flag=True, help="Run nothing: tell which stages are up to date and which would run.")
 @batch_options
 @click.option("--json", "json_mode", is_flag=True, help="Print the outcome as JSON, no progress bars.")
 def run(sessions: tuple[Path, ...], poses_plugin: str | None, states_plugin: str | None,
         fingerprints_plugin: str | None, sets: tuple[str, ...], config: Path, report_path: Path | None,
-        jobs: int | None, dask: str | None, json_mode: bool) -> None:
+        dry_run: bool, jobs: int | None, dask: str | None, json_mode: bool) -> None:
     """Run every stage on each SESSION in order, skipping stages whose inputs have not changed;
-    several sessions are processed in parallel (--jobs, --dask), with a summary table at the end."""
+    several sessions are processed in parallel (--jobs, --dask), with a summary table at the end.
+
+    Parameters come from the defaults, then --config, then the session's own h4lo.toml (edits made
+    for it, e.g. in the workbench), then --set."""
     choices = {"poses": poses_plugin, "states": states_plugin, "fingerprints": fingerprints_plugin}
     config_data = load_config(config if config.is_file() else None)
-    args = {"choices": choices, "sets": parse_sets(sets), "config": config_data, "config_path": str(config)}
+    args = {"choices": choices, "sets": parse_sets(sets), "config": config_data, "config_path": str(config),
+            "dry_run": dry_run}
     if len(sessions) == 1 and dask is None:
         document = run_session(str(sessions[0]), **args, report=str(report_path) if report_path else None,
                                progress_for=progress_factory(json_mode))
-        outcomes = [StageOutcome(**o) for o in document["stages"]]
-        report = document["report"]
-        emit(document, json_mode,
-             [_outcome_line(o) for o in outcomes] + [f"report        {report['status']:<8} {report['path']}"])
+        lines = [_outcome_line(StageOutcome(**o)) for o in document["stages"]]
+        if "report" in document:
+            lines.append(f"report        {document['report']['status']:<8} {document['report']['path']}")
+        emit(document, json_mode, lines)
         return
     if report_path is not None:
         raise H4loError("--report: names the report of one session; with several, each goes to SESSION/derived/report/")
@@ -192,9 +202,10 @@ def poses(session: Path, plugin_name: str, sets: tuple[str, ...], json_mode: boo
     if set(parsed) - {"poses"}:
         raise H4loError(f"--set: only poses.* parameters apply here, got {', '.join(sorted(set(parsed) - {'poses'}))}")
     plugin = load_plugin("poses", plugin_name)
-    params = make_params(plugin, parsed.get("poses", {}), "--set poses")
-    outcome, _ = run_stage(opened, "poses", plugin_name, plugin, params, streams_digest(opened),
-                           progress_factory(json_mode)("poses"), force=True)
+    params = resolve_params(plugin, "poses", {}, parsed, None, opened, plugin_name)
+    with opened.locked():
+        outcome, _ = run_stage(opened, "poses", plugin_name, plugin, params, streams_digest(opened),
+                               progress_factory(json_mode)("poses"), force=True)
     emit(dataclasses.asdict(outcome), json_mode, [_outcome_line(outcome)])
 
 
@@ -251,8 +262,9 @@ def importer_command(name: str) -> click.Command:
         make_params(plugin, given, f"h4lo import {name} --option")  # a wrong option: one line, before any work
         if len(sources) == 1 and dask is None:
             document = import_source(name, str(sources[0]), str(out), given, quiet)
+            notes = [f"notes: {document['notes']}"] if document.get("notes") else []  # what the source lacked
             emit(document, json_mode, [f"imported {sources[0]} -> {document['session']} "
-                                       f"({', '.join(document['streams'])})"])
+                                       f"({', '.join(document['streams'])})", *notes])
             return
         check_batch(list(sources), jobs, dask)
         targets = [out / session_name(source) for source in sources]

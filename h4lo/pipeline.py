@@ -15,6 +15,7 @@ import hashlib
 import json
 import time
 import tomllib
+from contextlib import ExitStack
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Iterable, Mapping
@@ -22,13 +23,19 @@ from typing import Any, Callable, Iterable, Mapping
 from h4lo import provenance
 from h4lo.check import stale_outputs
 from h4lo.errors import H4loError
+from h4lo.files import folder_lock
 from h4lo.frame import poses_digest
+from h4lo.geometry import parse_tum
 from h4lo.params import make_params, params_dict, parse_dotted_sets
 from h4lo.plugins import list_plugins, load_plugin, plugin_info
 from h4lo.session import Session, read_stage_provenance, write_stage_dir
 from h4lo.stage import Progress, StageResult, no_progress, run_plugin
 
 STAGES = ("poses", "states", "fingerprints")
+SESSION_CONFIG = "h4lo.toml"  # a session's own parameters (edits made for it: rejected loops, state edits)
+# manifest entries a stage reads besides the streams (in its key, so the later stages follow): the
+# states are placed in the building frame and named by rooms; the poses need neither
+MANIFEST_INPUTS = {"states": ("frame", "rooms")}
 DEFAULT_PLUGINS = {"states": "buffer", "fingerprints": "hmm"}
 
 ProgressFactory = Callable[[str], Progress]
@@ -69,23 +76,69 @@ def load_config(path: Path | None) -> dict[str, dict[str, Any]]:
         config = tomllib.loads(Path(path).read_text())
     except tomllib.TOMLDecodeError as exc:
         raise H4loError(f"{path}: malformed TOML ({exc})") from None
+    except UnicodeDecodeError as exc:
+        raise H4loError(f"{path}: not UTF-8 text (byte {exc.start}); expected a TOML configuration file") from None
     for stage, table in config.items():
         if stage not in STAGES or not isinstance(table, dict):
             raise H4loError(f"{path}: unknown table [{stage}]; expected one of {', '.join(STAGES)}")
     return config
 
 
+def session_config(session: Session) -> dict[str, dict[str, Any]]:
+    """The session's own ``h4lo.toml`` (``SESSION/h4lo.toml``): per-stage tables like the workspace's,
+    applied after it; a table naming a ``plugin`` applies only when that plugin runs."""
+    return load_config(session.path / SESSION_CONFIG)
+
+
+def set_session_param(session: Session, stage: str, name: str, value: Any, plugin: str | None = None) -> None:
+    """Set parameter ``name`` (dots for nested groups) of ``stage`` in the session's own h4lo.toml,
+    and the stage's ``plugin`` when given; ``value`` None removes the parameter. Written atomically."""
+    import tomli_w
+
+    from h4lo.files import atomic_write
+
+    if stage not in STAGES:
+        raise H4loError(f"{stage!r}: unknown stage; expected one of {', '.join(STAGES)}")
+    config = session_config(session)
+    table = config.setdefault(stage, {})
+    if plugin is not None:
+        table["plugin"] = plugin
+    *groups, leaf = name.split(".")
+    for g in groups:
+        table = table.setdefault(g, {})
+    if value is None:
+        table.pop(leaf, None)
+    else:
+        table[leaf] = value
+    atomic_write(session.path / SESSION_CONFIG, tomli_w.dumps(config))
+
+
+def _deep_merge(base: Mapping[str, Any], over: Mapping[str, Any]) -> dict[str, Any]:
+    out = dict(base)
+    for key, value in over.items():
+        out[key] = _deep_merge(out[key], value) if isinstance(value, Mapping) and isinstance(out.get(key), Mapping) else value
+    return out
+
+
 UNREAD_MANIFEST = ("notes", "created")
-"""Manifest fields no stage reads (the report shows them); every other one is part of the key."""
+"""Manifest fields no stage reads (the report shows them)."""
+
+
+def first_stage_manifest(session: Session) -> dict[str, Any]:
+    """The manifest the first stage may read: all of it but :data:`UNREAD_MANIFEST` and the
+    entries that enter the key at a later stage (:data:`MANIFEST_INPUTS`: frame and rooms, so that
+    registering a session or naming its rooms does not redo its poses)."""
+    later = {k for keys in MANIFEST_INPUTS.values() for k in keys}
+    return {k: v for k, v in session.manifest.items() if k not in UNREAD_MANIFEST and k not in later}
 
 
 def streams_digest(session: Session) -> str:
-    """A hash over the manifest a stage may read (streams, clocks, frame, floors, access points,
-    the devices with the tag's lever arm, the name...) and the contents of every stream file and
-    every other file under ``streams/`` (a layout polygon, walls)."""
+    """The first stage's input: a hash over the manifest it may read (:func:`first_stage_manifest`:
+    streams, clocks, floors, access points, the devices with the tag's lever arm, the name...) and
+    the contents of every stream file and every other file under ``streams/`` (a layout polygon,
+    walls)."""
     digest = hashlib.sha256()
-    read = {k: v for k, v in session.manifest.items() if k not in UNREAD_MANIFEST}
-    digest.update(json.dumps(read, sort_keys=True, default=str).encode())
+    digest.update(json.dumps(first_stage_manifest(session), sort_keys=True, default=str).encode())
     folder = session.path / "streams"
     files = {session.path / entry["file"] for entry in session.streams().values()}
     files |= {p for p in folder.rglob("*") if not p.name.startswith(".")} if folder.is_dir() else set()
@@ -153,9 +206,15 @@ def digest(*parts: Any) -> str:
     return hashlib.sha256(json.dumps(parts, default=str).encode()).hexdigest()
 
 
+def manifest_inputs(session: Session, stage: str) -> dict[str, Any]:
+    """The manifest entries ``stage`` reads besides the streams (:data:`MANIFEST_INPUTS`)."""
+    return {k: session.manifest[k] for k in MANIFEST_INPUTS.get(stage, ()) if session.manifest.get(k)}
+
+
 def session_inputs(session: Session) -> str:
-    """The key of what later stages read from a session: its streams and its derived poses."""
-    return digest(streams_digest(session), poses_digest(session))
+    """The key of what later stages read from a session: its streams, its derived poses and the
+    manifest entries the states read (frame, rooms)."""
+    return digest(streams_digest(session), poses_digest(session), manifest_inputs(session, "states"))
 
 
 def model_digest(model_dir: Path) -> str:
@@ -169,24 +228,37 @@ def model_digest(model_dir: Path) -> str:
 
 def run_cached(stage: str, group: str, plugin_name: str, params: Any, upstreams: list[str], folders: list[Path],
                call: Callable[[], Iterable[StageResult]], force: bool = False,
-               inputs: Mapping[str, Any] | None = None) -> tuple[list[StageOutcome], list[str]]:
+               inputs: Mapping[str, Any] | None = None, dry_run: bool = False) -> tuple[list[StageOutcome], list[str]]:
     """Run ``call`` (one result per folder, in order) unless every folder's provenance already
     holds this run's key, and write each result with its provenance (``inputs`` added) into its
-    folder as it comes: a generator's results are never all held at once. Each provenance's
-    ``seconds`` is the time from the start of the run to that result."""
+    folder as it comes, after checking it (:func:`check_outputs`): a generator's results are never
+    all held at once. Each provenance's ``seconds`` is the time from the start of the run to that
+    result. ``dry_run``: run nothing, the outcomes say "would run" where a run was due."""
     info = plugin_info(group, plugin_name)
     keys = [stage_key(stage, plugin_name, info.version, params_dict(params), up) for up in upstreams]
     previous = [_provenance(folder, stage) for folder in folders]
     if not force and all(p is not None and p.get("key") == k for p, k in zip(previous, keys)):
         return [StageOutcome(stage, plugin_name, "cached", summary=p.get("summary", {})) for p in previous], keys
+    if dry_run:
+        return [StageOutcome(stage, plugin_name, "would run", detail="not run yet" if p is None else
+                             "inputs or parameters changed") for p in previous], keys
     started = time.perf_counter()
     outcomes = []
     for folder, result, key, upstream in zip(folders, call(), keys, upstreams, strict=True):
+        check_outputs(stage, plugin_name, result)
         seconds = round(time.perf_counter() - started, 3)
         write_stage_dir(folder, stage, result, provenance.record(group, plugin_name, params, key=key, upstream=upstream,
                                                                  seconds=seconds, **(inputs or {})))
         outcomes.append(StageOutcome(stage, plugin_name, "ran", seconds, result.summary))
     return outcomes, keys
+
+
+def check_outputs(stage: str, plugin_name: str, result: StageResult) -> None:
+    """Refuse a result that 'h4lo check' would reject once written: its trajectories must read."""
+    for rel, content in result.files.items():
+        if rel.endswith(".tum"):
+            text = content if isinstance(content, str) else content.decode("utf-8", "replace")
+            parse_tum(text, f"{stage} plugin {plugin_name!r} wrote {rel}")
 
 
 def _provenance(folder: Path, stage: str) -> dict[str, Any] | None:
@@ -203,7 +275,7 @@ def choose_plugin(session: Session, stage: str, explicit: str | None, config: Ma
     """
     if explicit:
         return explicit
-    configured = config.get(stage, {}).get("plugin")
+    configured = session_config(session).get(stage, {}).get("plugin") or config.get(stage, {}).get("plugin")
     if configured:
         return str(configured)
     if session.has_derived(stage) and "imported_by" in session.read_provenance(stage):
@@ -229,22 +301,34 @@ def automatic_poses_plugin(session: Session) -> str:
     return max(ranked)[1]
 
 
-def resolve_params(plugin: Any, stage: str, config: Mapping[str, Any], sets: Mapping[str, Any], config_path: Path | None) -> Any:
-    """Params from defaults, then the h4lo.toml table, then --set."""
+def resolve_params(plugin: Any, stage: str, config: Mapping[str, Any], sets: Mapping[str, Any], config_path: Path | None,
+                   session: Session | None = None, plugin_name: str | None = None) -> Any:
+    """Params from defaults, then the h4lo.toml table, then the session's own h4lo.toml (when its
+    table names no plugin or ``plugin_name``), then --set."""
     from_config = {k: v for k, v in config.get(stage, {}).items() if k != "plugin"}
     make_params(plugin, from_config, f"{config_path} [{stage}]")
+    own = session_config(session).get(stage, {}) if session is not None else {}
+    if own and own.get("plugin", plugin_name) == plugin_name:
+        from_config = _deep_merge(from_config, {k: v for k, v in own.items() if k != "plugin"})
+        make_params(plugin, from_config, f"{session.path / SESSION_CONFIG} [{stage}]")
     return make_params(plugin, {**from_config, **sets.get(stage, {})}, f"--set {stage}")
 
 
 def run_stage(session: Session, stage: str, plugin_name: str, plugin: Any, params: Any, upstream: str,
-              progress: Progress, force: bool = False) -> tuple[StageOutcome, str]:
+              progress: Progress, force: bool = False, dry_run: bool = False) -> tuple[StageOutcome, str]:
     """Run (or skip, when cached) one stage of a session with a loaded plugin; returns its outcome
-    (with what the run made stale, e.g. a ``[frame]`` found on other poses) and its cache key."""
-    before = stale_outputs(session)
-    (outcome,), (key,) = run_cached(stage, stage, plugin_name, params, [upstream], [session.derived_dir(stage)],
-                                    lambda: run_plugin(stage, plugin, [session], params, progress), force)
-    if outcome.status == "ran":
-        outcome.detail = "; ".join(why for why in stale_outputs(session) if why not in before)
+    (with what the run made stale, e.g. a ``[frame]`` found on other poses) and its cache key.
+    ``dry_run``: only tell (status "would run" when not cached)."""
+    inputs = manifest_inputs(session, stage)
+    if inputs:
+        upstream = digest(upstream, inputs)
+    with session.locked():
+        before = stale_outputs(session)
+        (outcome,), (key,) = run_cached(stage, stage, plugin_name, params, [upstream], [session.derived_dir(stage)],
+                                        lambda: run_plugin(stage, plugin, [session], params, progress), force,
+                                        dry_run=dry_run)
+        if outcome.status == "ran":
+            outcome.detail = "; ".join(why for why in stale_outputs(session) if why not in before)
     return outcome, key
 
 
@@ -256,8 +340,18 @@ def run_pipeline(
     config_path: Path | None,
     progress_for: ProgressFactory = quiet,
     stages: tuple[str, ...] = STAGES,
+    dry_run: bool = False,
 ) -> list[StageOutcome]:
-    """Run the stages in order; a stage whose plugin is not installed ends the run as 'missing'."""
+    """Run the stages in order, holding the session's lock; a stage whose plugin is not installed
+    ends the run as 'missing'. ``dry_run``: run nothing, only tell which stages are up to date
+    ("cached") and which would run."""
+    with session.locked():
+        return _run_stages(session, choices, sets, config, config_path, progress_for, stages, dry_run)
+
+
+def _run_stages(session: Session, choices: Mapping[str, str | None], sets: Mapping[str, Mapping[str, str]],
+                config: Mapping[str, Any], config_path: Path | None, progress_for: ProgressFactory,
+                stages: tuple[str, ...], dry_run: bool) -> list[StageOutcome]:
     outcomes: list[StageOutcome] = []
     upstream = streams_digest(session)
     for stage in stages:
@@ -276,8 +370,9 @@ def run_pipeline(
                 raise
             outcomes.append(StageOutcome(stage, name, "missing", detail=str(exc)))
             break
-        params = resolve_params(plugin, stage, config, sets, config_path)
-        outcome, upstream = run_stage(session, stage, name, plugin, params, upstream, progress_for(stage))
+        params = resolve_params(plugin, stage, config, sets, config_path, session, name)
+        outcome, upstream = run_stage(session, stage, name, plugin, params, upstream, progress_for(stage),
+                                      dry_run=dry_run)
         outcomes.append(outcome)
     ran = {o.stage for o in outcomes}
     outcomes.extend(StageOutcome(s, None, "missing", detail="not run: an earlier stage is missing")
@@ -298,6 +393,18 @@ def train(sessions: list[Session], states_name: str, fingerprints_name: str, set
     states_params = make_params(states_plugin, sets.get("states", {}), "--set states")
     model_params = make_params(model_plugin, sets.get("fingerprints", {}), "--set fingerprints")
     paths = [str(s.path) for s in sessions]
+    with ExitStack() as locks:  # every session and the model folder, for the whole training
+        for session in sessions:
+            locks.enter_context(session.locked())
+        out.mkdir(parents=True, exist_ok=True)
+        locks.enter_context(folder_lock(out, "model folder"))
+        return _train(sessions, states_name, states_plugin, states_params, fingerprints_name, model_plugin,
+                      model_params, out, paths, progress_for, force)
+
+
+def _train(sessions: list[Session], states_name: str, states_plugin: Any, states_params: Any, fingerprints_name: str,
+           model_plugin: Any, model_params: Any, out: Path, paths: list[str], progress_for: ProgressFactory,
+           force: bool) -> tuple[list[StageOutcome], StageOutcome]:
     joint = digest(*[session_inputs(s) for s in sessions])
     labelled, keys = run_cached(
         "states", "states", states_name, states_params, [joint] * len(sessions), [s.derived_dir("states") for s in sessions],
@@ -325,8 +432,10 @@ def localise(model_dir: Path, session: Session, sets: Mapping[str, Mapping[str, 
     name = str(meta.get("plugin", "hmm"))
     plugin = load_plugin("fingerprints", name)
     params = make_params(plugin, {**meta.get("params", {}), **sets.get("fingerprints", {})}, "--set fingerprints")
-    upstream = digest(session_inputs(session), model_digest(model_dir))
-    (outcome,), _ = run_cached("localisation", "fingerprints", name, params, [upstream], [session.derived_dir("localisation")],
-                               lambda: [plugin.localise(Path(model_dir), session, params)], force,
-                               {"model": str(model_dir)})
+    with session.locked():
+        upstream = digest(session_inputs(session), model_digest(model_dir))
+        (outcome,), _ = run_cached("localisation", "fingerprints", name, params, [upstream],
+                                   [session.derived_dir("localisation")],
+                                   lambda: [plugin.localise(Path(model_dir), session, params)], force,
+                                   {"model": str(model_dir)})
     return outcome

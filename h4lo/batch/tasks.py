@@ -119,17 +119,22 @@ def reporter(index: int, sink: Sink, interval: float = 0.2) -> Callable[[str], P
 # ----------------------------------------------------------------------------- the work
 def run_session(session: str, choices: dict[str, str | None], sets: dict[str, dict[str, str]],
                 config: dict[str, Any], config_path: str | None, report: str | None,
-                progress_for: Callable[[str], Progress]) -> dict[str, Any]:
-    """``h4lo run`` on one session: its stages (cached ones skipped), then its report."""
+                progress_for: Callable[[str], Progress], dry_run: bool = False) -> dict[str, Any]:
+    """``h4lo run`` on one session, holding its lock: its stages (cached ones skipped), then its
+    report; ``dry_run``: only which stages are up to date and which would run (no report)."""
     from h4lo.pipeline import run_pipeline, run_report
     from h4lo.session import Session
 
     opened = Session.open(session)
-    outcomes = run_pipeline(opened, choices, sets, config, Path(config_path) if config_path else None, progress_for)
-    progress_for("report")
-    drawn = run_report(opened, Path(report) if report else None)
-    return {"session": session, "stages": [dataclasses.asdict(o) for o in outcomes],
-            "report": {"status": drawn.status, "path": drawn.summary.get("path"), "seconds": drawn.seconds}}
+    with opened.locked():
+        outcomes = run_pipeline(opened, choices, sets, config, Path(config_path) if config_path else None,
+                                progress_for, dry_run=dry_run)
+        document = {"session": session, "stages": [dataclasses.asdict(o) for o in outcomes]}
+        if dry_run:
+            return document
+        progress_for("report")
+        drawn = run_report(opened, Path(report) if report else None)
+    return {**document, "report": {"status": drawn.status, "path": drawn.summary.get("path"), "seconds": drawn.seconds}}
 
 
 def import_source(importer: str, source: str, out: str, options: dict[str, Any],
@@ -146,6 +151,7 @@ def import_source(importer: str, source: str, out: str, options: dict[str, Any],
     started = time.perf_counter()
     session = plugin.import_session(Path(source), Path(out), params)
     return {"source": source, "session": str(session.path), "streams": list(session.streams()),
+            "notes": session.manifest.get("notes") or "",
             "stages": [{"stage": "import", "status": "ran", "plugin": importer,
                         "seconds": round(time.perf_counter() - started, 3)}]}
 

@@ -12,10 +12,10 @@ import numpy as np
 
 from h4lo.errors import H4loError
 from h4lo.evaluate.localisation import error_stats, position_errors
-from h4lo.fingerprint.data import (RX_SEP, ap_positions, bin_states, ground_truth_at, labels_with_rx,
-                                   read_labels, read_states, receiver_channels, steps)
-from h4lo.fingerprint.model import (LabelledSums, Observations, RadioMap, bin_observations, load_model, model_files,
-                                    radio_map_from_sums)
+from h4lo.fingerprint.data import (RX_SEP, ap_positions, bin_states, ground_truth_at, labels_with_stream_columns,
+                                   observations, read_labels, read_states, receiver_channels, steps)
+from h4lo.fingerprint.model import (LabelledSums, Observations, RadioMap, load_model, model_files, radio_map_from_sums,
+                                    speed_quantile, walking_speed, window_speeds)
 from h4lo.frame import frame_id
 from h4lo.params import params_dict
 from h4lo.rss import read_rss
@@ -71,9 +71,9 @@ class FingerprintPlugin(PluginBase):
     # -- training ------------------------------------------------------------------------
     def labelled_observations(self, session, params) -> tuple[dict, Observations, np.ndarray, list[str]]:
         """The session's labels, their observations, each observation's state, the heard APs."""
-        labels = receiver_channels(labels_with_rx(session, read_labels(session)), self._split_rx(params))
+        labels = receiver_channels(labels_with_stream_columns(session, read_labels(session)), self._split_rx(params))
         aps = sorted(set(labels["ap"][labels["state"] >= 0].tolist()))
-        obs = bin_observations(labels["t"], labels["ap"], labels["tag"], labels["rssi"], aps, params.bin_s)
+        obs = observations(labels, aps, params.bin_s)
         state = bin_states(obs.row_bin, labels["state"].astype(np.int64), len(obs))
         return labels, obs, state, aps
 
@@ -102,18 +102,21 @@ class FingerprintPlugin(PluginBase):
         states = read_states(sessions[0])
         sums = LabelledSums.empty(len(states))
         labelled_aps: set[str] = set()
+        speeds = []
         for i, s in enumerate(sessions):
             check_same_states(s, read_states(s), sessions[0], states)
-            labels = receiver_channels(labels_with_rx(s, read_labels(s)), self._split_rx(params))
+            labels = receiver_channels(labels_with_stream_columns(s, read_labels(s)), self._split_rx(params))
             labelled_aps |= set(labels["ap"][labels["state"] >= 0].tolist())
             heard = sorted(set(labels["ap"].tolist()))  # a labelled bin may hold one only heard in unlabelled rows
-            obs = bin_observations(labels["t"], labels["ap"], labels["tag"], labels["rssi"], heard, params.bin_s)
+            obs = observations(labels, heard, params.bin_s)
             sums.add(obs.rss, bin_states(obs.row_bin, labels["state"].astype(np.int64), len(obs)), heard)
+            speeds.append(window_speeds(labels["t"], np.column_stack([labels["x"], labels["y"]]), labels["tag"]))
             progress(i + 1, len(sessions) + 1)
         if not sums.occupancy.any():
             raise H4loError(f"{sessions[0].path}: no labelled RSS samples to train on")
         aps = sorted(labelled_aps)
         rm = self.fit_sums(sums.select(aps), states, params, ap_positions(sessions[0], aps))
+        rm.speed = speed_quantile(speeds)
         progress(len(sessions) + 1, len(sessions) + 1)
         return StageResult(files=model_files(rm, self._meta(params, states, sessions, sums.observations)),
                            summary={"states": rm.n_states, "aps": len(aps), "observations": int(sums.occupancy.sum())})
@@ -132,7 +135,7 @@ class FingerprintPlugin(PluginBase):
             raise H4loError(f"{source}: none of its access points ({', '.join(unknown[:8])}) are in the "
                             f"model (which knows {', '.join(model_aps[:8])}); wrong model or building?")
         rss_rows = receiver_channels(rss_rows, self._split_rx(params))
-        obs = bin_observations(rss_rows["t"], rss_rows["ap"], rss_rows["tag"], rss_rows["rssi"], rm.aps, params.bin_s)
+        obs = observations(rss_rows, rm.aps, params.bin_s)
         if len(obs) == 0:
             raise H4loError(f"{source}: no RSS rows to localise")
         dt, new = steps(obs)
@@ -160,11 +163,18 @@ class FingerprintPlugin(PluginBase):
         summary = {"rows": int(len(rows["t"])), "observations": int(len(obs)),
                    "unexplained_fraction": round(float(1.0 - ok.mean()), 4), "unknown_aps": unknown,
                    "model": str(model_dir), "plugin": self.name}
-        if truth is not None:
+        cp_path = session.path / "checkpoints.csv"
+        if truth is not None or cp_path.is_file():
             ev = evaluation(cols, {"truth": "ground_truth", "estimate": getattr(params, "estimate", "knn"),
-                                   "unexplained_fraction": summary["unexplained_fraction"]})
+                                   "unexplained_fraction": summary["unexplained_fraction"]}) if truth is not None else {}
+            if cp_path.is_file():
+                from h4lo.evaluate.checkpoints import read_checkpoints
+                from h4lo.evaluate.scores import score_checkpoints
+                ev["checkpoints"] = score_checkpoints(cols, read_checkpoints(cp_path), session.rooms())
+                summary.update({f"checkpoints_{k}": ev["checkpoints"][k]
+                                for k in ("n", "mean", "score_mean", "floor_hit_rate")})
             files["evaluation.json"] = json.dumps(ev, indent=1)
-            summary.update({k: ev[k] for k in ("mean", "median", "p90")})
+            summary.update({k: ev[k] for k in ("mean", "median", "p90") if ev.get(k) is not None})
         return StageResult(files=files, summary=summary)
 
     # -- pipeline stage: train on this session + time-blocked self-evaluation -------------
@@ -177,6 +187,7 @@ class FingerprintPlugin(PluginBase):
         ap_pos = ap_positions(session, aps)
         if not np.any(state >= 0):
             raise H4loError(f"{session.path}: no labelled RSS samples to train on")
+        speed = walking_speed(labels["t"], np.column_stack([labels["x"], labels["y"]]), labels["tag"])
         k = min(params.folds, max(2, len(obs) // 20))
         fold = np.minimum((np.arange(len(obs)) * k) // max(len(obs), 1), k - 1)
         x = np.full(len(obs), np.nan)
@@ -190,6 +201,7 @@ class FingerprintPlugin(PluginBase):
             if not train.any():
                 continue
             rm = self.fit(obs.rss[train], state[train], states, aps, params, ap_pos)
+            rm.speed = speed
             new_f = new[test].copy()
             new_f[0] = True
             e = self.infer(obs.rss[test], dt[test], new_f, rm, params)
@@ -205,6 +217,7 @@ class FingerprintPlugin(PluginBase):
         ev = evaluation(cols, {"truth": truth_name, "method": "time-blocked cross-validation",
                                "folds": int(k), "unexplained_fraction": round(float(1 - ok.mean()), 4)})
         rm = self.fit(obs.rss, state, states, aps, params, ap_pos)
+        rm.speed = speed
         progress(k + 1, k + 1)
         files = model_files(rm, self._meta(params, states, [session], len(obs)))
         files["estimates.csv"] = format_csv_table(cols)

@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 import json
-import os
 import re
+from contextlib import nullcontext
 from dataclasses import dataclass
 from datetime import datetime, timezone
 from pathlib import Path
@@ -14,6 +14,7 @@ import jinja2
 
 from h4lo import __version__
 from h4lo.errors import H4loError
+from h4lo.files import atomic_write
 from h4lo.jsonfiles import json_default
 from h4lo.params import make_params
 from h4lo.plugins import list_plugins, load_plugin
@@ -58,13 +59,27 @@ def build_report(
     ``settings`` maps a section name to its parameter overrides (``{"coverage": {"min_samples": 5}}``);
     ``only`` names the sections to render (default: all installed). Returns the written path.
     """
-    out = _writable(out or default_out(Path(target)))
-    return _write(out, render_report(target, settings, only))
+    ctx = ReportContext(Path(target))
+    if out is None:
+        out = ctx.session.resolve("derived/report/report.html") if ctx.session is not None else default_out(ctx.target)
+    out = _writable(out)
+    with _locked(ctx):
+        return _write(out, _render(ctx, settings, only))
 
 
 def render_report(target: Path, settings: Settings | None = None, only: Collection[str] | None = None) -> str:
-    """The HTML page of the report of a session or model dir (see :func:`build_report`)."""
+    """The HTML page of the report of a session or model dir (see :func:`build_report`), read
+    under the session's lock."""
     ctx = ReportContext(Path(target))
+    with _locked(ctx):
+        return _render(ctx, settings, only)
+
+
+def _locked(ctx: ReportContext):
+    return ctx.session.locked() if ctx.session is not None else nullcontext()
+
+
+def _render(ctx: ReportContext, settings: Settings | None, only: Collection[str] | None) -> str:
     sections = render_sections(ctx, settings or {}, only)
     return _env.get_template("report.html.j2").render(
         title=f"h4lo report: {ctx.name}",
@@ -154,8 +169,10 @@ def _anchored(section: Section, k: int) -> Rendered:
 
 
 def _script_json(data: Any) -> str:
-    """JSON safe inside a <script> element."""
-    return json.dumps(data, separators=(",", ":"), default=json_default).replace("</", "<\\/")
+    """JSON safe inside a <script> element: no '<', '>' or '&' at all (escaped as \\u003c ...), so
+    no name can end the element or open a comment in it."""
+    text = json.dumps(data, separators=(",", ":"), default=json_default)
+    return text.replace("<", "\\u003c").replace(">", "\\u003e").replace("&", "\\u0026")
 
 
 def _now() -> str:
@@ -174,9 +191,7 @@ def _writable(out: Path) -> Path:
 
 def _write(out: Path, page: str) -> Path:
     try:
-        tmp = out.with_name(f".{out.name}.tmp")
-        tmp.write_text(page, encoding="utf-8")
-        os.replace(tmp, out)
+        atomic_write(out, page)
     except OSError as exc:
         raise H4loError(f"{out}: cannot write the report ({exc.strerror})") from None
     return out

@@ -12,10 +12,12 @@ from h4lo.errors import H4loError
 from h4lo.frame import building_pose, frame_id, to_building
 from h4lo.geometry import interpolate_poses
 from h4lo.lever_arm import apply_lever_arm, tag_lever_arm
-from h4lo.params import Params, param
+from h4lo.params import param
+from h4lo.rooms import room_names, rooms
 from h4lo.rss import read_rss
 from h4lo.stage import PluginBase, Progress, StageResult, no_progress
 from h4lo.states.discretise import Cutting, assign, make_states
+from h4lo.states.edits import StateEditParams, apply_state_edits, remap
 from h4lo.states.files import states_json
 from h4lo.tables import format_csv_table
 
@@ -59,7 +61,7 @@ def layout_polygon(session) -> np.ndarray:
     from h4lo.geometry import transform_points
     from h4lo.tables import read_csv_table
 
-    path = session.path / "streams" / "layout.csv"
+    path = session.resolve("streams/layout.csv")
     if not path.is_file():
         raise H4loError(f"{path}: no layout polygon; 'fill' needs streams/layout.csv (x, y)")
     t = read_csv_table(path, required=("x", "y"))
@@ -73,7 +75,8 @@ def label_sessions(sessions: list[Session], cutting: Cutting, params: LabelParam
     """One state set for all ``sessions`` (their paths walked in order, cut by ``cutting``) and,
     per session in order, a StageResult with ``states.json`` and ``labels.csv``. With
     ``params.fill``, the first session's layout polygon is covered with states where the paths
-    never went.
+    never went; the surveyor's edits (split, merge, exclude) are applied next, and each state takes
+    the name of the first session's room its centre lies in.
 
     Two passes keep memory bounded over hundreds of sessions: the paths (poses only) make the
     states, then each session's RSS is read, labelled and yielded before the next is read."""
@@ -89,16 +92,25 @@ def label_sessions(sessions: list[Session], cutting: Cutting, params: LabelParam
         xy_parts += [xy, np.full((1, 2), np.nan)]
         floor_parts += [floor, np.full(1, -1)]
         progress(i + 1, total)
-    st, path_states = make_states(np.concatenate(xy_parts), np.concatenate(floor_parts), cutting,
-                                  layout_polygon(sessions[0]) if params.fill else None)
+    xy, fl = np.concatenate(xy_parts), np.concatenate(floor_parts)
     del xy_parts, floor_parts
+    st, path_states = make_states(xy, fl, cutting, layout_polygon(sessions[0]) if params.fill else None)
     if len(st) == 0:
         raise H4loError(f"{sessions[0].path}: the poses give no states (empty trajectory?)")
+    by_assign, final_id, unmatched = st, None, 0
+    if params.any():
+        edited = apply_state_edits(st, path_states, xy, fl, cutting.reach, cutting.touch, params)
+        st, path_states, by_assign, final_id, unmatched = (edited.states, edited.path_states, edited.by_split,
+                                                           edited.final_id, edited.unmatched)
+    del xy, fl
+    st.room = room_names(rooms(sessions[0]), st.centres, st.floor)
     n_poses = np.bincount(path_states[path_states >= 0], minlength=len(st))
     names = [str(x.manifest.get("name")) for x in sessions]
     for i, (s, lever) in enumerate(zip(sessions, levers)):
         p = session_rss(s, lever, params.max_gap)
-        lab = assign(p.xy, p.floor, st, cutting.label_reach)
+        lab = assign(p.xy, p.floor, by_assign, cutting.label_reach)
+        if final_id is not None:
+            lab = remap(lab, final_id)
         lab[~p.valid] = -1
         n_samples = np.bincount(lab[lab >= 0], minlength=len(st))
         unl = int(np.sum(lab < 0))
@@ -109,6 +121,8 @@ def label_sessions(sessions: list[Session], cutting: Cutting, params: LabelParam
         summary = {"states": len(st), "edges": int(len(st.adjacency)), "samples": int(len(lab)),
                    "labelled": int(len(lab) - unl), "unlabelled": unl,
                    "unlabelled_no_pose": int(np.sum(~p.valid))}
+        if params.any():
+            summary["edits_unmatched"] = unmatched
         progress(len(sessions) + i + 1, total)
         yield StageResult(files={"states.json": states_json(st, n_samples, n_poses, unl, extra),
                                  "labels.csv": format_csv_table(cols)}, summary=summary)
@@ -116,8 +130,9 @@ def label_sessions(sessions: list[Session], cutting: Cutting, params: LabelParam
 
 
 @dataclass
-class LabelParams(Params):
-    """The parameters every path-states plugin has: where the tag was, when a sample has a pose."""
+class LabelParams(StateEditParams):
+    """The parameters every path-states plugin has: where the tag was, when a sample has a pose,
+    and the surveyor's edits."""
 
     max_gap: float = param(1.0, "RSS samples further than this (s) from two poses stay unlabelled", gt=0)
     lever_x: float = param(float("nan"), "tag position in the pose frame, x forward (m); NaN = manifest", finite=False)
