@@ -8,7 +8,8 @@ for byte; and the peak memory of ``h4lo train`` over K small sessions.
 
 The sessions are simulated once (``h4lo simulate --seed i``) into ``out/bench-many/``; every run
 works on fresh copies of them (nothing cached). Each mode's time is the wall time of the whole
-``h4lo run`` process, its CPU time that of the process and every worker it waited for. Targets:
+``h4lo run`` process, its CPU time that of the process and of every task (as the workers measured
+it, ``cpu_seconds`` in the JSON document). Targets:
 ``--jobs 2`` ≥ 1.6× faster than ``--jobs 1`` on 4 one-minute sessions of this 2-core machine;
 outputs identical in every mode; train's peak memory sub-linear in the number of sessions.
 Prints the figures and ends with one JSON line.
@@ -56,8 +57,8 @@ def fresh_copies(sessions: list[Path], folder: Path) -> list[Path]:
 
 
 def timed(command: list[str]) -> tuple[float, float, bytes]:
-    """Run ``command``: its wall seconds, CPU seconds (its own and its waited-for children's) and
-    what it printed on stdout."""
+    """Run ``command``: its wall seconds, CPU seconds (its own and its waited-for children's; not
+    the workers of a batch, which the forkserver or dask reaps) and what it printed on stdout."""
     before, started = os.times(), time.perf_counter()
     done = subprocess.run(command, capture_output=True)
     wall, after = time.perf_counter() - started, os.times()
@@ -76,7 +77,8 @@ def run_mode(mode: str, sessions: list[Path], poses: str) -> tuple[dict[str, flo
         copies = fresh_copies(sessions, folder)
         wall, cpu, stdout = timed([H4LO, "run", *map(str, copies), "--poses", poses, "--json", *MODES[mode]])
         document = json.loads(stdout)  # one session: its own document, several: a batch's
-        figures = {"wall_s": wall, "cpu_s": cpu, "ok": document.get("ok", 1)}
+        workers = sum(task["cpu_seconds"] for task in document.get("tasks", []))  # not reaped by h4lo run
+        figures = {"wall_s": wall, "cpu_s": cpu + workers, "ok": document.get("ok", 1)}
         outputs = {copy.name: derived_outputs(copy) for copy in copies}
     finally:
         shutil.rmtree(folder, ignore_errors=True)

@@ -79,7 +79,8 @@ def _json(data: Any) -> str:
 
 
 def _document(result: TaskResult) -> dict[str, Any]:
-    return {"label": result.label, "ok": result.ok, "seconds": result.seconds, "error": result.error or None,
+    return {"label": result.label, "ok": result.ok, "seconds": result.seconds, "cpu_seconds": result.cpu_seconds,
+            "error": result.error or None,
             **result.document}
 
 

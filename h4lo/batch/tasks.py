@@ -53,6 +53,7 @@ class TaskResult:
     document: dict[str, Any] = field(default_factory=dict)
     error: str = ""
     output: str = ""   # what a worker process printed (warnings), shown after the summary
+    cpu_seconds: float = 0.0  # the CPU time of the process (all its threads) while it ran the task
 
     def count(self, *statuses: str) -> int:
         """How many of the task's stages (and its report) ended with one of ``statuses``."""
@@ -74,19 +75,17 @@ def limit_threads(threads: int) -> None:
 
 def execute(task: Task, index: int, sink: Sink) -> TaskResult:
     """Run one task, reporting to ``sink``; never raises for a failing session."""
-    started = time.perf_counter()
+    started, started_cpu = time.perf_counter(), time.process_time()
     sink(["start", index, os.getpid()])
     try:
-        document = task.work(**task.args, progress_for=reporter(index, sink))
+        result = TaskResult(task.label, True, 0.0, document=task.work(**task.args, progress_for=reporter(index, sink)))
     except H4loError as exc:
-        return TaskResult(task.label, False, _since(started), error=str(exc))
+        result = TaskResult(task.label, False, 0.0, error=str(exc))
     except Exception as exc:  # a bug: one line for this session, the others go on
-        return TaskResult(task.label, False, _since(started), error=internal_error(exc))
-    return TaskResult(task.label, True, _since(started), document=document)
-
-
-def _since(started: float) -> float:
-    return round(time.perf_counter() - started, 3)
+        result = TaskResult(task.label, False, 0.0, error=internal_error(exc))
+    result.seconds = round(time.perf_counter() - started, 3)
+    result.cpu_seconds = round(time.process_time() - started_cpu, 3)
+    return result
 
 
 def internal_error(exc: BaseException) -> str:

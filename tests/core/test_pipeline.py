@@ -156,6 +156,9 @@ def test_the_whole_manifest_and_every_file_under_streams_are_the_first_stage_inp
     (walked.path / "streams" / "walls.geojson").write_text('{"type": "FeatureCollection", "features": []}\n')
     assert stages(run(walked)) == [("poses", "ran"), ("states", "ran")]
     assert stages(run(walked)) == [("poses", "cached"), ("states", "cached")]
+    # what the states read and the poses do not (the rooms, the frame) enters the key at the states
+    walked.update_manifest(rooms=[{"name": "hall", "floor": 0, "polygon": [[0, 0], [10, 0], [10, 10]]}])
+    assert stages(run(walked)) == [("poses", "cached"), ("states", "ran")]
 
 
 def test_the_report_is_drawn_again_only_when_what_it_shows_changed(h4lo_session_with_poses):
