@@ -121,12 +121,15 @@ def run_modes(args: argparse.Namespace) -> dict:
 
 
 def train_memory(args: argparse.Namespace) -> dict:
-    """Peak memory of ``h4lo train`` over copies of small sessions (reference poses), for each count."""
+    """Peak memory of ``h4lo train`` over copies of small sessions (reference poses; the distinct
+    walks' buildings 100 m apart in one frame), for each count."""
     counts = [int(c) for c in args.train.split(",")]
     distinct = simulated(REPO / "out" / "bench-many", min(args.sessions, max(counts)), args.train_minutes)
-    for session in distinct:
+    for i, session in enumerate(distinct):  # a campus: the simulated buildings side by side in one frame
         if not (session / "derived" / "poses" / "provenance.json").is_file():
             subprocess.run([H4LO, "poses", str(session), "--plugin", "reference"], check=True, stdout=subprocess.DEVNULL)
+            subprocess.run([H4LO, "frame", str(session), "--transform", f"{100 * i},0,0", "--reference", "campus"],
+                           check=True, stdout=subprocess.DEVNULL)
     peaks = {}
     for count in counts:
         with tempfile.TemporaryDirectory(prefix="h4lo-train-", dir=REPO / "out") as folder:
