@@ -34,13 +34,14 @@ from h4lo.fingerprint.data import bin_states, steps
 from h4lo.fingerprint.hmm import HmmFingerprints
 from h4lo.fingerprint.knn import KnnFingerprints
 from h4lo.fingerprint.model import bin_observations, walking_speed
+from h4lo.pdr import Alignment, displacements, fit_alignment, session_steps
 from h4lo.importers.indoor_competition import IndoorCompetitionImporter, IndoorCompetitionParams
 from h4lo.session import Session
 from h4lo.rss import read_rss
 from h4lo.states.discretise import assign, make_states
 from h4lo.states.files import States
 from h4lo.states.grid import grid_cutting
-from h4lo.states.labelling import session_paths
+from h4lo.states.inputs import session_paths
 
 HMM_GRID = [dict(motion=m) for m in ("adjacent", "speed")]
 KNN_GRID = [dict(k=k) for k in (3, 9)]
@@ -66,6 +67,7 @@ class Traces:
         self.paths = {n: session_paths(s, (0.0, 0.0), 1.0) for n, s in self.sessions.items()}
         self.waypoints = {n: read_checkpoints(s.path / "checkpoints.csv") for n, s in self.sessions.items()}
         self.floor = {n: int(s.floors()[0]["index"]) for n, s in self.sessions.items()}
+        self.steps = {n: session_steps(s) for n, s in self.sessions.items()}
         self.rooms = [r for s in self.sessions.values() for r in s.rooms()]
         self.rooms = list({(r["floor"], r["name"]): r for r in self.rooms}.values())
         self.cache: dict = {}
@@ -110,21 +112,42 @@ class Traces:
         speed = walking_speed(np.concatenate([self.rows[n]["t"] for n in train]),
                               np.concatenate([self.paths[n].rss_xy for n in train]),
                               np.concatenate([np.full(len(self.rows[n]["t"]), n) for n in train]))
-        out = (states, aps, np.concatenate(rss), np.concatenate(state), speed)
+        out = (states, aps, np.concatenate(rss), np.concatenate(state), speed, self.alignment(train))
         self.cache = {key: out}     # one training set at a time (the loops go fold by fold)
         return out
 
+    def alignment(self, train: list[str]) -> Alignment:
+        """The dead-reckoning frame's rotation and step scale from the training traces: their
+        walked vectors between consecutive waypoints against the waypoints'."""
+        pdr, true = [], []
+        for n in train:
+            wp = self.waypoints[n]
+            if self.steps[n] is None or len(wp["t"]) < 2:
+                continue
+            pdr.append(displacements(self.steps[n], wp["t"][:-1], wp["t"][1:]))
+            true.append(np.column_stack([np.diff(wp["x"]), np.diff(wp["y"])]))
+        return fit_alignment(np.concatenate(pdr), np.concatenate(true))
+
+    def walked(self, n: str, t: np.ndarray, align: Alignment) -> np.ndarray | None:
+        """Displacements (building frame) between consecutive observation times of trace ``n``."""
+        if self.steps[n] is None or not np.isfinite(align.scale):
+            return None
+        return np.vstack([np.full((1, 2), np.nan), align.apply(displacements(self.steps[n], t[:-1], t[1:]))])
+
     def localise(self, plugin, params, train: list[str], test: list[str], size: float) -> dict:
         """Estimates at every waypoint of the ``test`` traces, and the truth."""
-        states, aps, rss, state, speed = self.training(train, size)
+        states, aps, rss, state, speed, align = self.training(train, size)
         rm = plugin.fit(rss, state, states, aps, params)
         rm.speed = speed
         out = {k: [] for k in ("xy", "floor", "true_xy", "true_floor", "trace")}
         for n in test:
             r = self.rows[n]
-            o = bin_observations(r["t"], r["ap"], r["tag"], r["rssi"], aps, 1.0, r["scan"])
+            o = bin_observations(r["t"], r["ap"], r["tag"], r["rssi"], rm.aps, 1.0, r["scan"])
             dt, new = steps(o)
-            est = plugin.infer(o.rss, dt, new, rm, params)
+            if getattr(params, "motion", None) == "pdr":
+                est = plugin.infer(o.rss, dt, new, rm, params, walked=self.walked(n, o.t, align))
+            else:
+                est = plugin.infer(o.rss, dt, new, rm, params)
             ok = est["explained"] | True    # every scan counts: the competition scores every waypoint
             wp = self.waypoints[n]
             xy, floor = estimates_at(o.t[ok], np.column_stack([est["x"], est["y"]])[ok], est["floor"][ok], wp["t"])
@@ -223,9 +246,9 @@ def speed(n_obs: int = 100_000, n_states: int = 1000, n_aps: int = 500) -> dict:
     d = np.linalg.norm(centres[state][:, None, :] - ap[None], axis=2)
     rss = -40 - 25 * np.log10(np.maximum(d, 1)) + rng.normal(0, 4, d.shape)
     rss[rss < -90] = np.nan
-    started = time.perf_counter()
+    started, cpu0 = time.perf_counter(), time.process_time()
     rm = train_radio_map(rss, state, centres, st.floor, adj, [f"ap{i}" for i in range(n_aps)], 3.0, 3.0)
-    t_fit = time.perf_counter() - started
+    t_fit, c_fit = time.perf_counter() - started, time.process_time() - cpu0
     hmm = HmmFingerprints()
     params = hmm.Params()
     t_em = {}
@@ -234,19 +257,20 @@ def speed(n_obs: int = 100_000, n_states: int = 1000, n_aps: int = 500) -> dict:
         ll, best, n_heard = emission_loglik(rss, rm, missing)
         t_em[missing] = round(time.perf_counter() - t0, 2)
         del ll
-    t0 = time.perf_counter()
+    t0, cpu0 = time.perf_counter(), time.process_time()
     dt = np.r_[0.0, np.full(n_obs - 1, 2.0)]
     new = np.r_[True, np.zeros(n_obs - 1, bool)]
     est = hmm.infer(rss, dt, new, rm, params)
-    t_inf = time.perf_counter() - t0
+    t_inf, c_inf = time.perf_counter() - t0, time.process_time() - cpu0
     err = np.linalg.norm(np.column_stack([est["x"], est["y"]]) - centres[state], axis=1)
     out = {"observations": n_obs, "states": n_states, "aps": n_aps, "heard_fraction": round(float(np.isfinite(rss).mean()), 3),
            "fit_s": round(t_fit, 2), "emissions_s": t_em, "localise_s": round(t_inf, 2), "params": "defaults",
-           "train_and_localise_s": round(t_fit + t_inf, 2), "mean_error_m": round(float(err.mean()), 3)}
+           "train_and_localise_s": round(t_fit + t_inf, 2), "train_and_localise_cpu_s": round(c_fit + c_inf, 2),
+           "mean_error_m": round(float(err.mean()), 3)}
     print(f"  speed: {n_obs} observations x {n_states} states x {n_aps} APs ({100 * out['heard_fraction']:.0f} % heard): "
           f"radio map {t_fit:.1f} s, emissions alone {t_em['ignore']:.1f} s (missing=detect {t_em['detect']:.1f} s), "
           f"HMM localisation with the defaults {t_inf:.1f} s "
-          f"(train + localise {t_fit + t_inf:.1f} s)", flush=True)
+          f"(train + localise {t_fit + t_inf:.1f} s wall, {c_fit + c_inf:.1f} s CPU)", flush=True)
     return out
 
 

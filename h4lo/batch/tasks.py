@@ -156,15 +156,18 @@ def import_source(importer: str, source: str, out: str, options: dict[str, Any],
 
 
 def localise_session(model: str, session: str, sets: dict[str, dict[str, str]],
-                     progress_for: Callable[[str], Progress]) -> dict[str, Any]:
-    """``h4lo localise MODEL`` on one session (cached when up to date)."""
+                     progress_for: Callable[[str], Progress], output: str | None = None) -> dict[str, Any]:
+    """``h4lo localise MODEL`` on one session (cached when up to date); ``output``: the name of
+    ``derived/localisation-NAME/`` (``--name``), else ``derived/localisation/``."""
+    from h4lo.evaluate.localisation import localisation_stage
     from h4lo.pipeline import localise
     from h4lo.session import Session
 
     opened = Session.open(session)
-    progress_for("localisation")
-    outcome = localise(Path(model), opened, sets)
+    stage = localisation_stage(output)
+    progress_for(stage)
+    outcome = localise(Path(model), opened, sets, output=output)
     summary = outcome.summary
     return {"session": session, "model": model, "stages": [dataclasses.asdict(outcome)],
-            "estimates": str(opened.derived_dir("localisation") / "estimates.csv"),
+            "estimates": str(opened.derived_dir(stage) / "estimates.csv"),
             "note": f"mean error {summary['mean']:.2f} m" if "mean" in summary else ""}

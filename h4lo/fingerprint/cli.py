@@ -24,7 +24,8 @@ def _sets(values: tuple[str, ...]) -> dict[str, dict[str, str]]:
 @click.option("--states", "states_name", default="buffer", show_default=True, help="States plugin.")
 @click.option("--fingerprints", "fp_name", default="hmm", show_default=True, help="Fingerprints plugin.")
 @click.option("--out", type=click.Path(path_type=Path), required=True, help="Model folder to write.")
-@click.option("--set", "sets", multiple=True, help="states.NAME=VALUE or fingerprints.NAME=VALUE.")
+@click.option("--set", "sets", multiple=True, help="states.NAME=VALUE or fingerprints.NAME=VALUE "
+              "(every plugin's parameters: h4lo plugins list --params).")
 @click.option("--json", "json_mode", is_flag=True, help="Print the summary as JSON.")
 def train(sessions, states_name, fp_name, out, sets, json_mode):
     """Label SESSIONS with one shared state set and train a fingerprint model on them
@@ -48,14 +49,19 @@ def train(sessions, states_name, fp_name, out, sets, json_mode):
 @click.command()
 @click.argument("model_dir", type=click.Path(path_type=Path))
 @click.argument("sessions", nargs=-1, required=True, type=click.Path(path_type=Path))
-@click.option("--set", "sets", multiple=True, help="fingerprints.NAME=VALUE (default: the model's own).")
+@click.option("--set", "sets", multiple=True, help="fingerprints.NAME=VALUE (default: the model's own; every "
+              "plugin's parameters: h4lo plugins list --params).")
+@click.option("--name", "output", metavar="NAME",
+              help="Write to derived/localisation-NAME/ instead of derived/localisation/ (to compare models).")
 @batch_options
 @click.option("--json", "json_mode", is_flag=True, help="Print the summary as JSON.")
-def localise(model_dir, sessions, sets, jobs, dask, json_mode):
+def localise(model_dir, sessions, sets, output, jobs, dask, json_mode):
     """Localise every RSS sample of each SESSION with the model in MODEL_DIR
-    (writes derived/localisation/estimates.csv); several sessions in parallel (--jobs, --dask)."""
+    (writes derived/localisation/estimates.csv, or derived/localisation-NAME/ with --name); several
+    sessions in parallel (--jobs, --dask)."""
     from h4lo.batch.tasks import Task, localise_session
     from h4lo.cli_batch import check_batch, run_batch
+    from h4lo.evaluate.localisation import localisation_stage
     from h4lo.pipeline import quiet
 
     parsed = _sets(sets)
@@ -63,10 +69,11 @@ def localise(model_dir, sessions, sets, jobs, dask, json_mode):
         check_batch(list(sessions), jobs, dask)
         model = str(model_dir.resolve() if dask else model_dir)
         tasks = [Task(str(p), localise_session, {"model": model, "session": str(p.resolve() if dask else p),
-                                                 "sets": parsed}, steps=("localisation",)) for p in sessions]
+                                                 "sets": parsed, "output": output},
+                      steps=(localisation_stage(output),)) for p in sessions]
         run_batch(tasks, jobs, dask, json_mode)
         return
-    document = localise_session(str(model_dir), str(sessions[0]), parsed, quiet)
+    document = localise_session(str(model_dir), str(sessions[0]), parsed, quiet, output)
     s = document["stages"][0]["summary"]
     lines = [f"localised {s['rows']} RSS samples ({s['observations']} observations) -> {document['estimates']}"]
     if s["unexplained_fraction"] > 0.2:

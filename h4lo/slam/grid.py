@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from h4lo.slam.kernels import insert_scan, pool2, smooth
+
 
 def logit(p: float) -> float:
     """Log-odds of a probability."""
@@ -35,31 +37,15 @@ def adaptive_voxel_filter(points: np.ndarray, size: float, max_points: int) -> n
     return out
 
 
-def ray_samples(origin: np.ndarray, ends: np.ndarray, step: float) -> np.ndarray:
-    """Points every ``step`` along each ray origin→end, stopping one step short of the end."""
-    d = ends - origin
-    length = np.hypot(d[:, 0], d[:, 1])
-    n = np.maximum(np.floor(length / step).astype(np.int64) - 1, 0)
-    total = int(n.sum())
-    if total == 0:
-        return np.zeros((0, 2))
-    ray = np.repeat(np.arange(len(ends)), n)
-    j = np.arange(total) - np.repeat(np.cumsum(n) - n, n)
-    frac = (j + 0.5) * step / length[ray]
-    return origin + frac[:, None] * d[ray]
-
-
 class GridView:
-    """Probabilities on a regular grid (rows = +y) for matching, with a border of ``p_min``
-    at least two cells wide so that look-ups clip into it instead of being masked."""
-
-    BORDER = 2
+    """Probabilities on a regular grid (rows = +y) for matching. Look-ups outside clip to the
+    border cells, which must hold ``p_min``: a growing grid keeps a margin of unobserved cells
+    around what it saw, a cropped one a cell, and pooled levels get a border of their own."""
 
     def __init__(self, resolution: float, origin: np.ndarray, prob: np.ndarray, p_min: float) -> None:
-        b = self.BORDER
         self.resolution = float(resolution)
-        self.origin = np.asarray(origin, float) - b * self.resolution
-        self.prob = np.pad(prob.astype(np.float32), b, constant_values=p_min)
+        self.origin = np.asarray(origin, float)
+        self.prob = np.ascontiguousarray(prob, np.float32)
         self.flat = self.prob.reshape(-1)
         self.p_min = float(p_min)
 
@@ -67,50 +53,34 @@ class GridView:
     def shape(self) -> tuple[int, int]:
         return self.prob.shape  # type: ignore[return-value]
 
-    def interpolate(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Bilinear probability at world points and its x and y derivatives (per metre)."""
-        h, w = self.prob.shape
-        inv = 1.0 / self.resolution
-        ux = (x - self.origin[0]) * inv - 0.5
-        uy = (y - self.origin[1]) * inv - 0.5
-        x0, y0 = np.floor(ux), np.floor(uy)
-        fx, fy = ux - x0, uy - y0
-        base = np.minimum(np.maximum(y0, 0), h - 2).astype(np.intp) * w + np.minimum(np.maximum(x0, 0), w - 2).astype(np.intp)
-        p = self.flat
-        v00, v10, v01, v11 = p[base], p[base + 1], p[base + w], p[base + w + 1]
-        a = v00 + fx * (v10 - v00)
-        b = v01 + fx * (v11 - v01)
-        gx = (v10 - v00 + fy * (v11 - v01 - v10 + v00)) * inv
-        return a + fy * (b - a), gx, (b - a) * inv
-
-
-def _pool2(prob: np.ndarray, fill: float) -> np.ndarray:
-    """Max over 2 x 2 blocks (odd sizes padded with ``fill``)."""
-    h, w = prob.shape
-    if h % 2 or w % 2:
-        prob = np.pad(prob, ((0, h % 2), (0, w % 2)), constant_values=fill)
-    return np.maximum(np.maximum(prob[0::2, 0::2], prob[1::2, 0::2]), np.maximum(prob[0::2, 1::2], prob[1::2, 1::2]))
-
 
 def smoothed_levels(grid: "ProbabilityGrid", factors: tuple[int, ...], sigma: float) -> list[GridView]:
     """Views of ``grid`` for coarse-to-fine matching, largest factor first: max-pooled by each
-    factor (powers of two) and Gaussian-smoothed by ``sigma`` cells to widen the basin of
-    convergence; the finest level (factor 1) is left sharp so the final pose has no smoothing bias."""
-    from scipy.ndimage import gaussian_filter
-
+    factor (powers of two) and Gaussian-smoothed by ``sigma`` cells (kernel cut at two sigmas) to
+    widen the basin of convergence; the finest level (factor 1) is the grid itself, sharp, so the
+    final pose has no smoothing bias."""
     pooled = {1: grid.prob}
     prob, f = grid.prob, 1
     while f < max(factors):
-        prob, f = _pool2(prob, grid.p_min), f * 2
+        prob, f = pool2(prob, grid.p_min), f * 2
         pooled[f] = prob
+    radius = int(2.0 * sigma + 0.5)
+    weights = np.exp(-0.5 * (np.arange(radius + 1) / sigma) ** 2) if sigma > 0 else np.ones(1)
+    weights /= weights[0] + 2 * weights[1:].sum()
     out = []
     for f in sorted(factors, reverse=True):
         if f not in pooled:
             raise ValueError(f"expected matching levels that are powers of two, got {f}")
         prob = pooled[f]
-        if sigma > 0 and f > 1:
-            prob = gaussian_filter(prob, sigma, mode="constant", cval=grid.p_min, truncate=2.0)
-        out.append(GridView(grid.resolution * f, grid.origin, prob, grid.p_min))
+        if f > 1:
+            border = radius + 1
+            prob = np.pad(prob, border, constant_values=grid.p_min)
+            if sigma > 0:
+                prob = smooth(prob, weights, grid.p_min)
+            origin = grid.origin - border * grid.resolution * f
+        else:
+            origin = grid.origin
+        out.append(GridView(grid.resolution * f, origin, prob, grid.p_min))
     return out
 
 
@@ -128,16 +98,23 @@ class ProbabilityGrid:
         p_min: float = 0.1,
         p_max: float = 0.9,
         margin: float = 4.0,
+        unknown: float | None = None,
     ) -> None:
         self.resolution = float(resolution)
         self.l_hit, self.l_miss = logit(hit), logit(miss)
         self.l_min, self.l_max = logit(p_min), logit(p_max)
-        self.p_min = float(p_min)
+        self.p_min = float(p_min if unknown is None else unknown)  # the value of unobserved cells
         self.margin_cells = int(np.ceil(margin / resolution))
         self.cell0 = np.zeros(2, np.int64)
         self.logodds = np.zeros((0, 0), np.float32)
         self.prob = np.zeros((0, 0), np.float32)
-        self.known = np.zeros((0, 0), bool)
+        self.stamp = np.zeros((0, 0), np.int32)  # the insert that last touched a cell (0: never observed)
+        self.inserts = 0
+
+    @property
+    def known(self) -> np.ndarray:
+        """The observed cells (bool, the grid's shape)."""
+        return self.stamp > 0
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -165,46 +142,37 @@ class ProbabilityGrid:
         new_w, new_h = (int(v) for v in new1 - new0)
         logodds = np.zeros((new_h, new_w), np.float32)
         prob = np.full((new_h, new_w), self.p_min, np.float32)
-        known = np.zeros((new_h, new_w), bool)
+        stamp = np.zeros((new_h, new_w), np.int32)
         if h and w:
             c0, r0 = (int(v) for v in self.cell0 - new0)
             logodds[r0 : r0 + h, c0 : c0 + w] = self.logodds
             prob[r0 : r0 + h, c0 : c0 + w] = self.prob
-            known[r0 : r0 + h, c0 : c0 + w] = self.known
-        self.cell0, self.logodds, self.prob, self.known = new0, logodds, prob, known
+            stamp[r0 : r0 + h, c0 : c0 + w] = self.stamp
+        self.cell0, self.logodds, self.prob, self.stamp = new0, logodds, prob, stamp
 
-    def insert(self, origin: np.ndarray, points_world: np.ndarray) -> None:
-        """Insert one scan seen from ``origin``: hits at the points, misses along the rays."""
-        if len(points_world):
-            free = ray_samples(np.asarray(origin, float)[:2], points_world, self.resolution)
-            self.insert_cells(self.cells(np.asarray(origin, float)[None, :2]), self.cells(points_world), self.cells(free))
+    def reserve(self, lo_xy: np.ndarray, hi_xy: np.ndarray) -> None:
+        """Size the grid for world points within lo_xy..hi_xy at once (no growing on the way)."""
+        self._ensure(self.cells(np.asarray(lo_xy, float)[None])[0], self.cells(np.asarray(hi_xy, float)[None])[0])
 
-    def insert_cells(self, origin_cell: np.ndarray, hit: np.ndarray, free: np.ndarray) -> None:
-        """Insert one scan given as global cells: a hit per ``hit`` cell, a miss per ``free`` cell,
-        each cell updated at most once per scan (a hit wins over a miss)."""
-        if len(hit) == 0:
+    def insert(self, origin: np.ndarray, points_world: np.ndarray, miss_step: float = 1.0) -> None:
+        """Insert one scan seen from ``origin``: a hit at each point, misses every ``miss_step``
+        cells along the rays; each cell updated at most once per scan (a hit wins over a miss)."""
+        if len(points_world) == 0:
             return
-        allc = hit if not len(free) else np.vstack([hit, origin_cell])
-        self._ensure(allc.min(0), allc.max(0))
-        w = self.shape[1]
-        lo, pr, kn = self.logodds.reshape(-1), self.prob.reshape(-1), self.known.reshape(-1)
-        hit_i = (hit[:, 1] - self.cell0[1]) * w + (hit[:, 0] - self.cell0[0])
-        before = lo[hit_i]
-        if len(free):
-            miss = (free[:, 1] - self.cell0[1]) * w + (free[:, 0] - self.cell0[0])
-            v = np.maximum(lo[miss] + self.l_miss, self.l_min)
-            lo[miss] = v
-            pr[miss] = 1.0 / (1.0 + np.exp(-v))
-            kn[miss] = True
-        v = np.minimum(before + self.l_hit, self.l_max)
-        lo[hit_i] = v
-        pr[hit_i] = 1.0 / (1.0 + np.exp(-v))
-        kn[hit_i] = True
+        origin = np.asarray(origin, float)[:2]
+        pts = np.ascontiguousarray(points_world, float)
+        self._ensure(self.cells(np.minimum(pts.min(0), origin)[None])[0],
+                     self.cells(np.maximum(pts.max(0), origin)[None])[0])
+        self.inserts += 1
+        insert_scan(self.logodds, self.prob, self.stamp, self.inserts, self.cell0, origin, pts,
+                    self.resolution * miss_step, 1.0 / self.resolution, self.l_hit, self.l_miss, self.l_min,
+                    self.l_max)
 
     def crop(self) -> None:
         """Shrink the grid to its observed cells plus one cell (call on a finished grid)."""
-        rows = np.flatnonzero(self.known.any(1))
-        cols = np.flatnonzero(self.known.any(0))
+        known = self.known
+        rows = np.flatnonzero(known.any(1))
+        cols = np.flatnonzero(known.any(0))
         if len(rows) == 0:
             return
         r0, r1 = max(rows[0] - 1, 0), min(rows[-1] + 2, self.shape[0])
@@ -212,7 +180,7 @@ class ProbabilityGrid:
         self.cell0 = self.cell0 + np.array([c0, r0])
         self.logodds = self.logodds[r0:r1, c0:c1].copy()
         self.prob = self.prob[r0:r1, c0:c1].copy()
-        self.known = self.known[r0:r1, c0:c1].copy()
+        self.stamp = self.stamp[r0:r1, c0:c1].copy()
 
     def score(self, xy: np.ndarray) -> float:
         """Mean cell probability at world points (p_min outside), the match score."""

@@ -3,67 +3,119 @@
 The initial guess of each scan comes from odometry when given, else from a constant-velocity model
 (optionally with the yaw change of an IMU). Gauss-Newton refinement runs on the submap's grids,
 coarse to fine; when its score stays below ``fallback_score`` a correlative branch-and-bound search
-in a window around the guess recovers from a bad guess before refining again.
+in a window around the guess recovers from a bad guess before refining again. Cells never observed
+count 0.5 (neither hit nor free), so a scan moving into unseen space is not pulled back into the
+known part of the submap.
+
+The front end notices its own slips: a match that disagrees with the odometry (or the IMU's yaw)
+by more than ``slip_sigmas`` times their noise while it scores below the segment's recent matches,
+or whose score collapses below them and below what unseen space scores, starts a new trajectory
+segment (a good match that disagrees means the odometry slipped: MIT CSAIL's stalls and jumps). The scan keeps its best fit (a stalled odometry is as likely as
+a slipped match), new submaps start from it, and the link to the previous segment is only as
+strong as that disagreement: the back end re-attaches the segment by a search as wide as the
+link's uncertainty, so that a wrong turn is not carried on into the rest of the map.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from h4lo.geometry import compose, relative, transform_points, wrap_angle
+from h4lo.params import Params, param
 from h4lo.slam.grid import voxel_filter
 from h4lo.slam.matcher import Pyramid, refine, search
-from h4lo.slam.submaps import Submap, SubmapBuilder
+from h4lo.slam.submaps import Submap, SubmapBuilder, SubmapParams
 
 
 @dataclass
-class LocalParams:
-    """Parameters of the local SLAM (see ``GridSlam.Params`` for their meaning)."""
+class LocalParams(Params):
+    """Parameters of the local SLAM (``poses.local.<name>``)."""
 
-    resolution: float = 0.05
-    submap_scans: int = 60
-    levels: tuple[int, ...] = (2, 1)
-    smoothing: float = 0.5
-    refresh_every: int = 4
-    iterations: int = 6
-    coarse_iterations: int = 3
-    voxel: float = 0.05
-    match_voxel: float = 0.05
-    translation_weight: float = 5.0
-    rotation_weight: float = 1.0
-    fallback_score: float = 0.35
-    fallback_margin: float = 0.05
-    search_linear_window: float = 0.5
-    search_angular_window_deg: float = 30.0
+    voxel: float = param(0.05, "voxel filter of the points inserted into submaps (m)", gt=0)
+    match_voxel: float = param(0.05, "voxel filter of the points used for matching (m)", gt=0)
+    translation_weight: float = param(5.0, "pull of the matcher towards the predicted position", ge=0)
+    rotation_weight: float = param(1.0, "pull of the matcher towards the predicted yaw", ge=0)
+    fallback_score: float = param(0.5, "below this match score, run the correlative search", ge=0, le=1.01)
+    fallback_margin: float = param(0.05, "keep the search's pose only when it scores this much better", ge=0)
+    search_linear_window: float = param(0.5, "half-size of that search (m)", gt=0)
+    search_angular_window_deg: float = param(30.0, "half-size of that search (deg)", gt=0)
+    slip_sigmas: float = param(4.0, "a match this many prior standard deviations off the odometry / IMU "
+                                    "starts a new segment (0: never)", ge=0)
+    prior_sigma_xy: float = param(0.03, "noise of the odometry's step (m) ...", gt=0)
+    prior_sigma_step: float = param(0.1, "... plus this fraction of the step length", ge=0)
+    prior_sigma_yaw_deg: float = param(1.0, "noise of the odometry's / IMU's turn (deg) ...", gt=0)
+    prior_sigma_turn: float = param(0.1, "... plus this fraction of the turn", ge=0)
+    slip_score_drop: float = param(0.15, "a score this far below the median of the segment's last scans "
+                                         "starts a new segment", gt=0)
+    slip_window: int = param(30, "scans in that median", ge=2)
+    unknown: float = param(0.5, "probability of never observed cells in matching (0.5: neither hit nor free)",
+                           gt=0, lt=1)
+    levels: tuple[int, ...] = field(default=(2, 1), metadata={"help": "matching levels (pooling factors)"}, init=False)
+    smoothing: float = field(default=0.5, init=False)
+    refresh_every: int = field(default=4, init=False)
+    iterations: int = field(default=6, init=False)
+    coarse_iterations: int = field(default=3, init=False)
 
 
 @dataclass
 class LocalResult:
+    """Front-end poses and scores, the submaps, the number of correlative searches, and the
+    segments: ``breaks`` are the first scans of new segments, ``break_sigma`` (B, 3) the standard
+    deviation (m, m, rad) of the motion that joins each to the scan before it."""
+
     poses: np.ndarray
     scores: np.ndarray
     submaps: list[Submap]
     searches: int
     inserted: np.ndarray  # (N,) bool: the scans inserted into the submaps (at their pose)
+    breaks: list[int] = field(default_factory=list)
+    break_sigma: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    scans: list[np.ndarray] = field(default_factory=list)  # the scans as matched (motion-compensated)
 
     def arrays(self) -> dict[str, np.ndarray]:
-        """Everything but the submaps, which :func:`rebuild` makes again from these exactly."""
+        """Everything but the submaps and the matched scans, which :func:`rebuild` makes again
+        from these exactly."""
         return {"poses": self.poses, "scores": self.scores, "searches": np.array(self.searches),
-                "inserted": self.inserted}
+                "inserted": self.inserted, "breaks": np.array(self.breaks, np.int64).reshape(-1),
+                "break_sigma": np.asarray(self.break_sigma, float).reshape(-1, 3)}
 
 
-def rebuild(arrays: dict[str, np.ndarray], scans_xy: list[np.ndarray], params: LocalParams) -> LocalResult:
-    """The local SLAM's result from its :meth:`LocalResult.arrays` and the same scans: the
-    submaps are built by the same insertions the matching made."""
-    builder = SubmapBuilder(params.resolution, params.submap_scans)
+def rebuild(arrays: dict[str, np.ndarray], t: np.ndarray, scans_xy: list[np.ndarray], params: LocalParams,
+            submap_params: SubmapParams, odometry: np.ndarray | None = None, imu_yaw: np.ndarray | None = None,
+            point_dt: list[np.ndarray] | None = None) -> LocalResult:
+    """The local SLAM's result from its :meth:`LocalResult.arrays` and the same inputs: the scans
+    are motion-compensated and inserted as the matching did (new submaps at every segment break)."""
     poses = np.asarray(arrays["poses"], float)
-    for k in np.flatnonzero(arrays["inserted"]):
-        _insert(builder, int(k), poses[k], scans_xy[k], params)
+    inserted = np.asarray(arrays["inserted"], bool)
+    breaks = [int(b) for b in arrays["breaks"]]
+    starts = set(breaks)
+    builder = SubmapBuilder(submap_params.resolution, submap_params.scans, unknown=params.unknown)
+    out_scans = list(scans_xy)
+    prev = -1
+    for k in range(len(scans_xy)):
+        out_scans[k] = _compensated(k, prev, t, scans_xy[k], poses, odometry, imu_yaw, point_dt)
+        if not inserted[k]:
+            continue
+        if k in starts:
+            builder.restart()
+        _insert(builder, k, poses[k], out_scans[k], params)
+        prev = k
     builder.finish_all()
     return LocalResult(poses, np.asarray(arrays["scores"], float), builder.submaps, int(arrays["searches"]),
-                       np.asarray(arrays["inserted"], bool))
+                       inserted, breaks, np.asarray(arrays["break_sigma"], float).reshape(-1, 3), out_scans)
+
+
+def _compensated(k: int, prev: int, t: np.ndarray, scan: np.ndarray, poses: np.ndarray, odometry: np.ndarray | None,
+                 imu_yaw: np.ndarray | None, point_dt: list[np.ndarray] | None) -> np.ndarray:
+    """Scan k motion-compensated by the motion predicted from the last matched scan ``prev``
+    (unchanged without point delays)."""
+    if point_dt is None or prev < 0 or not len(scan) or t[k] <= t[prev]:
+        return scan
+    guess = _predict(k, prev, t, poses, odometry, imu_yaw)[0]
+    return deskew(scan, point_dt[k], relative(poses[prev], guess) / (t[k] - t[prev]))
 
 
 def _insert(builder: SubmapBuilder, k: int, pose: np.ndarray, scan: np.ndarray, params: LocalParams) -> None:
@@ -74,24 +126,35 @@ def run_local_slam(
     t: np.ndarray,
     scans_xy: list[np.ndarray],
     params: LocalParams,
+    submap_params: SubmapParams,
     odometry: np.ndarray | None = None,
     imu_yaw: np.ndarray | None = None,
     progress: Callable[[int, int], None] | None = None,
+    point_dt: list[np.ndarray] | None = None,
 ) -> LocalResult:
-    """Poses (N, 3) of sensor-frame scans by scan-to-submap matching; empty scans are carried."""
+    """Poses (N, 3) of sensor-frame scans by scan-to-submap matching; empty scans are carried.
+
+    With ``point_dt`` (each point's delay after its scan's time, s) every scan is first motion
+    compensated: a point measured τ later is moved by τ times the predicted motion per second, so
+    a slow LiDAR that turns with the robot (2 Hz: 15° of turn within one revolution) is matched as
+    the shape it saw, not smeared along the turn."""
     n = len(scans_xy)
     poses = np.zeros((n, 3))
     scores = np.zeros(n)
     inserted = np.zeros(n, bool)
-    builder = SubmapBuilder(params.resolution, params.submap_scans)
-    win = int(np.ceil(params.search_linear_window / params.resolution))
+    builder = SubmapBuilder(submap_params.resolution, submap_params.scans, unknown=params.unknown)
+    win = int(np.ceil(params.search_linear_window / submap_params.resolution))
     depth = max(int(np.ceil(np.log2(2 * win + 1))) - 1, 0)
     ang = np.radians(params.search_angular_window_deg)
     searches = 0
+    breaks: list[int] = []
+    sigmas: list[np.ndarray] = []
     prev = -1  # index of the last scan with a pose from matching
+    out_scans = list(scans_xy)
     for k in range(n):
         scan = scans_xy[k]
         guesses = _predict(k, prev, t, poses, odometry, imu_yaw)
+        scan = out_scans[k] = _compensated(k, prev, t, scan, poses, odometry, imu_yaw, point_dt)
         sub = builder.matching()
         if len(scan) == 0 or (sub is None and prev >= 0):
             poses[k] = guesses[0]
@@ -117,6 +180,12 @@ def run_local_slam(
                     s2 = sub.grid.score(transform_points(p2, pts))
                     if s2 > score + params.fallback_margin:
                         pose, score = p2, s2
+        slip = _slip(k, prev, breaks[-1] if breaks else 0, pose, score, scores, poses, odometry, imu_yaw, params) \
+            if sub is not None else None
+        if slip is not None:  # the better fit is kept; loop closure decides between the two
+            breaks.append(k)
+            sigmas.append(slip)
+            builder.restart()
         poses[k], scores[k] = pose, score
         prev = k
         _insert(builder, k, pose, scan, params)
@@ -124,7 +193,52 @@ def run_local_slam(
         if progress is not None and k % 100 == 0:
             progress(k, n)
     builder.finish_all()
-    return LocalResult(poses, scores, builder.submaps, searches, inserted)
+    return LocalResult(poses, scores, builder.submaps, searches, inserted, breaks, np.array(sigmas).reshape(-1, 3), out_scans)
+
+
+def deskew(points: np.ndarray, dt: np.ndarray, rate: np.ndarray) -> np.ndarray:
+    """Sensor-frame points measured ``dt`` s after the scan's time, moved into the frame of that
+    time under a steady motion ``rate`` (dx, dy, dyaw per second in the sensor frame)."""
+    step = np.asarray(dt, float)[:, None] * np.asarray(rate, float)[None, :]
+    c, s = np.cos(step[:, 2]), np.sin(step[:, 2])
+    x, y = points[:, 0], points[:, 1]
+    return np.column_stack([step[:, 0] + c * x - s * y, step[:, 1] + s * x + c * y])
+
+
+def _slip(k: int, prev: int, start: int, pose: np.ndarray, score: float, scores: np.ndarray, poses: np.ndarray,
+          odometry: np.ndarray | None, imu_yaw: np.ndarray | None, params: LocalParams) -> np.ndarray | None:
+    """The standard deviation (m, m, rad) of the link to a new segment when scan k's match slipped
+    (disagrees with odometry / IMU beyond their noise, or its score collapsed), else None."""
+    if params.slip_sigmas <= 0 or prev < 0:
+        return None
+    recent = scores[max(prev - params.slip_window + 1, start) : prev + 1]  # this segment's
+    recent = recent[recent > 0]
+    # a scan in unseen space scores about ``unknown``; below it (and well below the recent scores)
+    # its points lie where the submap saw free space: the match contradicts the map
+    enough = len(recent) >= params.slip_window // 2
+    typical = float(np.median(recent)) if enough else 0.0
+    collapsed = enough and score < min(typical - params.slip_score_drop, params.unknown - params.slip_score_drop / 3)
+    off_xy = off_yaw = 0.0
+    if odometry is not None:
+        step = relative(odometry[prev], odometry[k])
+        moved = relative(poses[prev], pose)
+        err = relative(step, moved)
+        sigma_xy = params.prior_sigma_xy + params.prior_sigma_step * np.hypot(step[0], step[1])
+        off_xy = np.hypot(err[0], err[1]) / sigma_xy
+        sigma_yaw = np.radians(params.prior_sigma_yaw_deg) + params.prior_sigma_turn * abs(wrap_angle(step[2]))
+        off_yaw = abs(wrap_angle(err[2])) / sigma_yaw
+    elif imu_yaw is not None:
+        turn = wrap_angle(imu_yaw[k] - imu_yaw[prev])
+        sigma_yaw = np.radians(params.prior_sigma_yaw_deg) + params.prior_sigma_turn * abs(turn)
+        off_yaw = abs(wrap_angle(pose[2] - poses[prev][2] - turn)) / sigma_yaw
+    # a prior that disagrees with a match as good as the recent ones has itself slipped (wheel
+    # odometry stalls, then jumps): only a disagreement with a weaker match is the front end's
+    weaker = enough and score < typical - params.slip_score_drop / 3
+    if not collapsed and not (weaker and max(off_xy, off_yaw) > params.slip_sigmas):
+        return None
+    # the link is as uncertain as the disagreement (at least the prior's noise, a few times over)
+    worst = max(off_xy, off_yaw, params.slip_sigmas)
+    return np.array([params.prior_sigma_xy, params.prior_sigma_xy, np.radians(params.prior_sigma_yaw_deg)]) * worst
 
 
 def _predict(k: int, prev: int, t: np.ndarray, poses: np.ndarray, odometry: np.ndarray | None,

@@ -9,51 +9,18 @@ from typing import TYPE_CHECKING, Any, ClassVar, Iterator
 import numpy as np
 
 from h4lo.errors import H4loError
-from h4lo.frame import building_pose, frame_id, to_building
-from h4lo.geometry import interpolate_poses
-from h4lo.lever_arm import apply_lever_arm, tag_lever_arm
+from h4lo.frame import building_pose
 from h4lo.params import param
 from h4lo.rooms import room_names, rooms
-from h4lo.rss import read_rss
 from h4lo.stage import PluginBase, Progress, StageResult, no_progress
 from h4lo.states.discretise import Cutting, assign, make_states
 from h4lo.states.edits import StateEditParams, apply_state_edits, remap
 from h4lo.states.files import states_json
+from h4lo.states.inputs import TagParams, session_paths, tag_levers, tag_path
 from h4lo.tables import format_csv_table
 
 if TYPE_CHECKING:
     from h4lo.session import Session
-
-
-@dataclass
-class SessionRss:
-    """One session's RSS rows with their tag positions (building frame) and floors."""
-
-    rss: dict
-    xy: np.ndarray
-    floor: np.ndarray
-    valid: np.ndarray
-    clock: dict
-
-
-def tag_path(session, lever: tuple[float, float]) -> tuple[np.ndarray, np.ndarray]:
-    """The tag's path ``(N, 2)`` in the building frame and the floor of every pose."""
-    traj = session.poses()
-    return apply_lever_arm(to_building(session, traj.poses), lever), session.floor_of(traj.z)
-
-
-def session_rss(session, lever: tuple[float, float], max_gap: float) -> SessionRss:
-    """The session's RSS rows on the session clock, placed where the tag was (building frame)."""
-    traj = session.poses()
-    poses = to_building(session, traj.poses)
-    rss, clock_report = read_rss(session)
-    t = rss["t"]
-    at, valid = interpolate_poses(traj.t, poses, t, max_gap)
-    z = np.interp(t, traj.t, traj.z) if len(traj) else np.zeros(len(t))
-    xy = np.full((len(t), 2), np.nan)
-    if valid.any():
-        xy[valid] = apply_lever_arm(at[valid], lever)
-    return SessionRss(rss, xy, session.floor_of(z) if len(z) else np.zeros(0, np.int64), valid, clock_report)
 
 
 def layout_polygon(session) -> np.ndarray:
@@ -80,12 +47,8 @@ def label_sessions(sessions: list[Session], cutting: Cutting, params: LabelParam
 
     Two passes keep memory bounded over hundreds of sessions: the paths (poses only) make the
     states, then each session's RSS is read, labelled and yielded before the next is read."""
-    frames = {frame_id(s) for s in sessions}
-    if len(frames) > 1:
-        raise H4loError(f"{sessions[0].path}: the sessions are in different frames ({', '.join(sorted(frames))}); "
-                        f"put them into one building frame with 'h4lo frame' first")
+    levers = tag_levers(sessions, params)
     total = 2 * len(sessions) + 1
-    levers = [tag_lever_arm(s, params.lever_x, params.lever_y) for s in sessions]
     xy_parts, floor_parts = [], []
     for i, (s, lever) in enumerate(zip(sessions, levers)):
         xy, floor = tag_path(s, lever)
@@ -107,20 +70,18 @@ def label_sessions(sessions: list[Session], cutting: Cutting, params: LabelParam
     n_poses = np.bincount(path_states[path_states >= 0], minlength=len(st))
     names = [str(x.manifest.get("name")) for x in sessions]
     for i, (s, lever) in enumerate(zip(sessions, levers)):
-        p = session_rss(s, lever, params.max_gap)
-        lab = assign(p.xy, p.floor, by_assign, cutting.label_reach)
+        p = session_paths(s, lever, params.max_gap)
+        lab = assign(p.rss_xy, p.rss_floor, by_assign, cutting.label_reach)
         if final_id is not None:
             lab = remap(lab, final_id)
-        lab[~p.valid] = -1
+        cols = p.labels(lab)
+        lab = cols["state"]
         n_samples = np.bincount(lab[lab >= 0], minlength=len(st))
         unl = int(np.sum(lab < 0))
-        cols = {"t": p.rss["t"], "ap": p.rss["ap"], "tag": p.rss["tag"], "rssi": p.rss["rssi"],
-                "x": p.xy[:, 0], "y": p.xy[:, 1], "floor": np.where(p.valid, p.floor, -1), "state": lab}
-        extra = {"method": cutting.method, "frame": frame_id(s), "lever_arm": list(lever),
-                 "unlabelled_no_pose": int(np.sum(~p.valid)), "rss_clock": p.clock, "sessions": names}
+        extra = {"method": cutting.method, **p.about(), "sessions": names}
         summary = {"states": len(st), "edges": int(len(st.adjacency)), "samples": int(len(lab)),
                    "labelled": int(len(lab) - unl), "unlabelled": unl,
-                   "unlabelled_no_pose": int(np.sum(~p.valid))}
+                   "unlabelled_no_pose": int(np.sum(~p.rss_valid))}
         if params.any():
             summary["edits_unmatched"] = unmatched
         progress(len(sessions) + i + 1, total)
@@ -130,13 +91,11 @@ def label_sessions(sessions: list[Session], cutting: Cutting, params: LabelParam
 
 
 @dataclass
-class LabelParams(StateEditParams):
-    """The parameters every path-states plugin has: where the tag was, when a sample has a pose,
-    and the surveyor's edits."""
+class LabelParams(TagParams, StateEditParams):
+    """The parameters every path-states plugin has: where the tag was, when a sample has a pose
+    (:class:`TagParams`), the surveyor's edits (:class:`StateEditParams`) and whether the layout
+    is filled."""
 
-    max_gap: float = param(1.0, "RSS samples further than this (s) from two poses stay unlabelled", gt=0)
-    lever_x: float = param(float("nan"), "tag position in the pose frame, x forward (m); NaN = manifest", finite=False)
-    lever_y: float = param(float("nan"), "tag position in the pose frame, y left (m); NaN = manifest, else 0", finite=False)
     fill: bool = param(False, "also cover the layout polygon where the path never went")
 
 

@@ -23,5 +23,14 @@ def test_sums_added_in_pieces_give_the_radio_map_of_all_samples_at_once():
     whole[200:, 3] = np.nan  # what the last session did not hear
     once = train_radio_map(whole, state, centres, floor, adjacency, aps, 2.0, 3.0)
     pieces = radio_map_from_sums(sums.select(aps), centres, floor, adjacency, 2.0, 3.0)
-    assert np.array_equal(once.mean, pieces.mean) and np.array_equal(once.std, pieces.std)
+    np.testing.assert_allclose(pieces.mean, once.mean, rtol=1e-12)
+    np.testing.assert_allclose(pieces.std, once.std, rtol=1e-12)
     assert np.array_equal(once.n, pieces.n)
+
+
+def test_an_access_point_heard_only_unlabelled_is_dropped_from_the_sums_model():
+    sums = LabelledSums.empty(2)
+    sums.add(np.array([[-60.0, np.nan], [-62.0, -70.0]]), np.array([0, -1]), ["a", "b"])
+    centres = np.array([[0.0, 0.0], [1.0, 0.0]])
+    rm = radio_map_from_sums(sums.select(["a", "b"]), centres, np.zeros(2, int), np.array([[0, 1]]), 2.0, 3.0)
+    assert rm.aps == ["a"] and rm.dropped_aps == ("b",) and rm.mean.shape == (2, 1)

@@ -6,7 +6,7 @@ import pytest
 from h4lo.geometry import fit_se2
 from h4lo.geometry import compose, relative
 from h4lo.slam.backend import BackendParams, _drift_path, _Edges, close_loops_and_optimise
-from h4lo.slam.submaps import SubmapBuilder
+from h4lo.slam.submaps import SubmapBuilder, SubmapParams
 from tests.slam.conftest import scan_at
 
 
@@ -37,9 +37,9 @@ def test_loop_closure_removes_the_drift_of_a_loop(corridor_loop, kiss_gates):
     t, drifted, scans, truth = _drifted_corridor(corridor_loop)
     end_gap = np.hypot(*(drifted[-1, :2] - truth[-1, :2]))
     assert end_gap > 1.0  # the front end ends far from where it started
-    params = BackendParams(submap_scans=20, loop_every=3, loop_max_distance=15.0,
+    params = BackendParams(loop_every=3, loop_max_distance=15.0,
                            drift_through_loops=kiss_gates, window_from_drift=kiss_gates)
-    result = close_loops_and_optimise(t, drifted, scans, params)
+    result = close_loops_and_optimise(t, drifted, scans, params, submap_params=SubmapParams(scans=20))
     assert result.graph["loop_closures"] >= 3
     assert _ate(result.poses, truth) < 0.2 * _ate(drifted, truth)
     assert _ate(result.poses, truth) < 0.1
@@ -54,9 +54,9 @@ def test_loops_per_scan_are_capped(corridor_loop):
     t, drifted, scans, truth = _drifted_corridor(corridor_loop)
     per_node = {}
     for cap in (0, 1):
-        params = BackendParams(submap_scans=10, loop_every=3, loop_max_distance=15.0, loop_recheck_distance=0.0,
+        params = BackendParams(loop_every=3, loop_max_distance=15.0, loop_recheck_distance=0.0,
                                loop_max_per_query=cap)
-        result = close_loops_and_optimise(t, drifted, scans, params)
+        result = close_loops_and_optimise(t, drifted, scans, params, submap_params=SubmapParams(scans=10))
         loops = [e["to"] for e in result.graph["edges"] if e["kind"] in ("loop", "pruned_loop")]
         per_node[cap] = np.bincount(loops).max()
         assert _ate(result.poses, truth) < 0.1
@@ -65,8 +65,9 @@ def test_loops_per_scan_are_capped(corridor_loop):
 
 def test_the_key_node_graph_gives_the_poses_of_the_full_graph(corridor_loop):
     t, drifted, scans, truth = _drifted_corridor(corridor_loop)
-    full = close_loops_and_optimise(t, drifted, scans, BackendParams(submap_scans=20, loop_every=3, graph_stride=1))
-    keyed = close_loops_and_optimise(t, drifted, scans, BackendParams(submap_scans=20, loop_every=3, graph_stride=10))
+    twenty = SubmapParams(scans=20)
+    full = close_loops_and_optimise(t, drifted, scans, BackendParams(loop_every=3, graph_stride=1), submap_params=twenty)
+    keyed = close_loops_and_optimise(t, drifted, scans, BackendParams(loop_every=3, graph_stride=10), submap_params=twenty)
     assert full.graph["loop_closures"] >= 3
     # the summed chain variance ignores the lever arm of yaw noise, so the two least-squares
     # solutions differ a little along the loop (here < 0.1 m of a 0.8 m correction), not in accuracy
@@ -99,14 +100,15 @@ def test_a_rejected_loop_stays_rejected_when_run_again(corridor_loop):
     """Rejecting a loop by its two times removes it (and the same submap's loops to the scans
     around it) on every re-run, and only those: the run is reproducible."""
     t, drifted, scans, truth = _drifted_corridor(corridor_loop)
-    params = BackendParams(submap_scans=20, loop_every=6, loop_max_distance=15.0)
-    before = close_loops_and_optimise(t, drifted, scans, params)
+    twenty = SubmapParams(scans=20)
+    params = BackendParams(loop_every=6, loop_max_distance=15.0)
+    before = close_loops_and_optimise(t, drifted, scans, params, submap_params=twenty)
     node_t = {n["id"]: n["t"] for n in before.graph["nodes"]}
     loops = [(node_t[e["from"]], node_t[e["to"]]) for e in before.graph["edges"] if e["kind"] == "loop"]
     assert len(loops) >= 3
     ta, tb = loops[len(loops) // 2]
-    rejecting = BackendParams(submap_scans=20, loop_every=6, loop_max_distance=15.0, rejected_loops=[[ta, tb]])
-    runs = [close_loops_and_optimise(t, drifted, scans, rejecting) for _ in range(2)]
+    rejecting = BackendParams(loop_every=6, loop_max_distance=15.0, rejected_loops=[[ta, tb]])
+    runs = [close_loops_and_optimise(t, drifted, scans, rejecting, submap_params=twenty) for _ in range(2)]
     assert runs[0].graph == runs[1].graph
     after = [(node_t[e["from"]], node_t[e["to"]]) for e in runs[0].graph["edges"] if e["kind"] != "odometry"]
     assert not [p for p in after if p[0] == ta and abs(p[1] - tb) <= 2.0]

@@ -44,18 +44,18 @@ def test_a_rejection_is_kept_under_the_plugins_own_parameter_and_restored(h4lo_s
     assert set_rejected(s, 101.0, 105.0, rejected=True) == [[101.0, 105.0]]
     assert set_rejected(s, 100.0, 104.0005, rejected=True) == [[101.0, 105.0], [100.0, 104.0005]]
     assert set_rejected(s, 101.0, 105.0, rejected=True) == [[100.0, 104.0005], [101.0, 105.0]]  # not twice
-    assert session_config(s)["poses"] == {"plugin": "grid", "rejected_loops": [[100.0, 104.0005], [101.0, 105.0]]}
+    assert session_config(s)["poses"] == {"plugin": "grid", "backend": {"rejected_loops": [[100.0, 104.0005], [101.0, 105.0]]}}
     assert rejected_loops(s) == [[100.0, 104.0005], [101.0, 105.0]]
     set_rejected(s, 100.0, 104.0, rejected=False)
     assert rejected_loops(s) == [[101.0, 105.0]]
     set_rejected(s, 101.0, 105.0, rejected=False)
-    assert rejected_loops(s) == [] and "rejected_loops" not in session_config(s)["poses"]
+    assert rejected_loops(s) == [] and "rejected_loops" not in session_config(s)["poses"].get("backend", {})
 
 
 def test_kiss_icp_keeps_it_under_its_own_parameter(h4lo_session):
     s = with_graph(h4lo_session, plugin="kiss-icp")
     set_rejected(s, 100.0, 104.0, rejected=True)
-    assert session_config(s)["poses"] == {"plugin": "kiss-icp", "rejected_loops": [[100.0, 104.0]]}
+    assert session_config(s)["poses"] == {"plugin": "kiss-icp", "backend": {"rejected_loops": [[100.0, 104.0]]}}
 
 
 def test_only_a_loop_of_the_graph_can_be_rejected(h4lo_session):
