@@ -11,7 +11,7 @@ def commands(repo_root, target):
 
 def test_make_demo_installs_h4lo_and_its_plugins_but_not_the_example_plugin(repo_root):
     demo = commands(repo_root, "demo")
-    assert "pip install -q -e '.[test]'" in demo and "./plugins/h4lo-kiss-icp" in demo
+    assert "pip install -q -e '.[test,dask]'" in demo and "./plugins/h4lo-kiss-icp" in demo
     assert "plugin-template" not in demo  # a user's environment gets no 'kmeans' states plugin
 
 
