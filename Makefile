@@ -12,7 +12,7 @@ TEMPLATE_STAMP := $(VENV)/.template-installed
 $(STAMP): pyproject.toml $(addsuffix /pyproject.toml,$(PLUGIN_DIRS))
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
-	$(BIN)/python -m pip install -q -e '.[test]' $(foreach d,$(PLUGIN_DIRS),-e ./$(d))
+	$(BIN)/python -m pip install -q -e '.[test,dask]' $(foreach d,$(PLUGIN_DIRS),-e ./$(d))
 	touch $@
 
 setup: $(STAMP)

@@ -41,7 +41,7 @@ from h4lo.rss import read_rss
 from h4lo.states.discretise import assign, make_states
 from h4lo.states.files import States
 from h4lo.states.grid import grid_cutting
-from h4lo.states.labelling import session_paths
+from h4lo.states.inputs import session_paths
 
 HMM_GRID = [dict(motion=m) for m in ("adjacent", "speed")]
 KNN_GRID = [dict(k=k) for k in (3, 9)]

@@ -18,7 +18,7 @@ import tomllib
 from contextlib import ExitStack
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Mapping
+from typing import Any, Callable, Iterable, Mapping
 
 from h4lo import provenance
 from h4lo.check import stale_outputs
@@ -123,18 +123,79 @@ def _deep_merge(base: Mapping[str, Any], over: Mapping[str, Any]) -> dict[str, A
     return out
 
 
+UNREAD_MANIFEST = ("notes", "created")
+"""Manifest fields no stage reads (the report shows them)."""
+
+
+def first_stage_manifest(session: Session) -> dict[str, Any]:
+    """The manifest the first stage may read: all of it but :data:`UNREAD_MANIFEST` and the
+    entries that enter the key at a later stage (:data:`MANIFEST_INPUTS`: frame and rooms, so that
+    registering a session or naming its rooms does not redo its poses)."""
+    later = {k for keys in MANIFEST_INPUTS.values() for k in keys}
+    return {k: v for k, v in session.manifest.items() if k not in UNREAD_MANIFEST and k not in later}
+
+
 def streams_digest(session: Session) -> str:
-    """A hash over every stream file's contents and its manifest entry."""
+    """The first stage's input: a hash over the manifest it may read (:func:`first_stage_manifest`:
+    streams, clocks, floors, access points, the devices with the tag's lever arm, the name...) and
+    the contents of every stream file and every other file under ``streams/`` (a layout polygon,
+    walls)."""
     digest = hashlib.sha256()
-    for name, entry in sorted(session.streams().items()):
-        digest.update(json.dumps([name, entry], sort_keys=True, default=str).encode())
-        path = session.stream_path(name)
-        if path.is_file():
-            with path.open("rb") as handle:
-                for chunk in iter(lambda: handle.read(1 << 20), b""):
-                    digest.update(chunk)
-    digest.update(json.dumps(session.manifest.get("clocks", {}), sort_keys=True).encode())
+    digest.update(json.dumps(first_stage_manifest(session), sort_keys=True, default=str).encode())
+    folder = session.path / "streams"
+    files = {session.path / entry["file"] for entry in session.streams().values()}
+    files |= {p for p in folder.rglob("*") if not p.name.startswith(".")} if folder.is_dir() else set()
+    for path in sorted(p for p in files if p.is_file()):
+        digest.update(str(path.relative_to(session.path)).encode())
+        with path.open("rb") as handle:
+            for chunk in iter(lambda: handle.read(1 << 20), b""):
+                digest.update(chunk)
     return digest.hexdigest()
+
+
+def report_key(session: Session) -> str:
+    """The key of what a session's report shows: its whole manifest and streams, the key of every
+    other folder in ``derived/``, and the code that draws it (h4lo's version and the installed
+    report sections)."""
+    from h4lo import __version__
+
+    derived = session.path / "derived"
+    folders = sorted(p for p in derived.iterdir() if p.is_dir() and p.name != "report" and not p.name.startswith(".")) \
+        if derived.is_dir() else []
+    stages = [(p.name, _stage_identity(p)) for p in folders]
+    sections = [(p.name, p.distribution, p.version) for p in list_plugins("report_sections")]
+    return digest(json.dumps(session.manifest, sort_keys=True, default=str), streams_digest(session), stages,
+                  sections, __version__)
+
+
+def _stage_identity(folder: Path) -> str | None:
+    """A derived folder's cache key (its provenance without the times, for a stage an importer
+    wrote without one); None when it has no provenance."""
+    record = _provenance(folder, folder.name)
+    if record is None:
+        return None
+    return record.get("key") or digest({k: v for k, v in record.items() if k not in ("created", "seconds")})
+
+
+def run_report(session: Session, out: Path | None = None, force: bool = False) -> StageOutcome:
+    """The session's HTML report: into ``derived/report/`` with its provenance, skipped while what
+    it shows has not changed; or to ``out`` (always drawn). Its summary has the report's path."""
+    from h4lo.report.build import build_report, render_report
+
+    started = time.perf_counter()
+    if out is not None:
+        path = build_report(session.path, out)
+        return StageOutcome("report", "report", "written", round(time.perf_counter() - started, 3), {"path": str(path)})
+    folder = session.derived_dir("report")
+    key = report_key(session)
+    previous = _provenance(folder, "report")
+    if not force and previous is not None and previous.get("key") == key and (folder / "report.html").is_file():
+        return StageOutcome("report", "report", "cached", summary=previous.get("summary", {}))
+    page = render_report(session.path)
+    seconds = round(time.perf_counter() - started, 3)
+    summary = {"path": str(folder / "report.html"), "bytes": len(page.encode())}
+    write_stage_dir(folder, "report", StageResult({"report.html": page}, summary), provenance.report(key, seconds))
+    return StageOutcome("report", "report", "written", seconds, summary)
 
 
 def stage_key(stage: str, plugin: str, version: str, params: Mapping[str, Any], upstream: str) -> str:
@@ -169,11 +230,13 @@ def model_digest(model_dir: Path) -> str:
 
 
 def run_cached(stage: str, group: str, plugin_name: str, params: Any, upstreams: list[str], folders: list[Path],
-               call: Callable[[], list[StageResult]], force: bool = False,
+               call: Callable[[], Iterable[StageResult]], force: bool = False,
                inputs: Mapping[str, Any] | None = None, dry_run: bool = False) -> tuple[list[StageOutcome], list[str]]:
-    """Run ``call`` (one result per folder) unless every folder's provenance already holds this
-    run's key, then write each result and its provenance (``inputs`` added) into its folder.
-    ``dry_run``: run nothing, the outcomes say "would run" where a run was due."""
+    """Run ``call`` (one result per folder, in order) unless every folder's provenance already
+    holds this run's key, and write each result with its provenance (``inputs`` added) into its
+    folder as it comes, after checking it (:func:`check_outputs`): a generator's results are never
+    all held at once. Each provenance's ``seconds`` is the time from the start of the run to that
+    result. ``dry_run``: run nothing, the outcomes say "would run" where a run was due."""
     info = plugin_info(group, plugin_name)
     keys = [stage_key(stage, plugin_name, info.version, params_dict(params), up) for up in upstreams]
     previous = [_provenance(folder, stage) for folder in folders]
@@ -183,14 +246,14 @@ def run_cached(stage: str, group: str, plugin_name: str, params: Any, upstreams:
         return [StageOutcome(stage, plugin_name, "would run", detail="not run yet" if p is None else
                              "inputs or parameters changed") for p in previous], keys
     started = time.perf_counter()
-    results = call()
-    seconds = round(time.perf_counter() - started, 3)
-    for result in results:
+    outcomes = []
+    for folder, result, key, upstream in zip(folders, call(), keys, upstreams, strict=True):
         check_outputs(stage, plugin_name, result)
-    for folder, result, key, upstream in zip(folders, results, keys, upstreams):
+        seconds = round(time.perf_counter() - started, 3)
         write_stage_dir(folder, stage, result, provenance.record(group, plugin_name, params, key=key, upstream=upstream,
                                                                  seconds=seconds, **(inputs or {})))
-    return [StageOutcome(stage, plugin_name, "ran", seconds, r.summary) for r in results], keys
+        outcomes.append(StageOutcome(stage, plugin_name, "ran", seconds, result.summary))
+    return outcomes, keys
 
 
 def check_outputs(stage: str, plugin_name: str, result: StageResult) -> None:

@@ -2,6 +2,7 @@
 the ``h4lo.testing`` pytest plugin; runs of the BLE-RSS robot dataset are imported once per test
 session)."""
 
+import shutil
 from pathlib import Path
 
 import pytest
@@ -36,6 +37,20 @@ def imported(ble_dataset, tmp_path_factory):
         return done[run]
 
     return get
+
+
+@pytest.fixture
+def session_copies(_h4lo_session_template: Path, tmp_path: Path):
+    """``session_copies(folder, n)``: ``n`` fresh copies of the 30-second simulated session in
+    ``tmp_path/folder`` (named s0, s1, ...)."""
+
+    def make(folder: str, n: int) -> list[Path]:
+        paths = [tmp_path / folder / f"s{i}" for i in range(n)]
+        for path in paths:
+            shutil.copytree(_h4lo_session_template, path)
+        return paths
+
+    return make
 
 
 TRACES = {"F2": "5dd36cb827889b0006b768d8", "F3": "5dd398de44333f00067aa449", "F4": "5dd3ac5f44333f00067aa66a"}

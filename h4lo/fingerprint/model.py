@@ -94,10 +94,22 @@ def walking_speed(t: np.ndarray, xy: np.ndarray, tag: np.ndarray, window_s: floa
                   quantile: float = 90.0) -> float:
     """How fast the labelled positions move: the ``quantile`` of the speeds between consecutive
     ``window_s`` windows of each tag (mean position per window), in m/s; NaN when unknown."""
+    return speed_quantile([window_speeds(t, xy, tag, window_s)], quantile)
+
+
+def speed_quantile(speeds: list[np.ndarray], quantile: float = 90.0) -> float:
+    """The ``quantile`` of :func:`window_speeds` gathered session by session; NaN when none."""
+    v = np.concatenate(speeds) if speeds else np.empty(0)
+    return float(np.percentile(v, quantile)) if len(v) else float("nan")
+
+
+def window_speeds(t: np.ndarray, xy: np.ndarray, tag: np.ndarray, window_s: float = 1.0) -> np.ndarray:
+    """The speeds (m/s) between consecutive ``window_s`` windows of each tag (mean position per
+    window) of labelled positions ``xy`` at times ``t``."""
     t, xy, tag = np.asarray(t, float), np.asarray(xy, float).reshape(-1, 2), np.asarray(tag).astype(str)
     ok = np.isfinite(xy).all(axis=1) & np.isfinite(t)
     if ok.sum() < 2:
-        return float("nan")
+        return np.empty(0)
     _, tag_i = np.unique(tag[ok], return_inverse=True)
     key = np.column_stack([tag_i.reshape(-1), np.floor(t[ok] / window_s).astype(np.int64)])
     uniq, inv = np.unique(key, axis=0, return_inverse=True)
@@ -106,8 +118,7 @@ def walking_speed(t: np.ndarray, xy: np.ndarray, tag: np.ndarray, window_s: floa
     mx, my = (np.bincount(inv, weights=xy[ok, k]) / cnt for k in (0, 1))
     same = uniq[1:, 0] == uniq[:-1, 0]
     gap = (uniq[1:, 1] - uniq[:-1, 1]) * window_s
-    v = np.hypot(np.diff(mx), np.diff(my))[same] / gap[same]
-    return float(np.percentile(v, quantile)) if len(v) else float("nan")
+    return np.hypot(np.diff(mx), np.diff(my))[same] / gap[same]
 
 
 def neighbour_matrix(n_states: int, adjacency: np.ndarray):
@@ -145,11 +156,79 @@ def path_loss_prior(centres: np.ndarray, ap_pos: np.ndarray, mean: np.ndarray,
     return pred, resid
 
 
+@dataclass
+class LabelledSums:
+    """Sufficient statistics of labelled observations per state and access point, added up
+    observation by observation (so a model over hundreds of sessions never holds their samples):
+    ``n`` how often each access point was heard in each state, ``sx`` and ``sxx`` the sums of its
+    RSS and of its square (dB), all ``(S, A)`` with columns ``aps``; ``occupancy (S,)`` the
+    labelled observations of each state; ``observations`` every observation added."""
+
+    aps: list[str]
+    n: np.ndarray
+    sx: np.ndarray
+    sxx: np.ndarray
+    occupancy: np.ndarray
+    observations: int = 0
+
+    @classmethod
+    def empty(cls, n_states: int) -> "LabelledSums":
+        """No observations yet, over ``n_states`` states and no access point."""
+        zeros = np.zeros((n_states, 0))
+        return cls([], zeros, zeros.copy(), zeros.copy(), np.zeros(n_states, np.int64))
+
+    @classmethod
+    def of(cls, rss: np.ndarray, state: np.ndarray, n_states: int, aps: list[str]) -> "LabelledSums":
+        """The sums of observations ``rss (B, A)`` (columns ``aps``) labelled ``state (B,)``."""
+        sums = cls.empty(n_states)
+        sums.add(rss, state, aps)
+        return sums
+
+    def add(self, rss: np.ndarray, state: np.ndarray, aps: list[str]) -> None:
+        """Add observations ``rss (B, len(aps))`` labelled ``state`` (-1 = unlabelled). The sums
+        are those of all observations added at once, up to float rounding (counts exactly)."""
+        from scipy.sparse import csr_matrix
+
+        new = [a for a in aps if a not in self.aps]
+        if new:
+            grow = np.zeros((len(self.occupancy), len(new)))
+            self.aps = self.aps + new
+            self.n, self.sx, self.sxx = (np.hstack([a, grow]) for a in (self.n, self.sx, self.sxx))
+        column = {a: i for i, a in enumerate(self.aps)}
+        ok = np.asarray(state) >= 0
+        s = np.asarray(state)[ok]
+        x = np.full((len(s), len(self.aps)), np.nan)
+        x[:, [column[a] for a in aps]] = np.asarray(rss)[ok]
+        heard = np.isfinite(x)
+        xv = np.where(heard, x, 0.0)
+        onehot = csr_matrix((np.ones(len(s)), (s, np.arange(len(s)))), shape=(len(self.occupancy), len(s)))
+        self.n += onehot @ heard.astype(float)      # per-state sums as one sparse product each
+        self.sx += onehot @ xv
+        self.sxx += onehot @ (xv * xv)
+        self.occupancy += np.bincount(s, minlength=len(self.occupancy))
+        self.observations += len(rss)
+
+    def select(self, aps: list[str]) -> "LabelledSums":
+        """The sums of the access points ``aps`` only, in that order."""
+        idx = [self.aps.index(a) for a in aps]
+        n, sx, sxx = (np.take(a, idx, axis=1) for a in (self.n, self.sx, self.sxx))  # C order, as added
+        return LabelledSums(list(aps), n, sx, sxx, self.occupancy.copy(), self.observations)
+
+
 def train_radio_map(rss: np.ndarray, state: np.ndarray, centres: np.ndarray, floor: np.ndarray,
                     adjacency: np.ndarray, aps: list[str], std_floor: float,
                     shrinkage: float, ap_pos: np.ndarray | None = None,
                     smooth_m: float = 0.0, trend_var: float = 1.0, pool_m: float = 0.0) -> RadioMap:
-    """Gaussian per state and access point from observations ``rss (B, A)`` labelled ``state``.
+    """Gaussian per state and access point from observations ``rss (B, A)`` labelled ``state``
+    (see :func:`radio_map_from_sums`)."""
+    return radio_map_from_sums(LabelledSums.of(rss, state, len(centres), aps), centres, floor, adjacency,
+                               std_floor, shrinkage, ap_pos, smooth_m, trend_var, pool_m)
+
+
+def radio_map_from_sums(sums: LabelledSums, centres: np.ndarray, floor: np.ndarray, adjacency: np.ndarray,
+                        std_floor: float, shrinkage: float, ap_pos: np.ndarray | None = None,
+                        smooth_m: float = 0.0, trend_var: float = 1.0, pool_m: float = 0.0) -> RadioMap:
+    """Gaussian per state and access point from the sums of labelled observations.
 
     Each state's mean and variance are shrunk towards a prior with the weight of ``shrinkage``
     samples: the prior mean is the sample-weighted mean of the adjacent states; where no
@@ -167,23 +246,16 @@ def train_radio_map(rss: np.ndarray, state: np.ndarray, centres: np.ndarray, flo
     regression over space (see :func:`smooth_prior`): such a state borrows from the measured
     states on its floor within a few ``smooth_m``, around the path-loss (or global-mean) trend.
     """
-    from scipy.sparse import csr_matrix
-
-    ok = state >= 0
-    seen = np.isfinite(rss[ok]).any(axis=0)
-    dropped = tuple(a for a, h in zip(aps, seen) if not h)
+    seen = sums.n.sum(axis=0) > 0
+    dropped = tuple(a for a, h in zip(sums.aps, seen) if not h)
+    aps, n, sx, sxx = list(sums.aps), sums.n, sums.sx, sums.sxx
     if dropped:
-        rss, aps = rss[:, seen], [a for a, h in zip(aps, seen) if h]
+        aps, n, sx, sxx = [a for a, h in zip(aps, seen) if h], n[:, seen], sx[:, seen], sxx[:, seen]
         ap_pos = None if ap_pos is None else np.asarray(ap_pos)[seen]
     S, A = len(centres), len(aps)
     if A == 0:
         raise H4loError("training data: no access point heard in any labelled sample")
-    x, s = rss[ok], state[ok]
-    heard = np.isfinite(x)
-    xv = np.where(heard, x, 0.0)
-    onehot = csr_matrix((np.ones(len(s)), (s, np.arange(len(s)))), shape=(S, len(s)))  # per-state sums
-    n, sx, sxx = onehot @ heard.astype(float), onehot @ xv, onehot @ (xv * xv)
-    occ = np.bincount(s, minlength=S).astype(float)
+    occ = sums.occupancy.astype(float)
     if pool_m > 0:
         K = pooling_kernel(np.asarray(centres, float), np.asarray(floor), pool_m)
         n, sx, sxx, occ = K @ n, K @ sx, K @ sxx, K @ occ

@@ -65,19 +65,34 @@ def build_report(
         own = "report" if ctx.kind == "session" else ctx.target.name  # a localisation's: derived/report/<its folder>.html
         out = ctx.session.resolve(f"derived/report/{own}.html") if ctx.session is not None else default_out(ctx.target)
     out = _writable(out)
-    with ctx.session.locked() if ctx.session is not None else nullcontext():
-        sections = render_sections(ctx, settings or {}, only)
-        page = _env.get_template("report.html.j2").render(
-            title=f"h4lo report: {ctx.name}",
-            subtitle=f"{ctx.kind} {ctx.target}",
-            summary=summary_mod.summary_cards(ctx),
-            notes=summary_mod.notes(ctx),
-            sections=sections,
-            states_json=_script_json(summary_mod.state_details(ctx)),
-            version=__version__,
-            generated=_now(),
-        )
-        return _write(out, page)
+    with _locked(ctx):
+        return _write(out, _render(ctx, settings, only))
+
+
+def render_report(target: Path, settings: Settings | None = None, only: Collection[str] | None = None) -> str:
+    """The HTML page of the report of a session or model dir (see :func:`build_report`), read
+    under the session's lock."""
+    ctx = ReportContext(Path(target))
+    with _locked(ctx):
+        return _render(ctx, settings, only)
+
+
+def _locked(ctx: ReportContext):
+    return ctx.session.locked() if ctx.session is not None else nullcontext()
+
+
+def _render(ctx: ReportContext, settings: Settings | None, only: Collection[str] | None) -> str:
+    sections = render_sections(ctx, settings or {}, only)
+    return _env.get_template("report.html.j2").render(
+        title=f"h4lo report: {ctx.name}",
+        subtitle=f"{ctx.kind} {ctx.target}",
+        summary=summary_mod.summary_cards(ctx),
+        notes=summary_mod.notes(ctx),
+        sections=sections,
+        states_json=_script_json(summary_mod.state_details(ctx)),
+        version=__version__,
+        generated=_now(),
+    )
 
 
 def build_comparison(

@@ -69,6 +69,15 @@ class SessionPaths:
                 "unlabelled_no_pose": int(np.sum(~self.rss_valid))}
 
 
+def tag_path(session: Session, lever: tuple[float, float]) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """The tag's path ``(P, 2)`` in the building frame, the floor of every pose and the kind of
+    floor change under way at each (:func:`connectors`) — poses only: no RSS read, for a first pass
+    over many sessions."""
+    traj = session.poses()
+    return (apply_lever_arm(to_building(session, traj.poses), lever), session.floor_of(traj.z),
+            connectors(session, traj.t))
+
+
 def session_paths(session: Session, lever: tuple[float, float], max_gap: float) -> SessionPaths:
     """Tag path and RSS positions of a session, on the session clock and in the building frame."""
     traj = session.poses()
@@ -97,13 +106,17 @@ def connectors(session: Session, t: np.ndarray) -> np.ndarray | None:
     return out
 
 
-def tag_paths(sessions: list[Session], params: TagParams, progress: Progress = no_progress) -> list[SessionPaths]:
-    """:func:`session_paths` of every session, with the lever arm of ``params`` (else each
-    session's manifest), after checking that the sessions share one building frame."""
+def tag_levers(sessions: list[Session], params: TagParams) -> list[tuple[float, float]]:
+    """The lever arm of every session (that of ``params``, else its manifest's), after checking
+    that the sessions share one building frame."""
     require_one_frame(sessions)
+    return [tag_lever_arm(session, params.lever_x, params.lever_y) for session in sessions]
+
+
+def tag_paths(sessions: list[Session], params: TagParams, progress: Progress = no_progress) -> list[SessionPaths]:
+    """:func:`session_paths` of every session, with the lever arms of :func:`tag_levers`."""
     paths = []
-    for i, session in enumerate(sessions):
-        lever = tag_lever_arm(session, params.lever_x, params.lever_y)
+    for i, (session, lever) in enumerate(zip(sessions, tag_levers(sessions, params))):
         paths.append(session_paths(session, lever, params.max_gap))
         progress(i + 1, len(sessions))
     return paths

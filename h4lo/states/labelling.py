@@ -4,7 +4,7 @@ labelled with it: the shared body of the states plugins that cut the path into s
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar, Iterator
 
 import numpy as np
 
@@ -16,7 +16,7 @@ from h4lo.stage import PluginBase, Progress, StageResult, no_progress
 from h4lo.states.discretise import Cutting, assign, make_states
 from h4lo.states.edits import StateEditParams, apply_state_edits, remap
 from h4lo.states.files import states_json
-from h4lo.states.inputs import TagParams, tag_paths
+from h4lo.states.inputs import TagParams, session_paths, tag_levers, tag_path
 from h4lo.tables import format_csv_table
 
 if TYPE_CHECKING:
@@ -38,20 +38,30 @@ def layout_polygon(session) -> np.ndarray:
 
 
 def label_sessions(sessions: list[Session], cutting: Cutting, params: LabelParams,
-                   progress: Progress = no_progress) -> list[StageResult]:
+                   progress: Progress = no_progress) -> Iterator[StageResult]:
     """One state set for all ``sessions`` (their paths walked in order, cut by ``cutting``) and,
-    per session, a StageResult with ``states.json`` and ``labels.csv``. With ``params.fill``, the
-    first session's layout polygon is covered with states where the paths never went; the
-    surveyor's edits (split, merge, exclude) are applied next, and each state takes the name of
-    the first session's room its centre lies in."""
-    paths = tag_paths(sessions, params, lambda done, total: progress(done, total + 1))
-    sep = np.full((1, 2), np.nan)
-    xy = np.concatenate([np.concatenate([p.path_xy, sep]) for p in paths])
-    fl = np.concatenate([np.r_[p.path_floor, -1] for p in paths])
-    known = [p.path_connector is not None for p in paths]
-    conn = np.concatenate([np.concatenate([p.path_connector if p.path_connector is not None
-                                           else np.full(len(p.path_floor), "", dtype=object), [""]])
-                           for p in paths]).astype(object) if any(known) else None
+    per session in order, a StageResult with ``states.json`` and ``labels.csv``. With
+    ``params.fill``, the first session's layout polygon is covered with states where the paths
+    never went; the surveyor's edits (split, merge, exclude) are applied next, and each state takes
+    the name of the first session's room its centre lies in.
+
+    Two passes keep memory bounded over hundreds of sessions: the paths (poses only) make the
+    states, then each session's RSS is read, labelled and yielded before the next is read."""
+    levers = tag_levers(sessions, params)
+    total = 2 * len(sessions) + 1
+    xy_parts, floor_parts, connector_parts = [], [], []
+    for i, (s, lever) in enumerate(zip(sessions, levers)):
+        xy, floor, connector = tag_path(s, lever)
+        xy_parts += [xy, np.full((1, 2), np.nan)]
+        floor_parts += [floor, np.full(1, -1)]
+        connector_parts.append(connector)
+        progress(i + 1, total)
+    xy, fl = np.concatenate(xy_parts), np.concatenate(floor_parts)
+    conn = None
+    if any(c is not None for c in connector_parts):  # the kinds of floor change; "" between sessions
+        conn = np.concatenate([np.concatenate([c if c is not None else np.full(len(f), "", dtype=object), [""]])
+                               for c, f in zip(connector_parts, floor_parts[::2])]).astype(object)
+    del xy_parts, floor_parts, connector_parts
     st, path_states = make_states(xy, fl, cutting, layout_polygon(sessions[0]) if params.fill else None, conn)
     if len(st) == 0:
         raise H4loError(f"{sessions[0].path}: the poses give no states (empty trajectory?)")
@@ -60,10 +70,12 @@ def label_sessions(sessions: list[Session], cutting: Cutting, params: LabelParam
         edited = apply_state_edits(st, path_states, xy, fl, cutting.reach, cutting.touch, params)
         st, path_states, by_assign, final_id, unmatched = (edited.states, edited.path_states, edited.by_split,
                                                            edited.final_id, edited.unmatched)
+    del xy, fl
     st.room = room_names(rooms(sessions[0]), st.centres, st.floor)
-    results = []
     n_poses = np.bincount(path_states[path_states >= 0], minlength=len(st))
-    for s, p in zip(sessions, paths):
+    names = [str(x.manifest.get("name")) for x in sessions]
+    for i, (s, lever) in enumerate(zip(sessions, levers)):
+        p = session_paths(s, lever, params.max_gap)
         lab = assign(p.rss_xy, p.rss_floor, by_assign, cutting.label_reach)
         if final_id is not None:
             lab = remap(lab, final_id)
@@ -71,17 +83,17 @@ def label_sessions(sessions: list[Session], cutting: Cutting, params: LabelParam
         lab = cols["state"]
         n_samples = np.bincount(lab[lab >= 0], minlength=len(st))
         unl = int(np.sum(lab < 0))
-        extra = {"method": cutting.method, **p.about(), "sessions": [str(x.manifest.get("name")) for x in sessions]}
+        extra = {"method": cutting.method, **p.about(), "sessions": names}
         summary = {"states": len(st), "edges": int(len(st.adjacency)), "floors": int(len(np.unique(st.floor))),
                    "connectors": int(np.isin(st.kinds(), ("stairs", "lift")).sum()), "samples": int(len(lab)),
                    "labelled": int(len(lab) - unl), "unlabelled": unl,
                    "unlabelled_no_pose": int(np.sum(~p.rss_valid))}
         if params.any():
             summary["edits_unmatched"] = unmatched
-        results.append(StageResult(files={"states.json": states_json(st, n_samples, n_poses, unl, extra),
-                                          "labels.csv": format_csv_table(cols)}, summary=summary))
-    progress(len(sessions) + 1, len(sessions) + 1)
-    return results
+        progress(len(sessions) + i + 1, total)
+        yield StageResult(files={"states.json": states_json(st, n_samples, n_poses, unl, extra),
+                                 "labels.csv": format_csv_table(cols)}, summary=summary)
+    progress(total, total)
 
 
 @dataclass
@@ -106,6 +118,6 @@ class PathStates(PluginBase):
         """How these parameters cut a path into states."""
         raise NotImplementedError
 
-    def run_many(self, sessions: list[Session], params: Any, progress: Progress = no_progress) -> list[StageResult]:
-        """One state set shared by ``sessions`` (one building frame); a result per session."""
+    def run_many(self, sessions: list[Session], params: Any, progress: Progress = no_progress) -> Iterator[StageResult]:
+        """One state set shared by ``sessions`` (one building frame); a result per session, in order."""
         return label_sessions(sessions, self.cutting(params), params, progress)

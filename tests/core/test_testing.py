@@ -15,12 +15,11 @@ class Altered(BufferStates, name="altered"):
         self.change = change
 
     def run_many(self, sessions, params, progress):
-        results = super().run_many(sessions, params, progress)
-        for result in results:
+        for result in super().run_many(sessions, params, progress):
             document = json.loads(result.files["states.json"])
             self.change(document)
             result.files["states.json"] = json.dumps(document)
-        return results
+            yield result
 
 
 def drop_n_poses(document):

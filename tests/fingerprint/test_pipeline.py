@@ -17,7 +17,7 @@ from h4lo.testing import check_fingerprints_plugin
 
 def test_stages_on_a_simulated_walk(h4lo_session_with_poses, tmp_path):
     s = h4lo_session_with_poses
-    s.write_derived("states", BufferStates().run_many([s], BufferStates.Params())[0], {"plugin": "buffer"})
+    s.write_derived("states", next(BufferStates().run_many([s], BufferStates.Params())), {"plugin": "buffer"})
     res = check_fingerprints_plugin(HmmFingerprints(), s, tmp_path)
     ev = json.loads(res.files["evaluation.json"])
     assert ev["truth"] == "ground_truth" and ev["folds"] >= 2
@@ -71,7 +71,7 @@ def test_access_point_unheard_in_a_fold_is_dropped_with_a_note(tmp_path):
     s = Session.open(tmp_path / "s")
     poses = load_plugin("poses", "reference")
     run_stage(s, "poses", "reference", poses, poses.Params(), streams_digest(s), no_progress)
-    s.write_derived("states", BufferStates().run_many([s], BufferStates.Params())[0], {"plugin": "buffer"})
+    s.write_derived("states", next(BufferStates().run_many([s], BufferStates.Params())), {"plugin": "buffer"})
     res = HmmFingerprints().run(s, HmmFingerprints.Params())
     ev = json.loads(res.files["evaluation.json"])
     assert ev["aps_dropped_in_folds"] == ["ap05"] and res.summary["aps_dropped_in_folds"] == "ap05"

@@ -35,7 +35,7 @@ def registered(session_copy):
     set_frame(session, FRAME, "test building", "transform")
     session = Session.open(session_copy)
     plugin = BufferStates()
-    result = plugin.run_many([session], plugin.Params())[0]
+    result = next(iter(plugin.run_many([session], plugin.Params())))
     session.write_derived("states", result, {"plugin": "buffer", "version": "test"})
     return Session.open(session_copy)
 
