@@ -46,12 +46,16 @@ class Workbench:
         self.config = load_config(self.config_path if self.config_path.is_file() else None)
         self.jobs = Jobs()
 
-    def session(self, sid: str) -> Session:
-        """The session ``sid`` (a workspace-relative path), confined to the workspace."""
+    def session_path(self, sid: str) -> Path:
+        """The folder of the session ``sid`` (a workspace-relative path), confined to the workspace."""
         path = self.root if sid == "." else confine(self.root, sid)
         if not (path / MANIFEST).is_file():
             raise H4loError(f"{sid!r}: not a session of this workspace")
-        return Session.open(path)
+        return path
+
+    def session(self, sid: str) -> Session:
+        """The session ``sid``, opened (its manifest validated)."""
+        return Session.open(self.session_path(sid))
 
 
 def create_app(workspace: Path, *, token: str | None = None, require_token: bool = False,
@@ -265,8 +269,7 @@ def create_app(workspace: Path, *, token: str | None = None, require_token: bool
     def edits(handler: Callable[[Request], Any]) -> Callable[[Request], Any]:
         """``handler`` run holding its session against workbench runs (refused while one writes it)."""
         async def held(request: Request) -> Response:
-            session = bench.session(request.path_params["sid"])
-            with bench.jobs.editing(str(session.path.resolve())):
+            with bench.jobs.editing(str(bench.session_path(request.path_params["sid"]).resolve())):
                 return await handler(request)
         return held
 

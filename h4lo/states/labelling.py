@@ -49,18 +49,16 @@ def label_sessions(sessions: list[Session], cutting: Cutting, params: LabelParam
     states, then each session's RSS is read, labelled and yielded before the next is read."""
     levers = tag_levers(sessions, params)
     total = 2 * len(sessions) + 1
-    xy_parts, floor_parts, connector_parts = [], [], []
+    xy_parts, floor_parts, connector_parts, known = [], [], [], False
     for i, (s, lever) in enumerate(zip(sessions, levers)):
         xy, floor, connector = tag_path(s, lever)
-        xy_parts += [xy, np.full((1, 2), np.nan)]
+        known |= connector is not None
+        xy_parts += [xy, np.full((1, 2), np.nan)]  # a gap between sessions: no state spans two walks
         floor_parts += [floor, np.full(1, -1)]
-        connector_parts.append(connector)
+        connector_parts += [np.full(len(floor), "", dtype=object) if connector is None else connector, [""]]
         progress(i + 1, total)
     xy, fl = np.concatenate(xy_parts), np.concatenate(floor_parts)
-    conn = None
-    if any(c is not None for c in connector_parts):  # the kinds of floor change; "" between sessions
-        conn = np.concatenate([np.concatenate([c if c is not None else np.full(len(f), "", dtype=object), [""]])
-                               for c, f in zip(connector_parts, floor_parts[::2])]).astype(object)
+    conn = np.concatenate(connector_parts).astype(object) if known else None  # kinds of floor change
     del xy_parts, floor_parts, connector_parts
     st, path_states = make_states(xy, fl, cutting, layout_polygon(sessions[0]) if params.fill else None, conn)
     if len(st) == 0:
@@ -74,6 +72,8 @@ def label_sessions(sessions: list[Session], cutting: Cutting, params: LabelParam
     st.room = room_names(rooms(sessions[0]), st.centres, st.floor)
     n_poses = np.bincount(path_states[path_states >= 0], minlength=len(st))
     names = [str(x.manifest.get("name")) for x in sessions]
+    shape = {"states": len(st), "edges": int(len(st.adjacency)), "floors": int(len(np.unique(st.floor))),
+             "connectors": int(np.isin(st.kinds(), ("stairs", "lift")).sum())}  # the same for every session
     for i, (s, lever) in enumerate(zip(sessions, levers)):
         p = session_paths(s, lever, params.max_gap)
         lab = assign(p.rss_xy, p.rss_floor, by_assign, cutting.label_reach)
@@ -84,9 +84,7 @@ def label_sessions(sessions: list[Session], cutting: Cutting, params: LabelParam
         n_samples = np.bincount(lab[lab >= 0], minlength=len(st))
         unl = int(np.sum(lab < 0))
         extra = {"method": cutting.method, **p.about(), "sessions": names}
-        summary = {"states": len(st), "edges": int(len(st.adjacency)), "floors": int(len(np.unique(st.floor))),
-                   "connectors": int(np.isin(st.kinds(), ("stairs", "lift")).sum()), "samples": int(len(lab)),
-                   "labelled": int(len(lab) - unl), "unlabelled": unl,
+        summary = {**shape, "samples": int(len(lab)), "labelled": int(len(lab) - unl), "unlabelled": unl,
                    "unlabelled_no_pose": int(np.sum(~p.rss_valid))}
         if params.any():
             summary["edits_unmatched"] = unmatched
