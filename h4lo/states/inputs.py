@@ -74,8 +74,13 @@ def tag_path(session: Session, lever: tuple[float, float]) -> tuple[np.ndarray, 
     floor change under way at each (:func:`connectors`) — poses only: no RSS read, for a first pass
     over many sessions."""
     traj = session.poses()
-    return (apply_lever_arm(to_building(session, traj.poses), lever), session.floor_of(traj.z),
-            connectors(session, traj.t))
+    return _path(session, traj, to_building(session, traj.poses), lever)
+
+
+def _path(session: Session, traj, poses: np.ndarray, lever: tuple[float, float]):
+    """The tag at every pose (``poses``: the trajectory in the building frame), its floor and the
+    kind of floor change under way."""
+    return apply_lever_arm(poses, lever), session.floor_of(traj.z), connectors(session, traj.t)
 
 
 def session_paths(session: Session, lever: tuple[float, float], max_gap: float) -> SessionPaths:
@@ -89,7 +94,7 @@ def session_paths(session: Session, lever: tuple[float, float], max_gap: float) 
     xy = np.full((len(t), 2), np.nan)
     if valid.any():
         xy[valid] = apply_lever_arm(at[valid], lever)
-    return SessionPaths(apply_lever_arm(poses, lever), session.floor_of(traj.z), connectors(session, traj.t), rss, xy,
+    return SessionPaths(*_path(session, traj, poses, lever), rss, xy,
                         session.floor_of(z) if len(z) else np.zeros(0, np.int64), valid, clock_report,
                         frame_id(session), lever)
 
