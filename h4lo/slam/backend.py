@@ -521,7 +521,8 @@ def _loop_candidates(k: int, available: list[Submap], poses: np.ndarray, est: np
     (a new segment re-attaches there)."""
     subs = [s for s in available if not (params.loop_skip_recent > 0 and
                                          s.nodes[-1] > k - params.loop_skip_recent * submap_scans)]
-    recent = [s for s in available if s not in subs]
+    older = {id(s) for s in subs}  # by identity: a Submap's == compares every field
+    recent = [s for s in available if id(s) not in older]
     subs += recent
     if not subs:
         return []

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from h4lo.slam.kernels import insert_scan, pool2, smooth
+from h4lo.slam.kernels import MEMO_SIZE, first_per_cell, insert_scan, pool2, smooth
 
 
 def logit(p: float) -> float:
@@ -22,10 +22,7 @@ def voxel_filter(points: np.ndarray, size: float) -> np.ndarray:
     """Keep the first point of every ``size`` x ``size`` cell (order preserved)."""
     if len(points) == 0 or size <= 0:
         return points
-    keys = np.floor(points / size).astype(np.int64)
-    key = keys[:, 0] * 1_000_003 + keys[:, 1]
-    _, first = np.unique(key, return_index=True)
-    return points[np.sort(first)]
+    return points[first_per_cell(np.ascontiguousarray(points, np.float64), float(size))]
 
 
 def adaptive_voxel_filter(points: np.ndarray, size: float, max_points: int) -> np.ndarray:
@@ -110,6 +107,8 @@ class ProbabilityGrid:
         self.prob = np.zeros((0, 0), np.float32)
         self.stamp = np.zeros((0, 0), np.int32)  # the insert that last touched a cell (0: never observed)
         self.inserts = 0
+        self._memo_keys = np.full(MEMO_SIZE, 0xFFFFFFFF, np.uint32)  # old log-odds' bits (a NaN: none yet)
+        self._memo_prob = np.zeros(MEMO_SIZE, np.float32)  # -> the probability after a miss
 
     @property
     def known(self) -> np.ndarray:
@@ -154,9 +153,11 @@ class ProbabilityGrid:
         """Size the grid for world points within lo_xy..hi_xy at once (no growing on the way)."""
         self._ensure(self.cells(np.asarray(lo_xy, float)[None])[0], self.cells(np.asarray(hi_xy, float)[None])[0])
 
-    def insert(self, origin: np.ndarray, points_world: np.ndarray, miss_step: float = 1.0) -> None:
+    def insert(self, origin: np.ndarray, points_world: np.ndarray, miss_step: float = 1.0,
+               with_prob: bool = True) -> None:
         """Insert one scan seen from ``origin``: a hit at each point, misses every ``miss_step``
-        cells along the rays; each cell updated at most once per scan (a hit wins over a miss)."""
+        cells along the rays; each cell updated at most once per scan (a hit wins over a miss).
+        ``with_prob`` false leaves ``prob`` behind (for a map read from the log-odds only)."""
         if len(points_world) == 0:
             return
         origin = np.asarray(origin, float)[:2]
@@ -166,7 +167,7 @@ class ProbabilityGrid:
         self.inserts += 1
         insert_scan(self.logodds, self.prob, self.stamp, self.inserts, self.cell0, origin, pts,
                     self.resolution * miss_step, 1.0 / self.resolution, self.l_hit, self.l_miss, self.l_min,
-                    self.l_max)
+                    self.l_max, self._memo_keys, self._memo_prob, with_prob)
 
     def crop(self) -> None:
         """Shrink the grid to its observed cells plus one cell (call on a finished grid)."""

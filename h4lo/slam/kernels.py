@@ -203,37 +203,53 @@ def branch_and_bound(levels: np.ndarray, cx: np.ndarray, cy: np.ndarray, win: in
     return best_a, best_x, best_y, best if best_a >= 0 else -1
 
 
-@numba.njit(cache=True)
+MEMO_SIZE = 4096  # entries of a grid's table of miss updates (a power of two)
+
+
+@numba.njit(cache=True, nogil=True)
 def insert_scan(logodds: np.ndarray, prob: np.ndarray, stamp: np.ndarray, scan: int, cell0: np.ndarray,
                 origin: np.ndarray, ends: np.ndarray, step: float, inv: float, l_hit: float, l_miss: float,
-                l_min: float, l_max: float) -> None:
+                l_min: float, l_max: float, memo_keys: np.ndarray, memo_prob: np.ndarray, with_prob: bool) -> None:
     """One scan's update of a log-odds grid (rows = +y, global cells offset by ``cell0``): a hit at
     every end point, then a miss at the samples every ``step`` along each ray origin → end (stopping
     one step short of the end) not hit; each cell at most once per scan (``stamp`` holds the scan
-    number that last touched a cell; 0 = never observed)."""
+    number that last touched a cell; 0 = never observed). With ``with_prob`` the probability view
+    ``prob`` follows; a miss's new probability depends only on the cell's old log-odds, so it is
+    looked up in the table ``memo_keys`` / ``memo_prob`` (the old log-odds' bits → probability,
+    ``MEMO_SIZE`` entries, direct-mapped) and only computed when not there: most cells share a few
+    histories, and the exponential was a third of the insertion's time."""
     w = logodds.shape[1]
     lo, p, st = logodds.reshape(-1), prob.reshape(-1), stamp.reshape(-1)
+    bits = lo.view(np.uint32)
+    mask = np.uint32(memo_keys.shape[0] - 1)
     for i in range(ends.shape[0]):
-        _touch(lo, p, st, w, scan, int(np.floor(ends[i, 0] * inv)) - cell0[0],
-               int(np.floor(ends[i, 1] * inv)) - cell0[1], l_hit, l_min, l_max)
+        idx = (int(np.floor(ends[i, 1] * inv)) - cell0[1]) * w + int(np.floor(ends[i, 0] * inv)) - cell0[0]
+        if st[idx] == scan:
+            continue
+        st[idx] = scan
+        v = min(max(lo[idx] + l_hit, l_min), l_max)
+        lo[idx] = v
+        if with_prob:
+            p[idx] = 1.0 / (1.0 + np.exp(-v))
     for i in range(ends.shape[0]):
         dx, dy = ends[i, 0] - origin[0], ends[i, 1] - origin[1]
         length = np.hypot(dx, dy)
         for j in range(max(int(np.floor(length / step)) - 1, 0)):
             frac = (j + 0.5) * step / length
-            _touch(lo, p, st, w, scan, int(np.floor((origin[0] + frac * dx) * inv)) - cell0[0],
-                   int(np.floor((origin[1] + frac * dy) * inv)) - cell0[1], l_miss, l_min, l_max)
-
-
-@numba.njit(cache=True, inline="always")
-def _touch(lo, p, st, w: int, scan: int, col: int, row: int, change: float, low: float, high: float) -> None:
-    idx = row * w + col
-    if st[idx] == scan:
-        return
-    st[idx] = scan
-    v = min(max(lo[idx] + change, low), high)
-    lo[idx] = v
-    p[idx] = 1.0 / (1.0 + np.exp(-v))
+            idx = ((int(np.floor((origin[1] + frac * dy) * inv)) - cell0[1]) * w
+                   + int(np.floor((origin[0] + frac * dx) * inv)) - cell0[0])
+            if st[idx] == scan:
+                continue
+            st[idx] = scan
+            old = bits[idx]
+            v = min(max(lo[idx] + l_miss, l_min), l_max)
+            lo[idx] = v
+            if with_prob:
+                slot = ((old * np.uint32(2654435761)) >> np.uint32(16)) & mask
+                if memo_keys[slot] != old:
+                    memo_keys[slot] = old
+                    memo_prob[slot] = 1.0 / (1.0 + np.exp(-v))
+                p[idx] = memo_prob[slot]
 
 
 @numba.njit(cache=True)
@@ -261,20 +277,49 @@ def smooth(prob: np.ndarray, weights: np.ndarray, fill: float) -> np.ndarray:
     radius = weights.shape[0] - 1
     tmp = np.empty((h, w), np.float32)
     for r in range(h):
+        row = prob[r]
         for c in range(w):
-            acc = weights[0] * prob[r, c]
-            for k in range(1, radius + 1):
-                left = prob[r, c - k] if c - k >= 0 else fill
-                right = prob[r, c + k] if c + k < w else fill
-                acc += weights[k] * (left + right)
+            acc = weights[0] * row[c]
+            if radius <= c < w - radius:  # inside: no border to check
+                for k in range(1, radius + 1):
+                    acc += weights[k] * (np.float64(row[c - k]) + np.float64(row[c + k]))
+            else:
+                for k in range(1, radius + 1):
+                    left = row[c - k] if c - k >= 0 else fill
+                    right = row[c + k] if c + k < w else fill
+                    acc += weights[k] * (left + right)
             tmp[r, c] = acc
     out = np.empty((h, w), np.float32)
     for r in range(h):
+        inside = radius <= r < h - radius
         for c in range(w):
             acc = weights[0] * tmp[r, c]
-            for k in range(1, radius + 1):
-                down = tmp[r - k, c] if r - k >= 0 else fill
-                up = tmp[r + k, c] if r + k < h else fill
-                acc += weights[k] * (down + up)
+            if inside:
+                for k in range(1, radius + 1):
+                    acc += weights[k] * (np.float64(tmp[r - k, c]) + np.float64(tmp[r + k, c]))
+            else:
+                for k in range(1, radius + 1):
+                    down = tmp[r - k, c] if r - k >= 0 else fill
+                    up = tmp[r + k, c] if r + k < h else fill
+                    acc += weights[k] * (down + up)
             out[r, c] = acc
     return out
+
+
+@numba.njit(cache=True)
+def first_per_cell(points: np.ndarray, size: float) -> np.ndarray:
+    """Indices (ascending) of the first point in every ``size`` x ``size`` cell."""
+    n = points.shape[0]
+    keys = np.empty(n, np.int64)
+    for i in range(n):
+        keys[i] = np.int64(np.floor(points[i, 0] / size)) * 1_000_003 + np.int64(np.floor(points[i, 1] / size))
+    order = np.argsort(keys)
+    keep = np.empty(n, np.int64)
+    m = 0
+    for i in range(n):
+        if i == 0 or keys[order[i]] != keys[order[i - 1]]:
+            keep[m] = order[i]
+            m += 1
+        else:
+            keep[m - 1] = min(keep[m - 1], order[i])
+    return np.sort(keep[:m])

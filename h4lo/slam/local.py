@@ -132,8 +132,11 @@ def _compensated(k: int, prev: int, t: np.ndarray, scan: np.ndarray, poses: np.n
 
 
 def _insert(builder: SubmapBuilder, k: int, pose: np.ndarray, scan: np.ndarray, params: LocalParams,
-            floor: int) -> None:
-    builder.insert(k, pose, transform_points(pose, voxel_filter(scan, params.voxel)), floor)
+            floor: int, filtered: np.ndarray | None = None) -> None:
+    """Insert scan k at its pose (``filtered``: the scan's voxel filter by ``params.voxel`` when
+    already made)."""
+    pts = voxel_filter(scan, params.voxel) if filtered is None else filtered
+    builder.insert(k, pose, transform_points(pose, pts), floor)
 
 
 def run_local_slam(
@@ -179,10 +182,11 @@ def run_local_slam(
         if builder.active and builder.active[-1].floor != floor:
             builder.finish_all()  # a new floor: its own submaps from here
         sub = builder.matching()
+        pts = voxel_filter(scan, params.match_voxel)
+        sigma = _prior_sigma(k, prev, odometry, imu_yaw, params) if prev >= 0 else None
         if sub is None:
             pose, score = guesses[0], 1.0
         else:
-            pts = voxel_filter(scan, params.match_voxel)
             levels = sub.matching_levels(params.levels, params.smoothing, params.refresh_every)
             pose, score = guesses[0], -1.0
             for i, guess in enumerate(guesses):
@@ -192,7 +196,7 @@ def run_local_slam(
                 # the constant-velocity guess against the odometry's must score clearly better
                 if cand_score > score + (params.guess_margin if i else 0.0):
                     pose, score = cand, cand_score
-            lin, yaw_win = _search_window(k, prev, odometry, imu_yaw, params)
+            lin, yaw_win = _search_window(sigma, params)
             if score < params.fallback_score or yaw_win > np.radians(params.search_turn_deg):
                 searches += 1
                 found = search(Pyramid.build(sub.grid, depth), pts, pose, max(lin, params.search_linear_window),
@@ -203,15 +207,15 @@ def run_local_slam(
                     s2 = sub.grid.score(transform_points(p2, pts))
                     if s2 > score + params.fallback_margin:
                         pose, score = p2, s2
-        slip = _slip(k, prev, breaks[-1] if breaks else 0, pose, score, scores, poses, odometry, imu_yaw, params) \
-            if sub is not None else None
+        slip = _slip(k, prev, breaks[-1] if breaks else 0, pose, score, scores, poses, odometry, imu_yaw, sigma,
+                     params) if sub is not None else None
         if slip is not None:  # the better fit is kept; loop closure decides between the two
             breaks.append(k)
             sigmas.append(slip)
             builder.restart()
         poses[k], scores[k] = pose, score
         prev = k
-        _insert(builder, k, pose, scan, params, floor)
+        _insert(builder, k, pose, scan, params, floor, pts if params.voxel == params.match_voxel else None)
         inserted[k] = True
         if progress is not None and k % 100 == 0:
             progress(k, n)
@@ -242,20 +246,20 @@ def _prior_sigma(k: int, prev: int, odometry: np.ndarray | None, imu_yaw: np.nda
     return None
 
 
-def _search_window(k: int, prev: int, odometry: np.ndarray | None, imu_yaw: np.ndarray | None,
-                   params: LocalParams) -> tuple[float, float]:
+def _search_window(sigma: tuple[float, float] | None, params: LocalParams) -> tuple[float, float]:
     """Half-sizes (m, rad) of the correlative search covering ``search_sigmas`` standard deviations
-    of the prior's motion ((0, 0) without odometry or IMU)."""
-    sigma = _prior_sigma(k, prev, odometry, imu_yaw, params) if prev >= 0 else None
+    of the prior's motion of standard deviation ``sigma`` (see :func:`_prior_sigma`; (0, 0) without one)."""
     if sigma is None:
         return 0.0, 0.0
     return min(params.search_sigmas * sigma[0], 2.0), min(params.search_sigmas * sigma[1], np.pi)
 
 
 def _slip(k: int, prev: int, start: int, pose: np.ndarray, score: float, scores: np.ndarray, poses: np.ndarray,
-          odometry: np.ndarray | None, imu_yaw: np.ndarray | None, params: LocalParams) -> np.ndarray | None:
+          odometry: np.ndarray | None, imu_yaw: np.ndarray | None, sigma: tuple[float, float] | None,
+          params: LocalParams) -> np.ndarray | None:
     """The standard deviation (m, m, rad) of the link to a new segment when scan k's match slipped
-    (disagrees with odometry / IMU beyond their noise, or its score collapsed), else None."""
+    (disagrees with odometry / IMU beyond their noise, ``sigma`` = :func:`_prior_sigma`, or its score
+    collapsed), else None."""
     if params.slip_sigmas <= 0 or prev < 0:
         return None
     recent = scores[max(prev - params.slip_window + 1, start) : prev + 1]  # this segment's
@@ -266,7 +270,6 @@ def _slip(k: int, prev: int, start: int, pose: np.ndarray, score: float, scores:
     typical = float(np.median(recent)) if enough else 0.0
     collapsed = enough and score < min(typical - params.slip_score_drop, params.unknown - params.slip_score_drop / 3)
     off_xy = off_yaw = 0.0
-    sigma = _prior_sigma(k, prev, odometry, imu_yaw, params)
     if odometry is not None:
         err = relative(relative(odometry[prev], odometry[k]), relative(poses[prev], pose))
         off_xy = np.hypot(err[0], err[1]) / sigma[0]

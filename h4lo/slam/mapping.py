@@ -52,7 +52,7 @@ def build_map(
         every = np.vstack([np.vstack([pts, pose[None, :2]]) for pose, pts in chosen])
         grid.reserve(every.min(0), every.max(0))
     for pose, pts in chosen:
-        grid.insert(pose[:2], pts)
+        grid.insert(pose[:2], pts, with_prob=False)
     prob = 1.0 / (1.0 + np.exp(-grid.logodds))
     return ProbabilityMap(resolution, grid.origin.copy(), prob.astype(np.float32), grid.known.copy())
 
