@@ -8,6 +8,8 @@ convention), updated in place as scans are inserted.
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
+
 import numpy as np
 
 from h4lo.slam.kernels import MEMO_SIZE, first_per_cell, insert_scan, pool2, smooth
@@ -58,9 +60,11 @@ def smoothed_levels(grid: "ProbabilityGrid", factors: tuple[int, ...], sigma: fl
     final pose has no smoothing bias."""
     pooled = {1: grid.prob}
     prob, f = grid.prob, 1
+    r0, r1, c0, c1 = grid.observed_box()  # p_min beyond: only the cells near them are computed
     while f < max(factors):
-        prob, f = pool2(prob, grid.p_min), f * 2
-        pooled[f] = prob
+        r0, r1, c0, c1 = r0 // 2, (r1 + 1) // 2, c0 // 2, (c1 + 1) // 2
+        prob, f = pool2(prob, grid.p_min, r0, r1, c0, c1), f * 2
+        pooled[f] = prob, (r0, r1, c0, c1)
     radius = int(2.0 * sigma + 0.5)
     weights = np.exp(-0.5 * (np.arange(radius + 1) / sigma) ** 2) if sigma > 0 else np.ones(1)
     weights /= weights[0] + 2 * weights[1:].sum()
@@ -68,15 +72,15 @@ def smoothed_levels(grid: "ProbabilityGrid", factors: tuple[int, ...], sigma: fl
     for f in sorted(factors, reverse=True):
         if f not in pooled:
             raise ValueError(f"expected matching levels that are powers of two, got {f}")
-        prob = pooled[f]
         if f > 1:
+            prob, (r0, r1, c0, c1) = pooled[f]
             border = radius + 1
             prob = np.pad(prob, border, constant_values=grid.p_min)
             if sigma > 0:
-                prob = smooth(prob, weights, grid.p_min)
+                prob = smooth(prob, weights, grid.p_min, r0 + border, r1 + border, c0 + border, c1 + border)
             origin = grid.origin - border * grid.resolution * f
         else:
-            origin = grid.origin
+            prob, origin = grid.prob, grid.origin
         out.append(GridView(grid.resolution * f, origin, prob, grid.p_min))
     return out
 
@@ -107,6 +111,7 @@ class ProbabilityGrid:
         self.prob = np.zeros((0, 0), np.float32)
         self.stamp = np.zeros((0, 0), np.int32)  # the insert that last touched a cell (0: never observed)
         self.inserts = 0
+        self._seen = np.array([[0, 0], [-1, -1]], np.int64)  # global cells: the corners of all inserted scans' boxes
         self._memo_keys = np.full(MEMO_SIZE, 0xFFFFFFFF, np.uint32)  # old log-odds' bits (a NaN: none yet)
         self._memo_prob = np.zeros(MEMO_SIZE, np.float32)  # -> the probability after a miss
 
@@ -149,25 +154,58 @@ class ProbabilityGrid:
             stamp[r0 : r0 + h, c0 : c0 + w] = self.stamp
         self.cell0, self.logodds, self.prob, self.stamp = new0, logodds, prob, stamp
 
-    def reserve(self, lo_xy: np.ndarray, hi_xy: np.ndarray) -> None:
-        """Size the grid for world points within lo_xy..hi_xy at once (no growing on the way)."""
-        self._ensure(self.cells(np.asarray(lo_xy, float)[None])[0], self.cells(np.asarray(hi_xy, float)[None])[0])
+    def observed_box(self) -> tuple[int, int, int, int]:
+        """Rows r0..r1 and columns c0..c1 (exclusive) of the grid outside which every cell is
+        unobserved (holds ``p_min``)."""
+        (c0, r0), (c1, r1) = self._seen - self.cell0
+        return int(r0), int(r1) + 1, int(c0), int(c1) + 1
 
-    def insert(self, origin: np.ndarray, points_world: np.ndarray, miss_step: float = 1.0,
-               with_prob: bool = True) -> None:
+    def _saw(self, lo: np.ndarray, hi: np.ndarray) -> None:
+        if self._seen[1, 0] < self._seen[0, 0]:
+            self._seen = np.array([lo, hi], np.int64)
+        else:
+            self._seen = np.array([np.minimum(self._seen[0], lo), np.maximum(self._seen[1], hi)])
+
+    def insert(self, origin: np.ndarray, points_world: np.ndarray, miss_step: float = 1.0) -> None:
         """Insert one scan seen from ``origin``: a hit at each point, misses every ``miss_step``
-        cells along the rays; each cell updated at most once per scan (a hit wins over a miss).
-        ``with_prob`` false leaves ``prob`` behind (for a map read from the log-odds only)."""
+        cells along the rays; each cell updated at most once per scan (a hit wins over a miss)."""
         if len(points_world) == 0:
             return
         origin = np.asarray(origin, float)[:2]
         pts = np.ascontiguousarray(points_world, float)
-        self._ensure(self.cells(np.minimum(pts.min(0), origin)[None])[0],
-                     self.cells(np.maximum(pts.max(0), origin)[None])[0])
+        lo, hi = self.cells(np.minimum(pts.min(0), origin)[None])[0], self.cells(np.maximum(pts.max(0), origin)[None])[0]
+        self._ensure(lo, hi)
+        self._saw(lo, hi)
         self.inserts += 1
         insert_scan(self.logodds, self.prob, self.stamp, self.inserts, self.cell0, origin, pts,
                     self.resolution * miss_step, 1.0 / self.resolution, self.l_hit, self.l_miss, self.l_min,
-                    self.l_max, self._memo_keys, self._memo_prob, with_prob)
+                    self.l_max, self._memo_keys, self._memo_prob, True, 0, self.shape[0])
+
+    def insert_all(self, origins: np.ndarray, scans_world: list[np.ndarray], miss_step: float = 1.0,
+                   threads: int = 2) -> None:
+        """Insert scans in turn as :meth:`insert` would, into the log-odds only (``prob`` is left
+        behind), the grid's rows shared out among ``threads`` threads (each cell is updated by one
+        of them, in the scans' order)."""
+        scans = [np.ascontiguousarray(p, float) for p in scans_world]
+        scans = [(np.asarray(o, float)[:2], p) for o, p in zip(origins, scans) if len(p)]
+        if not scans:
+            return
+        every = np.vstack([np.vstack([p, o[None]]) for o, p in scans])
+        lo, hi = self.cells(every.min(0)[None])[0], self.cells(every.max(0)[None])[0]
+        self._ensure(lo, hi)
+        self._saw(lo, hi)
+        first, h = self.inserts, self.shape[0]
+        self.inserts += len(scans)
+        bounds = np.linspace(0, h, max(threads, 1) + 1).astype(int)
+
+        def rows(lo: int, hi: int) -> None:
+            for i, (origin, pts) in enumerate(scans):
+                insert_scan(self.logodds, self.prob, self.stamp, first + i + 1, self.cell0, origin, pts,
+                            self.resolution * miss_step, 1.0 / self.resolution, self.l_hit, self.l_miss,
+                            self.l_min, self.l_max, self._memo_keys, self._memo_prob, False, lo, hi)
+
+        with ThreadPoolExecutor(len(bounds) - 1) as pool:
+            list(pool.map(rows, bounds[:-1], bounds[1:]))
 
     def crop(self) -> None:
         """Shrink the grid to its observed cells plus one cell (call on a finished grid)."""

@@ -209,7 +209,8 @@ MEMO_SIZE = 4096  # entries of a grid's table of miss updates (a power of two)
 @numba.njit(cache=True, nogil=True)
 def insert_scan(logodds: np.ndarray, prob: np.ndarray, stamp: np.ndarray, scan: int, cell0: np.ndarray,
                 origin: np.ndarray, ends: np.ndarray, step: float, inv: float, l_hit: float, l_miss: float,
-                l_min: float, l_max: float, memo_keys: np.ndarray, memo_prob: np.ndarray, with_prob: bool) -> None:
+                l_min: float, l_max: float, memo_keys: np.ndarray, memo_prob: np.ndarray, with_prob: bool,
+                row_lo: int, row_hi: int) -> None:
     """One scan's update of a log-odds grid (rows = +y, global cells offset by ``cell0``): a hit at
     every end point, then a miss at the samples every ``step`` along each ray origin → end (stopping
     one step short of the end) not hit; each cell at most once per scan (``stamp`` holds the scan
@@ -217,13 +218,18 @@ def insert_scan(logodds: np.ndarray, prob: np.ndarray, stamp: np.ndarray, scan: 
     ``prob`` follows; a miss's new probability depends only on the cell's old log-odds, so it is
     looked up in the table ``memo_keys`` / ``memo_prob`` (the old log-odds' bits → probability,
     ``MEMO_SIZE`` entries, direct-mapped) and only computed when not there: most cells share a few
-    histories, and the exponential was a third of the insertion's time."""
+    histories, and the exponential was a third of the insertion's time. Only cells of the grid's
+    rows ``row_lo`` to ``row_hi`` (exclusive) are touched: threads that share out the rows make
+    the same grid as one thread doing all."""
     w = logodds.shape[1]
     lo, p, st = logodds.reshape(-1), prob.reshape(-1), stamp.reshape(-1)
     bits = lo.view(np.uint32)
     mask = np.uint32(memo_keys.shape[0] - 1)
     for i in range(ends.shape[0]):
-        idx = (int(np.floor(ends[i, 1] * inv)) - cell0[1]) * w + int(np.floor(ends[i, 0] * inv)) - cell0[0]
+        row = int(np.floor(ends[i, 1] * inv)) - cell0[1]
+        if row < row_lo or row >= row_hi:
+            continue
+        idx = row * w + int(np.floor(ends[i, 0] * inv)) - cell0[0]
         if st[idx] == scan:
             continue
         st[idx] = scan
@@ -236,8 +242,10 @@ def insert_scan(logodds: np.ndarray, prob: np.ndarray, stamp: np.ndarray, scan: 
         length = np.hypot(dx, dy)
         for j in range(max(int(np.floor(length / step)) - 1, 0)):
             frac = (j + 0.5) * step / length
-            idx = ((int(np.floor((origin[1] + frac * dy) * inv)) - cell0[1]) * w
-                   + int(np.floor((origin[0] + frac * dx) * inv)) - cell0[0])
+            row = int(np.floor((origin[1] + frac * dy) * inv)) - cell0[1]
+            if row < row_lo or row >= row_hi:
+                continue
+            idx = row * w + int(np.floor((origin[0] + frac * dx) * inv)) - cell0[0]
             if st[idx] == scan:
                 continue
             st[idx] = scan
@@ -253,13 +261,15 @@ def insert_scan(logodds: np.ndarray, prob: np.ndarray, stamp: np.ndarray, scan: 
 
 
 @numba.njit(cache=True)
-def pool2(prob: np.ndarray, fill: float) -> np.ndarray:
-    """Maximum over 2 x 2 blocks (an odd last row or column padded with ``fill``)."""
+def pool2(prob: np.ndarray, fill: float, r0: int, r1: int, c0: int, c1: int) -> np.ndarray:
+    """Maximum over 2 x 2 blocks (an odd last row or column padded with ``fill``), computed for the
+    output cells of rows r0..r1 and columns c0..c1 (exclusive); ``prob`` must hold ``fill`` (as
+    float32) outside their blocks, and so does the output there."""
     h, w = prob.shape
     oh, ow = (h + 1) // 2, (w + 1) // 2
-    out = np.empty((oh, ow), np.float32)
-    for r in range(oh):
-        for c in range(ow):
+    out = np.full((oh, ow), fill, np.float32)
+    for r in range(max(r0, 0), min(r1, oh)):
+        for c in range(max(c0, 0), min(c1, ow)):
             m = fill
             for dr in range(2):
                 for dc in range(2):
@@ -271,14 +281,17 @@ def pool2(prob: np.ndarray, fill: float) -> np.ndarray:
 
 
 @numba.njit(cache=True)
-def smooth(prob: np.ndarray, weights: np.ndarray, fill: float) -> np.ndarray:
-    """Separable convolution with the symmetric kernel ``weights`` (centre first), ``fill`` outside."""
+def smooth(prob: np.ndarray, weights: np.ndarray, fill: float, r0: int, r1: int, c0: int, c1: int) -> np.ndarray:
+    """Separable convolution with the symmetric kernel ``weights`` (centre first), ``fill`` outside,
+    of an array that holds ``fill`` (as float32) outside rows r0..r1 and columns c0..c1
+    (exclusive): only the cells within the kernel's radius of them are computed, the others keep
+    ``fill`` (the convolution of a constant, to float32's precision)."""
     h, w = prob.shape
     radius = weights.shape[0] - 1
-    tmp = np.empty((h, w), np.float32)
-    for r in range(h):
+    tmp = np.full((h, w), fill, np.float32)
+    for r in range(max(r0, 0), min(r1, h)):
         row = prob[r]
-        for c in range(w):
+        for c in range(max(c0 - radius, 0), min(c1 + radius, w)):
             acc = weights[0] * row[c]
             if radius <= c < w - radius:  # inside: no border to check
                 for k in range(1, radius + 1):
@@ -289,10 +302,10 @@ def smooth(prob: np.ndarray, weights: np.ndarray, fill: float) -> np.ndarray:
                     right = row[c + k] if c + k < w else fill
                     acc += weights[k] * (left + right)
             tmp[r, c] = acc
-    out = np.empty((h, w), np.float32)
-    for r in range(h):
+    out = np.full((h, w), fill, np.float32)
+    for r in range(max(r0 - radius, 0), min(r1 + radius, h)):
         inside = radius <= r < h - radius
-        for c in range(w):
+        for c in range(max(c0 - radius, 0), min(c1 + radius, w)):
             acc = weights[0] * tmp[r, c]
             if inside:
                 for k in range(1, radius + 1):

@@ -34,7 +34,7 @@ def build_map(
     min_angle: float = np.radians(5.0),
 ) -> ProbabilityMap:
     """Insert the scans at their poses (skipping scans that barely moved) into one grid, sized
-    once for all of them."""
+    once for all of them (in two threads, each filling half the rows)."""
     grid = ProbabilityGrid(resolution, hit=0.55, miss=0.49, p_min=0.12, p_max=0.97, margin=1.0)
     last = None
     chosen = []
@@ -48,11 +48,7 @@ def build_map(
                 continue
         chosen.append((pose, transform_points(pose, pts)))
         last = pose
-    if chosen:
-        every = np.vstack([np.vstack([pts, pose[None, :2]]) for pose, pts in chosen])
-        grid.reserve(every.min(0), every.max(0))
-    for pose, pts in chosen:
-        grid.insert(pose[:2], pts, with_prob=False)
+    grid.insert_all(np.array([pose for pose, _ in chosen]).reshape(-1, 3), [pts for _, pts in chosen])
     prob = 1.0 / (1.0 + np.exp(-grid.logodds))
     return ProbabilityMap(resolution, grid.origin.copy(), prob.astype(np.float32), grid.known.copy())
 
