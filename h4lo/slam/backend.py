@@ -568,6 +568,12 @@ class _LoopMap:
     @classmethod
     def build(cls, subs: list[Submap], depth: int, params: BackendParams) -> "_LoopMap":
         res = subs[0].grid.resolution
+        fill = (np.ceil(params.loop_min_score * 255) - 1) / 255 if params.loop_score_known else subs[0].grid.p_min
+        if len(subs) == 1:  # the submap's own grid, unseen cells at ``fill``: no merging, no copy when it is p_min
+            sub = subs[0]
+            prob = sub.grid.prob if fill == sub.grid.p_min else np.where(sub.known, sub.grid.prob, fill)
+            view = GridView(res, sub.grid.cell0 * res, prob, fill)
+            return cls(sub.grid.cell0, sub.known, view, Pyramid.build(view, depth), params.loop_score_known)
         lo = np.min([s.grid.cell0 for s in subs], axis=0)
         hi = np.max([s.grid.cell0 + np.array(s.grid.shape[::-1]) for s in subs], axis=0)
         total = np.zeros((int(hi[1] - lo[1]), int(hi[0] - lo[0])), np.float32)
@@ -577,7 +583,6 @@ class _LoopMap:
             total[r0:r0 + h, c0:c0 + w] += np.where(s.known, s.grid.prob, 0.0)
             count[r0:r0 + h, c0:c0 + w] += s.known
         known = count > 0
-        fill = (np.ceil(params.loop_min_score * 255) - 1) / 255 if params.loop_score_known else subs[0].grid.p_min
         prob = np.where(known, total / np.maximum(count, 1), fill)
         view = GridView(res, lo * res, prob, fill)
         return cls(lo, known, view, Pyramid.build(view, depth), params.loop_score_known)

@@ -12,7 +12,7 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
-from h4lo.slam.kernels import MEMO_SIZE, first_per_cell, insert_scan, pool2, smooth
+from h4lo.slam.kernels import MEMO_SIZE, first_per_cell, insert_scan, insert_scans, pool2, smooth
 
 
 def logit(p: float) -> float:
@@ -186,23 +186,23 @@ class ProbabilityGrid:
         """Insert scans in turn as :meth:`insert` would, into the log-odds only (``prob`` is left
         behind), the grid's rows shared out among ``threads`` threads (each cell is updated by one
         of them, in the scans' order)."""
-        scans = [np.ascontiguousarray(p, float) for p in scans_world]
-        scans = [(np.asarray(o, float)[:2], p) for o, p in zip(origins, scans) if len(p)]
-        if not scans:
+        keep = [i for i, p in enumerate(scans_world) if len(p)]
+        if not keep:
             return
-        every = np.vstack([np.vstack([p, o[None]]) for o, p in scans])
+        ends = np.ascontiguousarray(np.vstack([scans_world[i] for i in keep]), float)
+        starts = np.ascontiguousarray(np.asarray(origins, float)[keep, :2])
+        offsets = np.r_[0, np.cumsum([len(scans_world[i]) for i in keep])].astype(np.int64)
+        every = np.vstack([ends, starts])
         lo, hi = self.cells(every.min(0)[None])[0], self.cells(every.max(0)[None])[0]
         self._ensure(lo, hi)
         self._saw(lo, hi)
-        first, h = self.inserts, self.shape[0]
-        self.inserts += len(scans)
-        bounds = np.linspace(0, h, max(threads, 1) + 1).astype(int)
+        first = self.inserts + 1
+        self.inserts += len(keep)
+        bounds = np.linspace(0, self.shape[0], max(threads, 1) + 1).astype(int)
 
-        def rows(lo: int, hi: int) -> None:
-            for i, (origin, pts) in enumerate(scans):
-                insert_scan(self.logodds, self.prob, self.stamp, first + i + 1, self.cell0, origin, pts,
-                            self.resolution * miss_step, 1.0 / self.resolution, self.l_hit, self.l_miss,
-                            self.l_min, self.l_max, self._memo_keys, self._memo_prob, False, lo, hi)
+        def rows(row_lo: int, row_hi: int) -> None:
+            insert_scans(self.logodds, self.stamp, first, self.cell0, starts, ends, offsets, self.resolution * miss_step,
+                         1.0 / self.resolution, self.l_hit, self.l_miss, self.l_min, self.l_max, row_lo, row_hi)
 
         with ThreadPoolExecutor(len(bounds) - 1) as pool:
             list(pool.map(rows, bounds[:-1], bounds[1:]))

@@ -260,6 +260,20 @@ def insert_scan(logodds: np.ndarray, prob: np.ndarray, stamp: np.ndarray, scan: 
                 p[idx] = memo_prob[slot]
 
 
+@numba.njit(cache=True, nogil=True)
+def insert_scans(logodds: np.ndarray, stamp: np.ndarray, first: int, cell0: np.ndarray, origins: np.ndarray,
+                 ends: np.ndarray, offsets: np.ndarray, step: float, inv: float, l_hit: float, l_miss: float,
+                 l_min: float, l_max: float, row_lo: int, row_hi: int) -> None:
+    """``insert_scan`` of scans in turn into the log-odds only (scan s: the end points
+    ``ends[offsets[s]:offsets[s + 1]]`` seen from ``origins[s]``, numbered ``first + s``), within
+    rows ``row_lo`` to ``row_hi``; releases the GIL, so threads can fill a grid's rows side by side."""
+    none_f = np.zeros((1, 1), np.float32)
+    keys, probs = np.zeros(1, np.uint32), np.zeros(1, np.float32)
+    for s in range(origins.shape[0]):
+        insert_scan(logodds, none_f, stamp, first + s, cell0, origins[s], ends[offsets[s]:offsets[s + 1]], step, inv,
+                    l_hit, l_miss, l_min, l_max, keys, probs, False, row_lo, row_hi)
+
+
 @numba.njit(cache=True)
 def pool2(prob: np.ndarray, fill: float, r0: int, r1: int, c0: int, c1: int) -> np.ndarray:
     """Maximum over 2 x 2 blocks (an odd last row or column padded with ``fill``), computed for the

@@ -5,17 +5,10 @@ matching and is finished once it holds ``2 * scans_per_submap`` scans, when a ne
 A finished submap keeps only its cropped probabilities, for loop closure. Every submap belongs to
 one floor: a scan on another floor than the active submaps' finishes them and starts that floor's
 next submap, so no submap mixes two floors.
-
-A scan goes into the matching submap in the calling thread and into the newer one in a worker
-thread (the insertion kernel releases the GIL), which runs on while the next scan is matched: no
-one reads the newer submap before the builder has waited for it (when it becomes the matching
-one, or the submaps are finished), and each grid gets its scans in order, so the result does not
-depend on the timing.
 """
 
 from __future__ import annotations
 
-from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -76,17 +69,6 @@ class Submap:
         return self._levels[-1]
 
 
-_WORKER: ThreadPoolExecutor | None = None
-
-
-def _worker() -> ThreadPoolExecutor:
-    """The thread that inserts scans into the newer active submaps (one for the process)."""
-    global _WORKER
-    if _WORKER is None:
-        _WORKER = ThreadPoolExecutor(1, thread_name_prefix="h4lo-submaps")
-    return _WORKER
-
-
 class SubmapBuilder:
     """Inserts scans into the active submaps and finishes them in turn."""
 
@@ -99,13 +81,6 @@ class SubmapBuilder:
         self.hit, self.miss = hit, miss
         self.submaps: list[Submap] = []
         self.active: list[Submap] = []
-        self._pending: Future | None = None  # the worker's insertion into the newer submaps
-
-    def _wait(self) -> None:
-        """Wait for the worker's insertion (and raise what it raised)."""
-        if self._pending is not None:
-            pending, self._pending = self._pending, None
-            pending.result()
 
     def matching(self) -> Submap | None:
         """The submap new scans are matched against (the older active one)."""
@@ -114,22 +89,17 @@ class SubmapBuilder:
     def insert(self, node: int, pose: np.ndarray, points_world: np.ndarray, floor: int = 0) -> list[Submap]:
         """Insert a scan (world-frame points seen from ``pose``) taken on ``floor``; returns the
         submaps it finished."""
-        self._wait()
         done = self.finish_all() if self.active and self.active[-1].floor != floor else []
         if not self.active or len(self.active[-1].nodes) >= self.scans_per_submap:
             sub = Submap(len(self.submaps), node, ProbabilityGrid(self.resolution, self.hit, self.miss, unknown=self.unknown),
                          floor=floor)
             self.submaps.append(sub)
             self.active.append(sub)
-        newer = [sub.grid for sub in self.active[1:]]
-        if newer:
-            self._pending = _worker().submit(_insert_all, newer, pose[:2], points_world, self.miss_step)
-        self.active[0].grid.insert(pose[:2], points_world, self.miss_step)
         for sub in self.active:
+            sub.grid.insert(pose[:2], points_world, self.miss_step)
             sub.nodes.append(node)
             sub.positions.append(np.asarray(pose[:2], float))
         if len(self.active[0].nodes) >= 2 * self.scans_per_submap:
-            self._wait()  # the next submap is matched against from now on
             sub = self.active.pop(0)
             sub.finish()
             done.append(sub)
@@ -141,14 +111,8 @@ class SubmapBuilder:
 
     def finish_all(self) -> list[Submap]:
         """Finish the active submaps (end of the run)."""
-        self._wait()
         done = list(self.active)
         for sub in done:
             sub.finish()
         self.active = []
         return done
-
-
-def _insert_all(grids: list[ProbabilityGrid], origin: np.ndarray, points_world: np.ndarray, miss_step: float) -> None:
-    for grid in grids:
-        grid.insert(origin, points_world, miss_step)
