@@ -32,6 +32,7 @@ import scipy.sparse.linalg as spla
 from h4lo.geometry import compose, inverse, relative, transform_points, wrap_angle
 from h4lo.params import Params, param
 from h4lo.slam.grid import GridView, adaptive_voxel_filter
+from h4lo.slam.kernels import match_terms
 from h4lo.slam.mapping import ProbabilityMap, build_map
 from h4lo.slam.matcher import Pyramid, refine, search
 from h4lo.slam.submaps import Submap, SubmapBuilder, SubmapParams
@@ -55,11 +56,11 @@ class BackendParams(Params):
     loop_angular_window_deg: float = param(30.0, "half-size of its angular window (deg)", gt=0)
     loop_angular_step_deg: float = param(0.5, "coarsest angular step of that search (deg; refined afterwards)", ge=0)
     loop_min_score: float = param(0.6, "minimum match score of a loop closure (mean probability)", gt=0, lt=1)
-    loop_score_known: bool = param(False, "score a loop over the scan's points on cells the submap observed "
+    loop_score_known: bool = param(True, "score a loop over the scan's points on cells the submap observed "
                                           "(unseen space counts neither for nor against it; false: unseen cells "
                                           "count 0.1)")
     loop_min_known: float = param(0.7, "... of which there must be this fraction of the scan's points", ge=0, le=1)
-    loop_merge: int = param(0, "search a submap merged with its finished neighbours of the same segment, this "
+    loop_merge: int = param(1, "search a submap merged with its finished neighbours of the same segment, this "
                                "many on either side (0: the submap alone)", ge=0)
     loop_max_distance: float = param(3.0, "only submaps built along a path this close to the scan's estimate (m)", gt=0)
     loop_skip_recent: int = param(2, "skip the submaps holding the last n x submap_scans scans", ge=0)
@@ -77,6 +78,16 @@ class BackendParams(Params):
                                      "one search this wide at most (m) per query", gt=0)
     wide_agree: int = param(2, "a loop beyond the drift gate needs this many loops that agree pairwise "
                                "(itself included) before it enters the graph", ge=1)
+    wide_confirm: bool = param(True, "a wide-search loop enters only within the propagated uncertainty "
+                                      "(search_sigmas, no drift gate) and once confirmed: by the scan "
+                                      "confirm_distance further on, matched in the usual window around where the "
+                                      "loop puts it, or by a pairwise-consistent partner; false: the drift gate")
+    confirm_distance: float = param(2.0, "... that scan's path from the loop's scan (m)", gt=0)
+    confirm_min_score: float = param(0.5, "... the best match of that scan in the window must score this much "
+                                          "(it is then where the loop puts it, or the loop is refused)", gt=0, lt=1)
+    wide_min_isotropy: float = param(0.1, "... and a wide-search loop whose match constrains its position in one "
+                                          "direction less than this fraction of the other (eigenvalues of the "
+                                          "match's normal matrix: a corridor) is refused", ge=0, le=1)
     optimise_every: int = param(90, "optimise after this many scans when there are new loops ...", ge=1)
     correction_distance: float = param(0.3, "... or at once when a loop moves its scan this far (m) ...", ge=0)
     correction_angle_deg: float = param(3.0, "... or turns it this much (deg)", ge=0)
@@ -301,7 +312,8 @@ def close_loops_and_optimise(
     win_cells = int(np.ceil(params.loop_linear_window / sp.resolution))  # wide searches start coarser
     depth = max(int(np.ceil(np.log2(2 * win_cells + 1))) - 1, 0)
     stats = {"loop_queries": 0, "loops_rejected_by_drift": 0, "wide_searches": 0, "wide_loops": 0,
-             "verified_loops": 0, "unverified_left": 0, "wide_search_s": 0.0}
+             "verified_loops": 0, "confirmed_loops": 0, "wide_refused": 0, "unverified_left": 0,
+             "wide_search_s": 0.0}
     refused = _refused_pairs(t, params.rejected_loops)
     closed_until: dict[int, float] = {}  # submap -> path length before which it is not searched again
     wide_until: dict[int, float] = {}  # the same for wide searches
@@ -321,19 +333,43 @@ def close_loops_and_optimise(
         cache.move_to_end(key)
         return cache[key]
 
-    def accept(cand: _Candidate, k: int, pose: np.ndarray, score: float, gate: float) -> int:
+    def confirm(cand: _Candidate, loop: _Tentative, pose: np.ndarray) -> list[_Tentative]:
+        """A wide-search loop's group. Refused along a corridor, or when the scan
+        ``confirm_distance`` further on matches best elsewhere than the loop puts it; with that
+        scan's loop when it agrees and the correction is within the propagated uncertainty; else
+        (no match further on, or a correction beyond that uncertainty) it waits for a
+        pairwise-consistent partner from another search."""
+        lm = loop_map(cand.sub)
+        if _isotropy(lm, scans_xy[loop.k], pose) < params.wide_min_isotropy:
+            stats["wide_refused"] += 1
+            return []
+        follow = _follow_up(loop, pose, lm, poses, scans_xy, path, chain.breaks, params)
+        if follow is not None and not consistent(loop, follow, est, poses, unc, params):
+            stats["wide_refused"] += 1
+            return []
+        if follow is not None and _plausible(pose, cand):
+            stats["confirmed_loops"] += 1
+            return [loop, follow]
+        group = _verify(loop, tentative, est, poses, path, unc, params)
+        stats["verified_loops"] += len(group)
+        return group
+
+    def accept(cand: _Candidate, k: int, pose: np.ndarray, score: float, gate: float, wide: bool = False) -> int:
         """Loops entered into the graph by this match: within the drift gate at once, within the
-        propagated uncertainty once enough loops agree, beyond it none."""
+        propagated uncertainty once enough loops agree, beyond it none; a wide-search loop with
+        ``wide_confirm`` as ``confirm`` says."""
         nonlocal pending, urgent
         correction = float(np.hypot(*(pose[:2] - cand.guess[:2])))
-        if correction > max(gate, cand.reach):
+        loop = _Tentative(cand.sub, k, relative(poses[cand.sub.anchor], pose), score)
+        if wide and params.wide_confirm:
+            group = confirm(cand, loop, pose)
+        elif correction > max(gate, cand.reach):
             stats["loops_rejected_by_drift"] += 1  # more than the front end can have drifted
             return 0
-        if correction <= gate:
-            group = [_Tentative(cand.sub, k, relative(poses[cand.sub.anchor], pose), score)]
+        elif correction <= gate:
+            group = [loop]
         else:
-            group = _verify(_Tentative(cand.sub, k, relative(poses[cand.sub.anchor], pose), score), tentative,
-                            est, poses, path, unc, params)
+            group = _verify(loop, tentative, est, poses, path, unc, params)
             stats["verified_loops"] += len(group)
         for loop in group:
             loops.add(loop.sub.anchor, loop.k, loop.z, loop.score)
@@ -383,7 +419,7 @@ def close_loops_and_optimise(
                 stats["wide_search_s"] += time.process_time() - started
                 if match is not None:
                     gate = params.loop_max_correction + params.loop_drift * (path[k] - path[cand.sub.nodes[-1]])
-                    stats["wide_loops"] += accept(cand, k, *match, gate)
+                    stats["wide_loops"] += accept(cand, k, *match, gate, wide=True)
         for sub in finished_at.get(k, []):
             available.append(sub)
         # the interval grows with the graph (10 % of it), so a long survey does not re-solve its
@@ -483,6 +519,47 @@ def consistent(a: _Tentative, b: _Tentative, est: np.ndarray, poses: np.ndarray,
     var_yaw = float(scans_yaw + subs_yaw) + 2 * np.radians(params.loop_sigma_yaw_deg) ** 2
     k2 = params.search_sigmas**2
     return bool(off[0] ** 2 + off[1] ** 2 <= k2 * var_xy and wrap_angle(off[2]) ** 2 <= k2 * var_yaw)
+
+
+def _plausible(pose: np.ndarray, cand: _Candidate) -> bool:
+    """Whether a match's correction from the guess lies within the candidate's reach (the
+    propagated uncertainty's ``search_sigmas``; position and yaw together, as a chi-square)."""
+    d2 = float(np.sum((pose[:2] - cand.guess[:2]) ** 2)) / max(cand.reach, 1e-9) ** 2
+    a2 = float(wrap_angle(pose[2] - cand.guess[2])) ** 2 / max(cand.yaw_reach, 1e-9) ** 2
+    return d2 + a2 <= 1.0
+
+
+def _isotropy(loop_map: "_LoopMap", scan: np.ndarray, pose: np.ndarray) -> float:
+    """How evenly a match constrains position: the smaller over the larger eigenvalue of the
+    position block of the scan's normal matrix on the search map at ``pose`` (0 in a featureless
+    corridor, whose axis the match cannot tell)."""
+    v = loop_map.view
+    _, jtj, _, _ = match_terms(v.flat, v.prob.shape[0], v.prob.shape[1], v.origin[0], v.origin[1],
+                               1.0 / v.resolution, np.ascontiguousarray(scan[:, 0], float),
+                               np.ascontiguousarray(scan[:, 1], float), pose[0], pose[1], pose[2], 1.0)
+    lo, hi = np.linalg.eigvalsh(jtj[:2, :2])
+    return float(max(lo, 0.0) / hi) if hi > 0 else 0.0
+
+
+def _follow_up(loop: _Tentative, pose: np.ndarray, loop_map: "_LoopMap", poses: np.ndarray,
+               scans_xy: list[np.ndarray], path: np.ndarray, breaks: np.ndarray,
+               params: BackendParams) -> _Tentative | None:
+    """The first scan ``confirm_distance`` of path after the loop's (none across a segment break),
+    searched in the usual window around where the loop puts it: its best match there as a loop, or
+    None when nothing there scores ``confirm_min_score``."""
+    k = loop.k
+    k2 = int(np.searchsorted(path, path[k] + params.confirm_distance))
+    while k2 < len(poses) and not len(scans_xy[k2]):
+        k2 += 1
+    if k2 >= len(poses) or np.any((breaks > k) & (breaks <= k2)):
+        return None
+    guess = compose(pose, relative(poses[k], poses[k2]))
+    pts = adaptive_voxel_filter(scans_xy[k2], params.loop_voxel, params.loop_max_points)
+    found = _match_loop(loop_map, pts, scans_xy[k2], guess, params.loop_linear_window, params,
+                        np.radians(params.loop_angular_window_deg), params.confirm_min_score)
+    if found is None:
+        return None
+    return _Tentative(loop.sub, k2, relative(poses[loop.sub.anchor], found[0]), found[1])
 
 
 def _refused_pairs(t: np.ndarray, rejected: list) -> set[tuple[int, int]]:
@@ -598,17 +675,19 @@ class _LoopMap:
 
 
 def _match_loop(loop_map: _LoopMap, points: np.ndarray, scan: np.ndarray, guess: np.ndarray,
-                window: float, params: BackendParams, angular_window: float) -> tuple[np.ndarray, float] | None:
-    """Branch-and-bound search of the scan in the submap within ``window`` m of ``guess``, refined on
-    the full scan; the pose and score, or None below ``loop_min_score`` (or with less than
-    ``loop_min_known`` of the scan on observed cells)."""
-    found = search(loop_map.pyramid, points, guess, window, angular_window, params.loop_min_score,
+                window: float, params: BackendParams, angular_window: float,
+                min_score: float | None = None) -> tuple[np.ndarray, float] | None:
+    """Branch-and-bound search of the scan in the submap within ``window`` m of ``guess`` (the best
+    pose there), refined on the full scan; the pose and score, or None below ``min_score``
+    (default ``loop_min_score``; or with less than ``loop_min_known`` of the scan on observed cells)."""
+    min_score = params.loop_min_score if min_score is None else min_score
+    found = search(loop_map.pyramid, points, guess, window, angular_window, min_score,
                    np.radians(params.loop_angular_step_deg))
     if found is None:
         return None
     pose, _ = refine([loop_map.view], scan, found[0], translation_weight=0.0, rotation_weight=0.0, iterations=10)
     score, known = loop_map.score(transform_points(pose, scan))
-    return (pose, score) if score >= params.loop_min_score and known >= params.loop_min_known else None
+    return (pose, score) if score >= min_score and known >= params.loop_min_known else None
 
 
 def _optimise_prefix(est: np.ndarray, poses: np.ndarray, loops: _Edges, m: int,

@@ -3,7 +3,7 @@ the robot passes scan 712's place again at scans 1017–1023 (relations of the d
 
 A slip is injected after scan 800 (the rest of the excerpt is moved by 4.9 m and turned by 8°, as
 a front end that took a wrong turn would carry it on). Told the break and its uncertainty, the
-back end re-attaches the segment by a wide search. A front end that drifts instead (a yaw bias on
+back end re-attaches the segment by a wide search, a lone loop confirmed by the scan after it. A front end that drifts instead (a yaw bias on
 every step) is re-attached by the uncertainty its path accumulates, with no break told. Wrong
 loops among the candidates beyond the drift gate are refused by pairwise consistency.
 """
@@ -62,8 +62,11 @@ def test_a_revisit_after_a_slip_of_metres_closes(excerpt):
     slipped = _slipped(poses)
     assert _revisit_error(t, slipped, revisit) > 2.0
     sigma = np.array([[1.5, 1.5, np.radians(5.0)]])
-    told = close_loops_and_optimise(t, slipped, points, BackendParams(), breaks=[BREAK], break_sigma=sigma)
-    assert told.stats["verified_loops"] >= 2
+    # no partner can confirm a loop (wide_agree 99): the lone wide-search loop within the break's
+    # uncertainty enters because the scan 2 m further on matches where it puts it
+    told = close_loops_and_optimise(t, slipped, points, BackendParams(wide_agree=99), breaks=[BREAK],
+                                    break_sigma=sigma)
+    assert told.stats["confirmed_loops"] >= 1 and told.stats["verified_loops"] == 0
     assert told.graph["segments"] == [0, BREAK]
     assert _revisit_error(t, told.poses, revisit) < 0.25
 
