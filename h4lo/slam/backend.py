@@ -6,7 +6,9 @@ KISS-ICP) with the scans, builds submaps from them (or reuses the front end's), 
 time order and, every ``loop_every`` nodes, searches the finished submaps built near the current
 estimate (nearest first, at most ``loop_max_per_query`` loops) by branch-and-bound; a match whose
 score reaches ``loop_min_score`` and whose correction the front end's drift can explain becomes a
-loop edge. The graph (one node per scan with the front end's motion between them, and the loop
+loop edge. A loop found by the wide search (when the usual window finds nothing) is instead
+checked by the scan a little further on, matched where the loop puts it, and by how well its
+match pins the position down. The graph (one node per scan with the front end's motion between them, and the loop
 edges) is solved on key nodes by Gauss-Newton with a Huber loss on loop edges, every
 ``optimise_every`` nodes and at the end; loops that still disagree with the solution are pruned.
 The nodes not yet optimised follow the last optimised one rigidly, so later searches start from
@@ -78,10 +80,12 @@ class BackendParams(Params):
                                      "one search this wide at most (m) per query", gt=0)
     wide_agree: int = param(2, "a loop beyond the drift gate needs this many loops that agree pairwise "
                                "(itself included) before it enters the graph", ge=1)
-    wide_confirm: bool = param(True, "a wide-search loop enters only within the propagated uncertainty "
-                                      "(search_sigmas, no drift gate) and once confirmed: by the scan "
-                                      "confirm_distance further on, matched in the usual window around where the "
-                                      "loop puts it, or by a pairwise-consistent partner; false: the drift gate")
+    wide_confirm: bool = param(True, "a wide-search loop is checked without the drift gate: the scan "
+                                     "confirm_distance further on is searched in the usual window around where the "
+                                     "loop puts it; it enters with that scan's loop when they agree and its "
+                                     "correction lies within the propagated uncertainty (search_sigmas), is refused "
+                                     "when they disagree, else waits for a pairwise-consistent partner; false: the "
+                                     "drift gate")
     confirm_distance: float = param(2.0, "... that scan's path from the loop's scan (m)", gt=0)
     confirm_min_score: float = param(0.5, "... the best match of that scan in the window must score this much "
                                           "(it is then where the loop puts it, or the loop is refused)", gt=0, lt=1)
