@@ -31,6 +31,12 @@ class KissBackendParams(BackendParams):
     window_from_drift: bool = param(True, "search loops only as far as that drift allows (within the window)")
     correction_distance: float = param(1.0, "a loop that moves its scan this far is optimised at once (m) ...", ge=0)
     correction_angle_deg: float = param(5.0, "... or one that turns it this much (deg; grid: 0.3 m, 3 deg)", ge=0)
+    loop_score_known: bool = param(False, "score a loop over all of the scan's points (unseen cells count 0.1; "
+                                          "grid's observed-cell score and merged maps are not measured with "
+                                          "KISS-ICP yet)")
+    loop_merge: int = param(0, "search a candidate submap alone (grid: merged with 1 neighbour on either side)", ge=0)
+    wide_confirm: bool = param(False, "wide-search loops pass the drift gate as the usual ones (grid: checked by "
+                                      "the scan after them instead)")
 
 
 @dataclass
