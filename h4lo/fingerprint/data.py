@@ -117,8 +117,9 @@ def ground_truth_floor_at(session, t: np.ndarray) -> np.ndarray:
 
 
 def ap_positions(session, aps: list[str]) -> np.ndarray | None:
-    """``(A, 3)`` positions (building frame) of the access points (or receiver channels
-    ``<ap>/rx<n>``) from ``[access_points]``, or None when any of them is not known."""
+    """``(A, 4)`` positions of the access points (or receiver channels ``<ap>/rx<n>``) from
+    ``[access_points]``: x, y (building frame), height above its floor and floor index (its
+    ``floor``, else the highest floor at or below its ``z``), or None when any is not known."""
     from h4lo.geometry import transform_points
 
     aps = [a.split(RX_SEP)[0] for a in aps]
@@ -126,7 +127,18 @@ def ap_positions(session, aps: list[str]) -> np.ndarray | None:
     if not aps or any(a not in known for a in aps):
         return None
     xy = transform_points(building_pose(session), np.array([[known[a]["x"], known[a]["y"]] for a in aps], float))
-    return np.column_stack([xy, [float(known[a].get("z", TAG_HEIGHT)) for a in aps]])
+    floors = session.floors()
+    height = {int(f.get("index", i)): float(f.get("height", 0.0)) for i, f in enumerate(floors)}
+    z = np.array([float(known[a].get("z", TAG_HEIGHT)) for a in aps])
+    floor = np.array([int(known[a]["floor"]) if "floor" in known[a] else floor_below(z_a, height)
+                      for a, z_a in zip(aps, z)])
+    return np.column_stack([xy, z - np.array([height.get(f, 0.0) for f in floor]), floor])
+
+
+def floor_below(z: float, height: dict[int, float]) -> int:
+    """The index of the highest floor at or below ``z`` (m; the lowest floor when none is)."""
+    below = [f for f, h in height.items() if h <= z + 1e-6]
+    return max(below, key=height.get) if below else min(height, key=height.get)
 
 
 def steps(obs: Observations) -> tuple[np.ndarray, np.ndarray]:

@@ -204,18 +204,15 @@ def speed_transitions(rm: RadioMap, dt: np.ndarray, new_sequence: np.ndarray, sp
                        Jumps(prior, rm.floor, new_sequence))
 
 
-def forward_backward(ll: np.ndarray, tr: Transitions, overwrite: bool = False) -> tuple[np.ndarray, float]:
+def forward_backward(ll: np.ndarray, tr: Transitions) -> tuple[np.ndarray, float]:
     """Posterior state probabilities ``(T, S)`` and the total log-likelihood (scaled recursions,
-    compiled). With ``overwrite``, ``ll`` is reused for the scaled emission likelihoods."""
+    compiled; ``ll`` float32 or float64, read as it is)."""
     T, S = ll.shape
-    shift = ll.max(axis=1, keepdims=True) if T else np.zeros((0, 1), ll.dtype)
-    b = np.exp(ll - shift, out=ll) if overwrite else np.exp(ll.astype(float) - shift)
-    shift = shift.astype(float)
     alpha = np.empty((T, S))
     if T == 0:
         return alpha, 0.0
-    logc = forward_backward_compiled(b, np.asarray(tr.prior, float), *tr.compiled_args(), alpha)
-    return alpha, float(logc + shift.sum())
+    logc = forward_backward_compiled(ll, np.asarray(tr.prior, float), *tr.compiled_args(), alpha)
+    return alpha, float(logc)
 
 
 def viterbi(ll: np.ndarray, tr: Transitions) -> np.ndarray:
@@ -285,7 +282,7 @@ class HmmFingerprints(FingerprintPlugin, name="hmm"):
             post, path, logp = hmmlearn_infer(ll, tr, lengths)
         else:
             path = viterbi(ll, tr) if params.estimate == "viterbi" else None
-            post, logp = forward_backward(ll, tr, overwrite=True)
+            post, logp = forward_backward(ll, tr)
         floor_ids, floor_of_state = np.unique(rm.floor, return_inverse=True)
         F = len(floor_ids)
         onehot = np.zeros((rm.n_states, F))

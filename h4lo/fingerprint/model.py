@@ -136,24 +136,50 @@ def neighbour_matrix(n_states: int, adjacency: np.ndarray):
 TAG_HEIGHT = 1.3   # m above the floor where a wearable or surveyed tag is carried
 
 
-def path_loss_prior(centres: np.ndarray, ap_pos: np.ndarray, mean: np.ndarray,
+HUBER_K = 1.345      # Huber threshold of the path-loss fit, in robust standard deviations
+FIT_ROUNDS = 5       # reweighting rounds of the robust fit
+
+
+def path_loss_prior(centres: np.ndarray, floor: np.ndarray, ap_pos: np.ndarray, mean: np.ndarray,
                     n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Log-distance model ``rss = p0 - 10·k·log10(d)`` per access point (d in 3D from a tag at
-    ``TAG_HEIGHT``, at least 0.5 m), fitted to the states' sample means weighted by their
-    counts. Returns the predicted means ``(S, A)`` and each access point's residual variance."""
+    """Log-distance model per access point, ``rss = p0 - 10·k·log10(d) - f·|floors apart|``
+    (``ap_pos (A, 4)``: x, y, height above its floor, floor; d from a tag ``TAG_HEIGHT`` above
+    the state's floor to the access point as if on one floor, at least 0.5 m; ``f`` takes the
+    floors' attenuation and the extra distance), fitted to the states' sample means weighted by
+    their counts with a Huber loss (a room behind a wall does not tilt the whole fit). An
+    access point heard from one floor only gets the median ``f`` of the others. Returns the
+    predicted means ``(S, A)`` and each access point's residual variance."""
+    ap_pos = np.asarray(ap_pos, float)
     d = np.hypot(np.linalg.norm(centres[:, None, :] - ap_pos[None, :, :2], axis=2),
                  ap_pos[None, :, 2] - TAG_HEIGHT)
     x = -10.0 * np.log10(np.maximum(d, 0.5))
-    pred = np.empty_like(x)
-    resid = np.empty(x.shape[1])
+    apart = np.abs(np.asarray(floor, float)[:, None] - ap_pos[None, :, 3])
+    coef = np.zeros((x.shape[1], 3))
+    spans = np.zeros(x.shape[1], bool)
     for a in range(x.shape[1]):
-        w = n[:, a]
-        ok = w > 0
-        X = np.column_stack([np.ones(ok.sum()), x[ok, a]])
-        coef = np.linalg.lstsq(X * np.sqrt(w[ok, None]), mean[ok, a] * np.sqrt(w[ok]), rcond=None)[0]
-        pred[:, a] = coef[0] + coef[1] * x[:, a]
-        resid[a] = np.sum(w[ok] * (mean[ok, a] - pred[ok, a]) ** 2) / max(w[ok].sum(), 1.0)
+        ok = n[:, a] > 0
+        spans[a] = np.ptp(apart[ok, a]) > 0 if ok.any() else False
+        X = np.column_stack([np.ones(ok.sum()), x[ok, a]] + ([-apart[ok, a]] if spans[a] else []))
+        coef[a, :X.shape[1]] = huber_lstsq(X, mean[ok, a], n[ok, a])
+    if spans.any():
+        coef[~spans, 2] = np.median(coef[spans, 2])
+    pred = coef[None, :, 0] + coef[None, :, 1] * x - coef[None, :, 2] * apart
+    w = np.where(n > 0, n, 0.0)
+    resid = np.sum(w * np.where(n > 0, mean - pred, 0.0) ** 2, axis=0) / np.maximum(w.sum(axis=0), 1.0)
     return pred, resid
+
+
+def huber_lstsq(X: np.ndarray, y: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """Weighted least squares ``X c ≈ y`` with a Huber loss (iteratively reweighted; the scale is
+    the residuals' median absolute deviation)."""
+    c = np.linalg.lstsq(X * np.sqrt(w[:, None]), y * np.sqrt(w), rcond=None)[0]
+    for _ in range(FIT_ROUNDS):
+        r = y - X @ c
+        scale = 1.4826 * np.median(np.abs(r)) + 1e-9
+        robust = np.minimum(1.0, HUBER_K * scale / np.maximum(np.abs(r), 1e-12))
+        sw = np.sqrt(w * robust)
+        c = np.linalg.lstsq(X * sw[:, None], y * sw, rcond=None)[0]
+    return c
 
 
 @dataclass
@@ -232,7 +258,7 @@ def radio_map_from_sums(sums: LabelledSums, centres: np.ndarray, floor: np.ndarr
 
     Each state's mean and variance are shrunk towards a prior with the weight of ``shrinkage``
     samples: the prior mean is the sample-weighted mean of the adjacent states; where no
-    neighbour heard the access point, the path-loss prediction (when ``ap_pos (A, 3)`` is known,
+    neighbour heard the access point, the path-loss prediction (when ``ap_pos (A, 4)`` is known,
     with the fit's residual variance added) or else the access point's global mean. The prior
     variance is the pooled within-state variance. The standard deviation never goes below
     ``std_floor`` dB. ``trend_var`` scales the path-loss fit's residual variance in the prior of
@@ -273,7 +299,7 @@ def radio_map_from_sums(sums: LabelledSums, centres: np.ndarray, floor: np.ndarr
     nb_sx = W @ sx
     far_m, far_v = g_mean[None, :], np.zeros((1, A))
     if ap_pos is not None:
-        pred, resid = path_loss_prior(np.asarray(centres, float), np.asarray(ap_pos, float),
+        pred, resid = path_loss_prior(np.asarray(centres, float), np.asarray(floor), np.asarray(ap_pos, float),
                                       np.where(n > 0, m, 0.0), n)
         far_m, far_v = pred, trend_var * resid[None, :]
     far_v = np.broadcast_to(far_v, (S, A))

@@ -3,7 +3,7 @@
 A step's transition matrix has the form ``A_t = self_w[t] I + move_w[t] K_{kernel[t]} + eps[t] J_t``:
 a row-stochastic sparse kernel ``K`` (one of a few: adjacency moves or reach classes), a self
 weight, and jumps ``J_t`` by the occupancy prior, within the current floor (``group``) or, where a
-new sequence starts (``reset``), anywhere. The kernels are
+new sequence starts (``reset``), anywhere (the prior; ``eps`` is 1 there). The kernels are
 stacked as one CSR matrix of ``n_kernels * S`` rows (kernel ``k``'s row ``i`` is row ``k S + i``),
 with its transpose stacked the same way. Cost per step: the kernel's entries plus ``O(S)``.
 """
@@ -14,50 +14,43 @@ from numba import njit
 
 
 @njit(cache=True, nogil=True)
-def forward_backward_compiled(b, prior, k_ptr, k_idx, k_val, kt_ptr, kt_idx, kt_val, kernel, self_w, move_w,
+def forward_backward_compiled(ll, prior, k_ptr, k_idx, k_val, kt_ptr, kt_idx, kt_val, kernel, self_w, move_w,
                               eps, reset, group, in_floor, n_groups, alpha):
-    """Scaled forward-backward: ``alpha (T, S)`` receives the posteriors, ``b (T, S)`` holds the
-    emission likelihoods (each row scaled to a maximum of 1). Returns ``sum(log c_t)``. A step
-    whose observation no reachable state can emit (its likelihood underflowed to 0 there, e.g.
-    float32 emissions that point to another floor) restarts from the prior instead of dividing
-    by zero."""
-    T, S = b.shape
+    """Scaled forward-backward: ``alpha (T, S)`` receives the posteriors of the emission
+    log-likelihoods ``ll (T, S)``. Returns the total log-likelihood.
+
+    Each step's emissions are exponentiated relative to the best state the prediction reaches
+    (not the best state anywhere), so an observation that another floor explains far better
+    never underflows the states one can be in: the trace stays on its floor unless the links
+    between floors, or a new sequence, take it elsewhere."""
+    T, S = ll.shape
     x = np.empty(S)
     g = np.empty(n_groups)
-    logc = 0.0
+    shift = np.empty(T)
     c = np.empty(T)
-    tot = 0.0
-    for j in range(S):
-        x[j] = prior[j] * b[0, j]
-        tot += x[j]
-    c[0] = tot
-    for j in range(S):
-        alpha[0, j] = x[j] / tot
-    self_w, move_w, eps, reset = self_w.copy(), move_w.copy(), eps.copy(), reset.copy()
-    for t in range(1, T):
+    for t in range(T):
         base = kernel[t] * S
-        tot = 0.0
-        for attempt in range(2):
+        if t == 0 or reset[t]:
+            for j in range(S):
+                x[j] = prior[j]
+        else:
             g[:] = 0.0
-            if not reset[t]:
-                for i in range(S):
-                    g[group[i]] += alpha[t - 1, i]
-            tot = 0.0
+            for i in range(S):
+                g[group[i]] += alpha[t - 1, i]
             for j in range(S):
                 s = 0.0
                 for q in range(kt_ptr[base + j], kt_ptr[base + j + 1]):
                     s += kt_val[q] * alpha[t - 1, kt_idx[q]]
-                v = self_w[t] * alpha[t - 1, j] + move_w[t] * s
-                if eps[t] > 0.0:
-                    v += eps[t] * (prior[j] if reset[t] else in_floor[j] * g[group[j]])
-                v *= b[t, j]
-                x[j] = v
-                tot += v
-            if tot > 0.0:
-                break
-            # No reachable state can emit this observation (its likelihood underflowed there):
-            # the step starts afresh from the prior, as a new sequence does.
-            self_w[t], move_w[t], eps[t], reset[t] = 0.0, 0.0, 1.0, True
+                x[j] = self_w[t] * alpha[t - 1, j] + move_w[t] * s + eps[t] * in_floor[j] * g[group[j]]
+        m = -np.inf
+        for j in range(S):
+            if x[j] > 0.0 and ll[t, j] > m:
+                m = ll[t, j]
+        shift[t] = m
+        tot = 0.0
+        for j in range(S):
+            x[j] *= np.exp(ll[t, j] - m)
+            tot += x[j]
         c[t] = tot
         inv = 1.0 / tot
         for j in range(S):
@@ -68,7 +61,7 @@ def forward_backward_compiled(b, prior, k_ptr, k_idx, k_val, kt_ptr, kt_idx, kt_
     for t in range(T - 1, 0, -1):
         base = kernel[t] * S
         for j in range(S):
-            u[j] = b[t, j] * beta[j]
+            u[j] = np.exp(ll[t, j] - shift[t]) * beta[j]
         pu = 0.0
         g[:] = 0.0
         if reset[t]:
@@ -79,11 +72,13 @@ def forward_backward_compiled(b, prior, k_ptr, k_idx, k_val, kt_ptr, kt_idx, kt_
                 g[group[j]] += in_floor[j] * u[j]
         inv = 1.0 / c[t]
         for i in range(S):
+            if reset[t]:
+                nb[i] = pu * inv
+                continue
             s = 0.0
             for q in range(k_ptr[base + i], k_ptr[base + i + 1]):
                 s += k_val[q] * u[k_idx[q]]
-            v = self_w[t] * u[i] + move_w[t] * s + eps[t] * (pu if reset[t] else g[group[i]])
-            nb[i] = v * inv
+            nb[i] = (self_w[t] * u[i] + move_w[t] * s + eps[t] * g[group[i]]) * inv
         beta, nb = nb, beta
         s = 0.0
         for j in range(S):
@@ -92,8 +87,9 @@ def forward_backward_compiled(b, prior, k_ptr, k_idx, k_val, kt_ptr, kt_idx, kt_
         inv = 1.0 / s
         for j in range(S):
             alpha[t - 1, j] *= inv
+    logc = 0.0
     for t in range(T):
-        logc += np.log(c[t])
+        logc += np.log(c[t]) + shift[t]
     return logc
 
 

@@ -8,7 +8,8 @@ import numpy as np
 from click.testing import CliRunner
 
 from h4lo.cli import main
-from h4lo.fingerprint.hmm import HmmFingerprints, HmmParams, forward_backward, reach_kernel, speed_transitions, viterbi
+from h4lo.fingerprint.hmm import (HmmFingerprints, HmmParams, forward_backward, reach_kernel, speed_transitions,
+                                 transitions, viterbi)
 from h4lo.fingerprint.model import RadioMap, emission_loglik, walking_speed
 from h4lo.session import Session
 
@@ -119,15 +120,45 @@ def test_train_across_floors_estimates_the_floor(mall_traces, tmp_path):
     assert {s["floor"] for s in json.loads(states.read_text())["states"]} == {1, 2, 3}
 
 
-def test_an_observation_no_reachable_state_can_emit_restarts_from_the_prior():
-    """float32 emissions underflow to 0 more than 87 log units below the best state: when that is
-    every state of the current floor, the step restarts from the prior (no division by zero)."""
+def test_an_observation_another_floor_explains_does_not_move_the_trace_there():
+    """One observation 300 log units likelier on floor 1 than anywhere on floor 0 (float32
+    emissions shifted by the best state anywhere underflow there), no stairs between them: the
+    trace stays on floor 0, the floor its other observations give, and agrees with the dense
+    recursion in float64."""
     rm = two_floors(cross=False)
-    ll = np.zeros((4, 5), np.float32)
-    ll[:2, 3:] = -300.0               # the first two observations: floor 0 only
-    ll[2:, :3] = -300.0               # then floor 1 only, which no jump within floor 0 reaches
-    dt, new = np.r_[0.0, np.full(3, 2.0)], np.r_[True, np.zeros(3, bool)]
-    post, logp = forward_backward(ll, speed_transitions(rm, dt, new, 1.0, 0.002, 1 / 3), overwrite=True)
+    ll = np.zeros((7, 5), np.float32)
+    ll[:, 3:] = -100.0                # floor 0 ...
+    ll[3, :3] = -300.0                # ... but for one outlier that only floor 1 explains
+    ll[3, 3:] = 0.0
+    dt, new = np.r_[0.0, np.full(6, 1 / 3)], np.r_[True, np.zeros(6, bool)]
+    for tr in (speed_transitions(rm, dt, new, 1.0, 0.002, 1 / 3), transitions(rm, dt, new, 0.5, 0.002, 1 / 3)):
+        post, logp = forward_backward(ll, tr)
+        assert np.isfinite(post).all() and np.isfinite(logp)
+        np.testing.assert_allclose(post[:, :3].sum(axis=1), 1.0, atol=1e-9)
+        dpost, dlogp = dense_forward_backward(ll.astype(float), tr)
+        np.testing.assert_allclose(post, dpost, atol=1e-9)
+        assert abs(logp - dlogp) < 1e-6 * abs(dlogp)
+
+
+def test_observations_of_a_floor_no_link_reaches_are_weighed_against_the_rest():
+    """Without a link between the floors, a sequence keeps one floor: the one most of its
+    observations give (two good on floor 0, then four on floor 1 only)."""
+    rm = two_floors(cross=False)
+    ll = np.zeros((6, 5), np.float32)
+    ll[:2, 3:] = -300.0
+    ll[2:, :3] = -300.0
+    dt, new = np.r_[0.0, np.full(5, 2.0)], np.r_[True, np.zeros(5, bool)]
+    post, logp = forward_backward(ll, speed_transitions(rm, dt, new, 1.0, 0.002, 1 / 3))
     assert np.isfinite(post).all() and np.isfinite(logp)
-    np.testing.assert_allclose(post[:2, :3].sum(axis=1), 1.0)
-    np.testing.assert_allclose(post[2:, 3:].sum(axis=1), 1.0)
+    np.testing.assert_allclose(post[:, 3:].sum(axis=1), 1.0)
+
+
+def test_access_points_know_their_floor_and_height_above_it(tmp_path):
+    from h4lo.fingerprint.data import ap_positions
+
+    s = Session.create(tmp_path / "s", "s")
+    s.update_manifest(floors=[{"index": 0, "name": "ground", "height": 0.0}, {"index": 1, "name": "1", "height": 3.0}],
+                      access_points={"a": {"x": 1.0, "y": 2.0, "z": 2.2}, "b": {"x": 0.0, "y": 0.0, "z": 5.2},
+                                     "c": {"x": 0.0, "y": 0.0, "z": 2.9, "floor": 1}})
+    np.testing.assert_allclose(ap_positions(s, ["a", "b", "c"]),
+                               [[1.0, 2.0, 2.2, 0], [0.0, 0.0, 2.2, 1], [0.0, 0.0, -0.1, 1]])
