@@ -32,9 +32,10 @@ class FloorParams(Params):
 
 
 def detect_floors(imu: dict, params: FloorParams, known: dict[int, float] | None = None,
-                  where: str = "imu") -> tuple[FloorTrack, list[Climb]]:
+                  where: str = "imu", verdicts: dict[float, bool] | None = None) -> tuple[FloorTrack, list[Climb]]:
     """The floor track of a walk from its IMU table (``t ax ay az`` [+ ``qw qx qy qz``]) and the
-    floors known before (index -> height), with the climbs it was cut from."""
+    floors known before (index -> height), with the climbs it was cut from (``verdicts``: see
+    :func:`h4lo.floors.detect.assign_floors`)."""
     known = dict(known or {})
     if len(imu.get("t", ())):  # rows the format allows without the accelerometer are left out
         ok = np.all([np.isfinite(np.asarray(imu[k], float)) for k in ("ax", "ay", "az")], axis=0)
@@ -43,13 +44,14 @@ def detect_floors(imu: dict, params: FloorParams, known: dict[int, float] | None
         return FloorTrack(params.start_floor, {params.start_floor: known.get(params.start_floor, 0.0), **known}), []
     motion = vertical_motion(imu["t"], vertical_specific_force(imu, where), climb_speed=params.climb_speed)
     found = climbs(motion, min_rise=0.35 * params.min_storey)
-    return assign_floors(found, params.start_floor, known, params.min_storey, motion=motion), found
+    return assign_floors(found, params.start_floor, known, params.min_storey, motion, verdicts), found
 
 
-def session_floors(session, params: FloorParams) -> FloorTrack:
+def session_floors(session, params: FloorParams, verdicts: dict[float, bool] | None = None) -> FloorTrack:
     """The floor track of a session: its ``imu`` stream (none: one floor) against the heights of
-    the manifest's ``[[floors]]``."""
+    the manifest's ``[[floors]]`` (``verdicts``: the ambiguous climbs decided otherwise, see
+    :func:`h4lo.floors.lidar.lidar_verdicts`)."""
     known = {int(f.get("index", i)): float(f.get("height", 0.0)) for i, f in enumerate(session.floors())}
     imu = session.read_table("imu") if session.has_stream("imu") else {}
-    track, _ = detect_floors(imu, params, known, str(session.stream_path("imu")) if imu else "imu")
+    track, _ = detect_floors(imu, params, known, str(session.stream_path("imu")) if imu else "imu", verdicts)
     return track

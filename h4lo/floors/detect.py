@@ -25,8 +25,8 @@ AMBIGUOUS = (0.35, 0.65)  # storeys: a rise between these is ambiguous
 @dataclass
 class Transition:
     """One change of floor: ``t`` .. ``t_end`` (s), ``kind`` (stairs, lift), the floors, the rise
-    (m), whether it was ambiguous and what decided it (``imu``, or ``reference``: a reference
-    trajectory's heights)."""
+    (m), whether it was ambiguous and what decided it (``imu``; ``lidar``: the scans after an
+    ambiguous climb; or ``reference``: a reference trajectory's heights)."""
 
     t: float
     t_end: float
@@ -164,12 +164,14 @@ def storey_height(rises: np.ndarray, min_storey: float) -> float:
 
 
 def assign_floors(found: list[Climb], start_floor: int, known: dict[int, float], min_storey: float,
-                  motion: VerticalMotion | None = None) -> FloorTrack:
+                  motion: VerticalMotion | None = None, verdicts: dict[float, bool] | None = None) -> FloorTrack:
     """Floors from the climbs in time order: a climb of at least half a storey moves the walker to
     the floor (known from the manifest, ``known``, or met earlier) that its rise reaches within
     half a storey, else to a new floor as many storeys away as it rose. A climb whose rise is
-    ambiguous (``AMBIGUOUS`` storeys) counts from half a storey (to the next floor its way) and
-    does not enter the heights' least squares."""
+    ambiguous (``AMBIGUOUS`` storeys) counts from half a storey (to the next floor its way), or as
+    ``verdicts`` (climb start time -> whether it changed floor, e.g. by the LiDAR:
+    :mod:`h4lo.floors.lidar`) say, and does not enter the heights' least squares."""
+    verdicts = verdicts or {}
     heights = dict(known)
     heights.setdefault(start_floor, 0.0)
     storey = storey_height(np.array([c.rise for c in found]), min_storey)
@@ -184,7 +186,8 @@ def assign_floors(found: list[Climb], start_floor: int, known: dict[int, float],
     for c in found:
         storeys = abs(c.rise) / storey
         ambiguous = AMBIGUOUS[0] <= storeys <= AMBIGUOUS[1]
-        if storeys < 0.5:
+        verdict = verdicts.get(c.t) if ambiguous else None
+        if (storeys < 0.5 if verdict is None else not verdict):
             track.refused.append(c)
             continue
         way = 1 if c.rise > 0 else -1
@@ -198,7 +201,7 @@ def assign_floors(found: list[Climb], start_floor: int, known: dict[int, float],
                 to += way
             heights[to] = float(target)
         track.transitions.append(Transition(c.t, c.t_end, "lift" if c.still else "stairs", floor, to, c.rise,
-                                            ambiguous))
+                                            ambiguous, "imu" if verdict is None else "lidar"))
         floor = to
     track.heights = _refined_heights(heights, [tr for tr in track.transitions if not tr.ambiguous], known,
                                      start_floor)

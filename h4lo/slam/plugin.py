@@ -20,6 +20,7 @@ import numpy as np
 
 from h4lo.errors import H4loError
 from h4lo.floors import FloorParams, session_floors
+from h4lo.floors.lidar import lidar_verdicts
 from h4lo.floors.files import session_floor_files
 from h4lo.geometry import Trajectory, compose, format_tum, quaternion_to_yaw
 from h4lo.params import Params, group, param, params_dict
@@ -198,6 +199,14 @@ class GridSlam:
         floor = track.floor_at(t)
         local, key, reused = frontend(session, t, points, delays, params, odometry, imu_yaw, floor,
                                       lambda d, _: progress(d // 2, n))
+        verdicts = lidar_verdicts(lambda v: session_floors(session, params.floors, v), t, local.poses, local.scans,
+                                  params.submaps.resolution)
+        if verdicts:  # the scans decided an ambiguous climb: the floors, and so the submaps, as they say
+            track = session_floors(session, params.floors, verdicts)
+            if not np.array_equal(track.floor_at(t), floor):
+                floor = track.floor_at(t)
+                local, key, reused = frontend(session, t, points, delays, params, odometry, imu_yaw, floor,
+                                              lambda d, _: progress(d // 2, n))
         result = close_loops_and_optimise(t, local.poses, local.scans, params.backend,
                                           lambda d, _: progress(n // 2 + d // 2, n), submaps=local.submaps,
                                           submap_params=params.submaps, breaks=local.breaks,
