@@ -16,8 +16,11 @@
    (an option, not the default). The sessions start with only the ground floor in their manifest, so every other
    floor is found.
 
+3. LiDAR (``--lidar``): on the TEST walks, ambiguous climbs decided by the scans
+   (:func:`lidar_figures`): true changes the IMU is made to under-measure, and a fake climb.
+
 No seed here is used by the tests (they use 1-9, 21, 31, 101-102). Usage:
-``.venv/bin/python benchmarks/floors.py [--pipeline] [--walks N]``; ends with one JSON line.
+``.venv/bin/python benchmarks/floors.py [--pipeline] [--walks N] [--lidar]``; ends with one JSON line.
 """
 from __future__ import annotations
 
@@ -112,6 +115,62 @@ def map_figures(session, building) -> dict[str, dict]:
     return out
 
 
+def lidar_figures(walk: tuple[int, int, bool]) -> dict:
+    """The LiDAR on ambiguous climbs of one walk (:mod:`h4lo.floors.lidar`): each true change of
+    floor in turn made to look like 0.45 storeys to the IMU (refused: the IMU alone is wrong after
+    it), and one fake climb of 0.55 storeys (counted: wrong) in the middle of the longest stay on a
+    floor after the first change, towards a floor visited before. The poses are the truth at the
+    scans with a front end's drift between visits (0.4 m, -0.3 m, 3 degrees from the first change
+    on). Counts the climbs the scans could decide (both floors scanned before) and decided right,
+    and the share of scans on the right floor with the IMU alone and with the LiDAR's verdicts."""
+    import dataclasses
+
+    from h4lo.floors.detect import Climb, assign_floors, climbs
+    from h4lo.floors.lidar import lidar_verdicts
+    from h4lo.floors.vertical import vertical_motion, vertical_specific_force
+    from h4lo.simulate import simulate_walk
+    from h4lo.slam.plugin import scan_points
+
+    seed, floors, lift = walk
+    sim = simulate_walk(seed=seed, floors=floors, minutes=MINUTES[floors], lift=lift)
+    params = FloorParams()
+    motion = vertical_motion(sim.imu["t"], vertical_specific_force(sim.imu, "imu"), climb_speed=params.climb_speed)
+    found = climbs(motion, min_rise=0.35 * params.min_storey)
+    t, gt = sim.scans.t, sim.truth
+    poses = np.column_stack([np.interp(t, gt.t, gt.poses[:, 0]), np.interp(t, gt.t, gt.poses[:, 1]),
+                             np.interp(t, gt.t, np.unwrap(gt.poses[:, 2]))])
+    true = changes(sim)
+    if true:
+        poses[t > true[0][1]] += [0.4, -0.3, np.radians(3.0)]
+    true_floor = sim.building.floor_of(np.interp(t, gt.t, gt.z))
+    off = off_changes(t, true)
+    scans = scan_points(sim.scans, 0.15, 12.0)
+    out = {"seed": seed, "cases": 0, "decided": 0, "right": 0, "hit_imu": [], "hit_lidar": []}
+
+    def case(climbs_: list, at: float, changed: bool) -> None:
+        retrack = lambda v: assign_floors(climbs_, 0, {0: 0.0}, params.min_storey, motion, v)  # noqa: E731
+        verdicts = lidar_verdicts(retrack, t, poses, scans, 0.05)
+        out["cases"] += 1
+        if at in verdicts:
+            out["decided"] += 1
+            out["right"] += int(verdicts[at] == changed)
+        for key, track in (("hit_imu", retrack({})), ("hit_lidar", retrack(verdicts))):
+            out[key].append(float(np.mean(track.floor_at(t[off]) == true_floor[off])))
+
+    storey = float(np.median([abs(c.rise) for c in found])) if found else 3.0
+    for k, c in enumerate(found):
+        case([dataclasses.replace(x, rise=x.rise * (0.45 * storey / abs(x.rise) if i == k else 1.0))
+              for i, x in enumerate(found)], c.t, True)
+    if len(true) >= 2:
+        stays = [(true[i][1], true[i + 1][0]) for i in range(len(true) - 1)] + [(true[-1][1], float(t[-1]))]
+        lo, hi = max(stays, key=lambda s: s[1] - s[0])
+        mid = round((lo + hi) / 2, 1)
+        here = int(true_floor[np.searchsorted(t, mid)])
+        way = -1.0 if here == floors - 1 else 1.0
+        case(sorted(found + [Climb(mid, mid + 3.0, way * 0.55 * storey, False)], key=lambda c: c.t), mid, False)
+    return out
+
+
 def pipeline_figures(walk: tuple[int, int, bool], root: Path) -> dict:
     """``h4lo run`` with grid poses and with the true poses on one simulated session."""
     from h4lo.pipeline import run_pipeline
@@ -162,6 +221,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--pipeline", action="store_true", help="also run the pipeline on the TEST sessions")
     parser.add_argument("--walks", type=int, default=len(TEST), help="TEST walks of the pipeline part")
+    parser.add_argument("--lidar", action="store_true", help="also the LiDAR on ambiguous climbs of the TEST walks")
     args = parser.parse_args()
     started = time.perf_counter()
     chosen, scores = choose_speed(CHOOSE, SPEEDS)
@@ -178,6 +238,16 @@ def main() -> None:
     s = result["detector"]["test"]
     print(f"TEST seeds (left out of the choice): hit rate min {100 * s['hit_min']:.3f} %, mean {100 * s['hit_mean']:.3f} %; "
           f"{s['matched']} of {s['changes']} changes found, {s['found'] - s['matched']} false, {s['kinds_right']} kinds right")
+    if args.lidar:
+        rows = [lidar_figures(w) for w in TEST]
+        for r in rows:
+            print(f"  seed {r['seed']}: {r['cases']} ambiguous climbs, {r['decided']} decided by the scans, "
+                  f"{r['right']} right; scans on the right floor (off the changes) IMU alone "
+                  f"{', '.join(f'{100 * h:.1f}' for h in r['hit_imu'])} %, with the LiDAR "
+                  f"{', '.join(f'{100 * h:.1f}' for h in r['hit_lidar'])} %")
+        total = {k: sum(r[k] for r in rows) for k in ("cases", "decided", "right")}
+        print(f"TEST seeds: {total['cases']} ambiguous climbs, {total['decided']} decided by the scans, {total['right']} right")
+        result["lidar"] = {"total": total, "walks": rows}
     if args.pipeline:
         rows = []
         with tempfile.TemporaryDirectory() as tmp:
