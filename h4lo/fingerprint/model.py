@@ -136,19 +136,14 @@ def neighbour_matrix(n_states: int, adjacency: np.ndarray):
 TAG_HEIGHT = 1.3   # m above the floor where a wearable or surveyed tag is carried
 
 
-HUBER_K = 1.345      # Huber threshold of the path-loss fit, in robust standard deviations
-FIT_ROUNDS = 5       # reweighting rounds of the robust fit
-
-
 def path_loss_prior(centres: np.ndarray, floor: np.ndarray, ap_pos: np.ndarray, mean: np.ndarray,
                     n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Log-distance model per access point, ``rss = p0 - 10·k·log10(d) - f·|floors apart|``
     (``ap_pos (A, 4)``: x, y, height above its floor, floor; d from a tag ``TAG_HEIGHT`` above
     the state's floor to the access point as if on one floor, at least 0.5 m; ``f`` takes the
     floors' attenuation and the extra distance), fitted to the states' sample means weighted by
-    their counts with a Huber loss (a room behind a wall does not tilt the whole fit). An
-    access point heard from one floor only gets the median ``f`` of the others. Returns the
-    predicted means ``(S, A)`` and each access point's residual variance."""
+    their counts. An access point heard from one floor only gets the median ``f`` of the others.
+    Returns the predicted means ``(S, A)`` and each access point's residual variance."""
     ap_pos = np.asarray(ap_pos, float)
     d = np.hypot(np.linalg.norm(centres[:, None, :] - ap_pos[None, :, :2], axis=2),
                  ap_pos[None, :, 2] - TAG_HEIGHT)
@@ -160,26 +155,14 @@ def path_loss_prior(centres: np.ndarray, floor: np.ndarray, ap_pos: np.ndarray, 
         ok = n[:, a] > 0
         spans[a] = np.ptp(apart[ok, a]) > 0 if ok.any() else False
         X = np.column_stack([np.ones(ok.sum()), x[ok, a]] + ([-apart[ok, a]] if spans[a] else []))
-        coef[a, :X.shape[1]] = huber_lstsq(X, mean[ok, a], n[ok, a])
+        sw = np.sqrt(n[ok, a])
+        coef[a, :X.shape[1]] = np.linalg.lstsq(X * sw[:, None], mean[ok, a] * sw, rcond=None)[0]
     if spans.any():
         coef[~spans, 2] = np.median(coef[spans, 2])
     pred = coef[None, :, 0] + coef[None, :, 1] * x - coef[None, :, 2] * apart
     w = np.where(n > 0, n, 0.0)
     resid = np.sum(w * np.where(n > 0, mean - pred, 0.0) ** 2, axis=0) / np.maximum(w.sum(axis=0), 1.0)
     return pred, resid
-
-
-def huber_lstsq(X: np.ndarray, y: np.ndarray, w: np.ndarray) -> np.ndarray:
-    """Weighted least squares ``X c ≈ y`` with a Huber loss (iteratively reweighted; the scale is
-    the residuals' median absolute deviation)."""
-    c = np.linalg.lstsq(X * np.sqrt(w[:, None]), y * np.sqrt(w), rcond=None)[0]
-    for _ in range(FIT_ROUNDS):
-        r = y - X @ c
-        scale = 1.4826 * np.median(np.abs(r)) + 1e-9
-        robust = np.minimum(1.0, HUBER_K * scale / np.maximum(np.abs(r), 1e-12))
-        sw = np.sqrt(w * robust)
-        c = np.linalg.lstsq(X * sw[:, None], y * sw, rcond=None)[0]
-    return c
 
 
 @dataclass

@@ -143,12 +143,11 @@ def test_path_loss_prior_for_unmeasured_states():
     assert np.abs(no_prior.mean[9] - truth[9]).max() > 3.0   # the global mean is far off there
 
 
-def test_path_loss_prior_learns_the_floor_loss_and_ignores_a_shadowed_room():
+def test_path_loss_prior_learns_the_floor_loss():
     """Two floors of 10 states each; access point a on floor 0 heard on both (18 dB through the
-    floor), b on floor 1 heard there only. Floor 1 is measured at states 0-4 only, and two
-    floor-0 states lie in a room 20 dB down (a wall the model does not know): the robust fit
+    floor), b on floor 1 heard there only. Floor 1 is measured at states 0-4 only: the fit
     predicts the unmeasured floor-1 states from distance and the learned floor loss, and b's
-    floor loss is a's."""
+    floor loss is a's; one fit over both floors without the floor term cannot."""
     from h4lo.fingerprint.model import TAG_HEIGHT, path_loss_prior
 
     centres = np.tile(np.column_stack([np.arange(10.0), np.zeros(10)]), (2, 1))
@@ -156,15 +155,15 @@ def test_path_loss_prior_learns_the_floor_loss_and_ignores_a_shadowed_room():
     ap = np.array([[0.0, 1.0, TAG_HEIGHT + 1.0, 0], [9.0, 1.0, TAG_HEIGHT + 1.0, 1]])
     d = np.hypot(np.linalg.norm(centres[:, None] - ap[None, :, :2], axis=2), 1.0)
     truth = np.array([-40.0, -45.0]) - 10 * 2.5 * np.log10(d) - 18.0 * np.abs(floor[:, None] - ap[None, :, 3])
-    measured = truth.copy()
-    measured[[6, 7], 0] -= 20.0                   # the shadowed room
     n = np.full((20, 2), 5.0)
     n[15:, 0] = 0.0                                # floor 1 beyond state 4 never measured
     n[:10, 1] = 0.0                                # b never heard from floor 0
-    pred, _ = path_loss_prior(centres, floor, ap, np.where(n > 0, measured, 0.0), n)
-    np.testing.assert_allclose(pred[15:, 0], truth[15:, 0], atol=0.5)
-    np.testing.assert_allclose(pred[:10, 1], truth[:10, 1], atol=0.5)
-    plain = np.polyfit(-10 * np.log10(d[n[:, 0] > 0, 0]), measured[n[:, 0] > 0, 0], 1)   # one floor, not robust
+    pred, resid = path_loss_prior(centres, floor, ap, np.where(n > 0, truth, 0.0), n)
+    np.testing.assert_allclose(pred[n[:, 0] == 0, 0], truth[n[:, 0] == 0, 0], atol=1e-6)
+    np.testing.assert_allclose(pred[:10, 1], truth[:10, 1], atol=1e-6)
+    assert np.all(resid < 1e-9)
+    seen = n[:, 0] > 0
+    plain = np.polyfit(-10 * np.log10(d[seen, 0]), truth[seen, 0], 1)
     assert np.abs(np.polyval(plain, -10 * np.log10(d[15:, 0])) - truth[15:, 0]).max() > 5.0
 
 
