@@ -20,8 +20,8 @@ import numpy as np
 
 from h4lo.errors import H4loError
 from h4lo.floors import FloorParams, session_floors
-from h4lo.floors.lidar import lidar_verdicts
 from h4lo.floors.files import session_floor_files
+from h4lo.floors.lidar import lidar_verdicts
 from h4lo.geometry import Trajectory, compose, format_tum, quaternion_to_yaw
 from h4lo.params import Params, group, param, params_dict
 from h4lo.stage import API_VERSION, Progress, StageResult, no_progress
