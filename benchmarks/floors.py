@@ -116,7 +116,7 @@ def map_figures(session, building) -> dict[str, dict]:
 
 
 def lidar_figures(walk: tuple[int, int, bool]) -> dict:
-    """The LiDAR on ambiguous climbs of one walk (:mod:`h4lo.floors.lidar`): each true change of
+    """The LiDAR on ambiguous climbs of one walk (:mod:`h4lo.slam.climbs`): each true change of
     floor in turn made to look like 0.45 storeys to the IMU (refused: the IMU alone is wrong after
     it), and one fake climb of 0.55 storeys (counted: wrong) in the middle of the longest stay on a
     floor after the first change, towards a floor visited before. The poses are the truth at the
@@ -126,7 +126,7 @@ def lidar_figures(walk: tuple[int, int, bool]) -> dict:
     import dataclasses
 
     from h4lo.floors.detect import Climb, assign_floors, climbs
-    from h4lo.floors.lidar import lidar_verdicts
+    from h4lo.slam.climbs import lidar_verdicts
     from h4lo.floors.vertical import vertical_motion, vertical_specific_force
     from h4lo.simulate import simulate_walk
     from h4lo.slam.plugin import scan_points

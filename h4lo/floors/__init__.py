@@ -50,7 +50,7 @@ def detect_floors(imu: dict, params: FloorParams, known: dict[int, float] | None
 def session_floors(session, params: FloorParams, verdicts: dict[float, bool] | None = None) -> FloorTrack:
     """The floor track of a session: its ``imu`` stream (none: one floor) against the heights of
     the manifest's ``[[floors]]`` (``verdicts``: the ambiguous climbs decided otherwise, see
-    :func:`h4lo.floors.lidar.lidar_verdicts`)."""
+    :func:`h4lo.slam.climbs.lidar_verdicts`)."""
     known = {int(f.get("index", i)): float(f.get("height", 0.0)) for i, f in enumerate(session.floors())}
     imu = session.read_table("imu") if session.has_stream("imu") else {}
     track, _ = detect_floors(imu, params, known, str(session.stream_path("imu")) if imu else "imu", verdicts)

@@ -170,7 +170,7 @@ def assign_floors(found: list[Climb], start_floor: int, known: dict[int, float],
     half a storey, else to a new floor as many storeys away as it rose. A climb whose rise is
     ambiguous (``AMBIGUOUS`` storeys) counts from half a storey (to the next floor its way), or as
     ``verdicts`` (climb start time -> whether it changed floor, e.g. by the LiDAR:
-    :mod:`h4lo.floors.lidar`) say, and does not enter the heights' least squares."""
+    :mod:`h4lo.slam.climbs`) say, and does not enter the heights' least squares."""
     verdicts = verdicts or {}
     heights = dict(known)
     heights.setdefault(start_floor, 0.0)

@@ -21,12 +21,12 @@ import numpy as np
 from h4lo.errors import H4loError
 from h4lo.floors import FloorParams, session_floors
 from h4lo.floors.files import session_floor_files
-from h4lo.floors.lidar import lidar_verdicts
 from h4lo.geometry import Trajectory, compose, format_tum, quaternion_to_yaw
 from h4lo.params import Params, group, param, params_dict
 from h4lo.stage import API_VERSION, Progress, StageResult, no_progress
 from h4lo.session import Scans, Session
 from h4lo.slam.backend import BackendParams, close_loops_and_optimise
+from h4lo.slam.climbs import lidar_verdicts
 from h4lo import __version__
 from h4lo.slam.local import LocalParams, rebuild, run_local_slam
 from h4lo.slam.mapping import floor_map_files

@@ -1,4 +1,5 @@
-"""The LiDAR's say on an ambiguous climb: did the walker reach another floor?
+"""The LiDAR's say on an ambiguous climb (of the floor track, :mod:`h4lo.floors`): did the walker
+reach another floor?
 
 A climb of about half a storey (``AMBIGUOUS`` storeys: a ramp, a mezzanine, or stairs the IMU
 under-measured) is undecided by the IMU. When both floors it could end on have been scanned
@@ -16,6 +17,8 @@ from typing import Callable
 import numpy as np
 
 from h4lo.floors.detect import AMBIGUOUS, FloorTrack
+from h4lo.slam.grid import ProbabilityGrid
+from h4lo.slam.matcher import Pyramid, search
 
 PROBE_S = 10.0        # s of scans after a climb that decide it
 PROBES = 20           # scans of those matched
@@ -92,12 +95,9 @@ def changes_floor(u: Undecided, floor: np.ndarray, t: np.ndarray, poses: np.ndar
     return bool(np.median(other - left) > 0)
 
 
-def floor_map(index: np.ndarray, poses: np.ndarray, scans: list[np.ndarray], resolution: float):
+def floor_map(index: np.ndarray, poses: np.ndarray, scans: list[np.ndarray], resolution: float) -> Pyramid | None:
     """An occupancy grid's matching pyramid of the scans ``index`` at their poses (at most
     ``MAP_SCANS``, evenly picked); None without any."""
-    from h4lo.slam.grid import ProbabilityGrid
-    from h4lo.slam.matcher import Pyramid
-
     index = np.asarray([k for k in index if len(scans[k]) >= 3], np.int64)
     if not len(index):
         return None
@@ -113,10 +113,8 @@ def world_points(points: np.ndarray, pose: np.ndarray) -> np.ndarray:
     return points @ np.array([[c, s], [-s, c]]) + pose[:2]
 
 
-def match_score(pyramid, points: np.ndarray, pose: np.ndarray) -> float:
+def match_score(pyramid: Pyramid, points: np.ndarray, pose: np.ndarray) -> float:
     """The best score (mean cell probability) of a scan in a map within the search window around
     ``pose``."""
-    from h4lo.slam.matcher import search
-
     found = search(pyramid, np.asarray(points, float), np.asarray(pose, float), SEARCH_M, SEARCH_RAD, 0.0)
     return 0.0 if found is None else float(found[1])

@@ -7,7 +7,7 @@ import pytest
 
 from h4lo.floors import FloorParams
 from h4lo.floors.detect import Climb, assign_floors, climbs
-from h4lo.floors.lidar import lidar_verdicts
+from h4lo.slam.climbs import lidar_verdicts
 from h4lo.floors.vertical import vertical_motion, vertical_specific_force
 from h4lo.simulate import simulate_walk
 from h4lo.slam.plugin import scan_points
