@@ -203,47 +203,87 @@ def branch_and_bound(levels: np.ndarray, cx: np.ndarray, cy: np.ndarray, win: in
     return best_a, best_x, best_y, best if best_a >= 0 else -1
 
 
-@numba.njit(cache=True)
+MEMO_SIZE = 4096  # entries of a grid's table of miss updates (a power of two)
+
+
+@numba.njit(cache=True, nogil=True)
 def insert_scan(logodds: np.ndarray, prob: np.ndarray, stamp: np.ndarray, scan: int, cell0: np.ndarray,
                 origin: np.ndarray, ends: np.ndarray, step: float, inv: float, l_hit: float, l_miss: float,
-                l_min: float, l_max: float) -> None:
+                l_min: float, l_max: float, memo_keys: np.ndarray, memo_prob: np.ndarray, with_prob: bool,
+                row_lo: int, row_hi: int) -> None:
     """One scan's update of a log-odds grid (rows = +y, global cells offset by ``cell0``): a hit at
     every end point, then a miss at the samples every ``step`` along each ray origin → end (stopping
     one step short of the end) not hit; each cell at most once per scan (``stamp`` holds the scan
-    number that last touched a cell; 0 = never observed)."""
+    number that last touched a cell; 0 = never observed). With ``with_prob`` the probability view
+    ``prob`` follows; a miss's new probability depends only on the cell's old log-odds, so it is
+    looked up in the table ``memo_keys`` / ``memo_prob`` (the old log-odds' bits → probability,
+    ``MEMO_SIZE`` entries, direct-mapped) and only computed when not there: most cells share a few
+    histories, and the exponential was a third of the insertion's time. Only cells of the grid's
+    rows ``row_lo`` to ``row_hi`` (exclusive) are touched: threads that share out the rows make
+    the same grid as one thread doing all."""
     w = logodds.shape[1]
     lo, p, st = logodds.reshape(-1), prob.reshape(-1), stamp.reshape(-1)
+    bits = lo.view(np.uint32)
+    mask = np.uint32(memo_keys.shape[0] - 1)
     for i in range(ends.shape[0]):
-        _touch(lo, p, st, w, scan, int(np.floor(ends[i, 0] * inv)) - cell0[0],
-               int(np.floor(ends[i, 1] * inv)) - cell0[1], l_hit, l_min, l_max)
+        row = int(np.floor(ends[i, 1] * inv)) - cell0[1]
+        if row < row_lo or row >= row_hi:
+            continue
+        idx = row * w + int(np.floor(ends[i, 0] * inv)) - cell0[0]
+        if st[idx] == scan:
+            continue
+        st[idx] = scan
+        v = min(max(lo[idx] + l_hit, l_min), l_max)
+        lo[idx] = v
+        if with_prob:
+            p[idx] = 1.0 / (1.0 + np.exp(-v))
     for i in range(ends.shape[0]):
         dx, dy = ends[i, 0] - origin[0], ends[i, 1] - origin[1]
         length = np.hypot(dx, dy)
         for j in range(max(int(np.floor(length / step)) - 1, 0)):
             frac = (j + 0.5) * step / length
-            _touch(lo, p, st, w, scan, int(np.floor((origin[0] + frac * dx) * inv)) - cell0[0],
-                   int(np.floor((origin[1] + frac * dy) * inv)) - cell0[1], l_miss, l_min, l_max)
+            row = int(np.floor((origin[1] + frac * dy) * inv)) - cell0[1]
+            if row < row_lo or row >= row_hi:
+                continue
+            idx = row * w + int(np.floor((origin[0] + frac * dx) * inv)) - cell0[0]
+            if st[idx] == scan:
+                continue
+            st[idx] = scan
+            old = bits[idx]
+            v = min(max(lo[idx] + l_miss, l_min), l_max)
+            lo[idx] = v
+            if with_prob:
+                slot = ((old * np.uint32(2654435761)) >> np.uint32(16)) & mask
+                if memo_keys[slot] != old:
+                    memo_keys[slot] = old
+                    memo_prob[slot] = 1.0 / (1.0 + np.exp(-v))
+                p[idx] = memo_prob[slot]
 
 
-@numba.njit(cache=True, inline="always")
-def _touch(lo, p, st, w: int, scan: int, col: int, row: int, change: float, low: float, high: float) -> None:
-    idx = row * w + col
-    if st[idx] == scan:
-        return
-    st[idx] = scan
-    v = min(max(lo[idx] + change, low), high)
-    lo[idx] = v
-    p[idx] = 1.0 / (1.0 + np.exp(-v))
+@numba.njit(cache=True, nogil=True)
+def insert_scans(logodds: np.ndarray, stamp: np.ndarray, first: int, cell0: np.ndarray, origins: np.ndarray,
+                 ends: np.ndarray, offsets: np.ndarray, step: float, inv: float, l_hit: float, l_miss: float,
+                 l_min: float, l_max: float, row_lo: int, row_hi: int) -> None:
+    """``insert_scan`` of scans in turn into the log-odds only (scan s: the end points
+    ``ends[offsets[s]:offsets[s + 1]]`` seen from ``origins[s]``, numbered ``first + s``), within
+    rows ``row_lo`` to ``row_hi``; releases the GIL, so threads can fill a grid's rows side by side."""
+    none_f = np.zeros((1, 1), np.float32)
+    keys, probs = np.zeros(1, np.uint32), np.zeros(1, np.float32)
+    for s in range(origins.shape[0]):
+        insert_scan(logodds, none_f, stamp, first + s, cell0, origins[s], ends[offsets[s]:offsets[s + 1]], step, inv,
+                    l_hit, l_miss, l_min, l_max, keys, probs, False, row_lo, row_hi)
 
 
 @numba.njit(cache=True)
-def pool2(prob: np.ndarray, fill: float) -> np.ndarray:
-    """Maximum over 2 x 2 blocks (an odd last row or column padded with ``fill``)."""
+def pool2(prob: np.ndarray, fill: float, r0: int, r1: int, c0: int, c1: int) -> np.ndarray:
+    """Maximum over 2 x 2 blocks (an odd last row or column padded with ``fill``), computed for the
+    output cells of rows r0..r1 and columns c0..c1 (exclusive); ``prob`` must hold ``fill`` (as
+    float32) outside their blocks, and so does the output there."""
     h, w = prob.shape
     oh, ow = (h + 1) // 2, (w + 1) // 2
-    out = np.empty((oh, ow), np.float32)
-    for r in range(oh):
-        for c in range(ow):
+    out = np.full((oh, ow), fill, np.float32)
+    for r in range(max(r0, 0), min(r1, oh)):
+        for c in range(max(c0, 0), min(c1, ow)):
             m = fill
             for dr in range(2):
                 for dc in range(2):
@@ -255,26 +295,58 @@ def pool2(prob: np.ndarray, fill: float) -> np.ndarray:
 
 
 @numba.njit(cache=True)
-def smooth(prob: np.ndarray, weights: np.ndarray, fill: float) -> np.ndarray:
-    """Separable convolution with the symmetric kernel ``weights`` (centre first), ``fill`` outside."""
+def smooth(prob: np.ndarray, weights: np.ndarray, fill: float, r0: int, r1: int, c0: int, c1: int) -> np.ndarray:
+    """Separable convolution with the symmetric kernel ``weights`` (centre first), ``fill`` outside,
+    of an array that holds ``fill`` (as float32) outside rows r0..r1 and columns c0..c1
+    (exclusive): only the cells within the kernel's radius of them are computed, the others keep
+    ``fill`` (the convolution of a constant, to float32's precision)."""
     h, w = prob.shape
     radius = weights.shape[0] - 1
-    tmp = np.empty((h, w), np.float32)
-    for r in range(h):
-        for c in range(w):
-            acc = weights[0] * prob[r, c]
-            for k in range(1, radius + 1):
-                left = prob[r, c - k] if c - k >= 0 else fill
-                right = prob[r, c + k] if c + k < w else fill
-                acc += weights[k] * (left + right)
+    tmp = np.full((h, w), fill, np.float32)
+    for r in range(max(r0, 0), min(r1, h)):
+        row = prob[r]
+        for c in range(max(c0 - radius, 0), min(c1 + radius, w)):
+            acc = weights[0] * row[c]
+            if radius <= c < w - radius:  # inside: no border to check
+                for k in range(1, radius + 1):
+                    acc += weights[k] * (np.float64(row[c - k]) + np.float64(row[c + k]))
+            else:
+                for k in range(1, radius + 1):
+                    left = row[c - k] if c - k >= 0 else fill
+                    right = row[c + k] if c + k < w else fill
+                    acc += weights[k] * (left + right)
             tmp[r, c] = acc
-    out = np.empty((h, w), np.float32)
-    for r in range(h):
-        for c in range(w):
+    out = np.full((h, w), fill, np.float32)
+    for r in range(max(r0 - radius, 0), min(r1 + radius, h)):
+        inside = radius <= r < h - radius
+        for c in range(max(c0 - radius, 0), min(c1 + radius, w)):
             acc = weights[0] * tmp[r, c]
-            for k in range(1, radius + 1):
-                down = tmp[r - k, c] if r - k >= 0 else fill
-                up = tmp[r + k, c] if r + k < h else fill
-                acc += weights[k] * (down + up)
+            if inside:
+                for k in range(1, radius + 1):
+                    acc += weights[k] * (np.float64(tmp[r - k, c]) + np.float64(tmp[r + k, c]))
+            else:
+                for k in range(1, radius + 1):
+                    down = tmp[r - k, c] if r - k >= 0 else fill
+                    up = tmp[r + k, c] if r + k < h else fill
+                    acc += weights[k] * (down + up)
             out[r, c] = acc
     return out
+
+
+@numba.njit(cache=True)
+def first_per_cell(points: np.ndarray, size: float) -> np.ndarray:
+    """Indices (ascending) of the first point in every ``size`` x ``size`` cell."""
+    n = points.shape[0]
+    keys = np.empty(n, np.int64)
+    for i in range(n):
+        keys[i] = np.int64(np.floor(points[i, 0] / size)) * 1_000_003 + np.int64(np.floor(points[i, 1] / size))
+    order = np.argsort(keys)
+    keep = np.empty(n, np.int64)
+    m = 0
+    for i in range(n):
+        if i == 0 or keys[order[i]] != keys[order[i - 1]]:
+            keep[m] = order[i]
+            m += 1
+        else:
+            keep[m - 1] = min(keep[m - 1], order[i])
+    return np.sort(keep[:m])
