@@ -79,7 +79,8 @@ class BackendParams(Params):
     wide_window: float = param(20.0, "when the usual search finds nothing and that reach exceeds its window, "
                                      "one search this wide at most (m) per query", gt=0)
     wide_agree: int = param(2, "a loop beyond the drift gate needs this many loops that agree pairwise "
-                               "(itself included) before it enters the graph", ge=1)
+                               "(itself included), each pair confirm_distance of path apart, before it enters "
+                               "the graph", ge=1)
     wide_confirm: bool = param(True, "a wide-search loop is checked without the drift gate: the scan "
                                      "confirm_distance further on is searched in the usual window around where the "
                                      "loop puts it; it enters with that scan's loop when they agree and its "
@@ -492,14 +493,19 @@ class _Candidate:
 def _verify(cand: _Tentative, pool: list[_Tentative], est: np.ndarray, poses: np.ndarray, path: np.ndarray,
             unc: Uncertainty, params: BackendParams) -> list[_Tentative]:
     """Pairwise consistency of the loops beyond the drift gate (as PCM): ``cand`` and the pool's
-    loops that agree with it and with each other when there are ``wide_agree`` of them (they are
+    loops that agree with it and with each other, each pair ``confirm_distance`` of path apart (two
+    scans of one moment are one view of a place, not two), when there are ``wide_agree`` of them (they are
     then taken out of the pool), else nothing (``cand`` joins the pool; loops more than 50 m of
     path older are forgotten)."""
     pool[:] = [c for c in pool if path[cand.k] - path[c.k] <= 50.0]
-    agree = [c for c in pool if consistent(c, cand, est, poses, unc, params)]
+
+    def independent(a: _Tentative, b: _Tentative) -> bool:
+        return abs(path[a.k] - path[b.k]) >= params.confirm_distance and consistent(a, b, est, poses, unc, params)
+
+    agree = [c for c in pool if independent(c, cand)]
     group = [cand]  # the largest group that agrees with cand and within itself (greedy: the pool is small)
     for c in sorted(agree, key=lambda c: -c.score):
-        if all(consistent(c, g, est, poses, unc, params) for g in group):
+        if all(independent(c, g) for g in group):
             group.append(c)
     if len(group) >= params.wide_agree:
         for c in group[1:]:

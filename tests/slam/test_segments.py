@@ -92,7 +92,8 @@ def test_a_revisit_after_metres_of_drift_closes_without_a_break(excerpt):
 
 
 def test_wide_search_loops_that_disagree_are_refused(excerpt):
-    """Right loops of one revisit agree with each other; loops slid 2 m along the corridor or
+    """Right loops of one revisit agree with each other once they are confirm_distance of path
+    apart (two scans of one moment are one view, not two); loops slid 2 m along the corridor or
     turned 8° (a look-alike place) agree with none and never enter the graph."""
     t, poses, points, _ = excerpt
     builder = SubmapBuilder(0.05, 60)
@@ -116,6 +117,9 @@ def test_wide_search_loops_that_disagree_are_refused(excerpt):
         assert _verify(cand, pool, est, poses, path, unc, params) == []
     accepted = _verify(loop(315), pool, est, poses, path, unc, params)
     assert accepted == []  # a right loop alone waits for another
-    accepted = _verify(loop(320), pool, est, poses, path, unc, params)
-    assert sorted(c.k for c in accepted) == [315, 320]
-    assert all(c.k in (300, 305, 310) for c in pool)
+    near = int(np.searchsorted(path, path[315] + 0.5 * params.confirm_distance))
+    assert near > 315 and _verify(loop(near), pool, est, poses, path, unc, params) == []  # the same view again
+    far = int(np.searchsorted(path, path[315] + params.confirm_distance))
+    accepted = _verify(loop(far), pool, est, poses, path, unc, params)
+    assert sorted(c.k for c in accepted) == [315, far]
+    assert all(c.k in (300, 305, 310, near) for c in pool)
