@@ -17,6 +17,7 @@ from typing import Callable
 import numpy as np
 
 from h4lo.floors.detect import AMBIGUOUS, FloorTrack
+from h4lo.geometry import transform_points
 from h4lo.slam.grid import ProbabilityGrid
 from h4lo.slam.matcher import Pyramid, search
 
@@ -103,14 +104,8 @@ def floor_map(index: np.ndarray, poses: np.ndarray, scans: list[np.ndarray], res
         return None
     grid = ProbabilityGrid(resolution)
     for k in index[np.linspace(0, len(index) - 1, min(MAP_SCANS, len(index))).astype(int)]:
-        grid.insert(poses[k, :2], world_points(scans[k], poses[k]))
+        grid.insert(poses[k, :2], transform_points(poses[k], scans[k]))
     return Pyramid.build(grid, PYRAMID_DEPTH)
-
-
-def world_points(points: np.ndarray, pose: np.ndarray) -> np.ndarray:
-    """Sensor-frame points (K, 2) at ``pose`` (x, y, yaw)."""
-    c, s = np.cos(pose[2]), np.sin(pose[2])
-    return points @ np.array([[c, s], [-s, c]]) + pose[:2]
 
 
 def match_score(pyramid: Pyramid, points: np.ndarray, pose: np.ndarray) -> float:
