@@ -9,7 +9,8 @@ Installed with h4lo (entry point ``pytest11``), so in a plugin's tests::
 
 Fixtures: ``datasets_dir`` (the shared real datasets), ``h4lo_session`` (a fresh copy of a 30-second simulated session with LiDAR, IMU, RSS,
 wrist accelerometer and ground truth) and ``h4lo_session_with_poses`` (the same with the ground
-truth as its poses stage).
+truth as its poses stage), ``h4lo_short_climb_session`` (a two-floor walk whose IMU under-measures
+a climb, for :func:`check_climb_decided_by_scans`).
 """
 
 from __future__ import annotations
@@ -210,3 +211,67 @@ def h4lo_session_with_poses(h4lo_session: Session) -> Session:
     plugin = load_plugin("poses", "reference")
     run_stage(h4lo_session, "poses", "reference", plugin, plugin.Params(), streams_digest(h4lo_session), no_progress)
     return h4lo_session
+
+
+@pytest.fixture(scope="session")
+def _h4lo_short_climb_template(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    from h4lo.floors import FloorParams
+    from h4lo.floors.detect import climbs
+    from h4lo.floors.vertical import vertical_motion, vertical_specific_force
+    from h4lo.simulate import simulate_walk
+    from h4lo.simulate.session_writer import write_session
+
+    sim = simulate_walk(seed=2, floors=2, minutes=2.5)  # up the stairs at 52 s, down at 121 s
+    params = FloorParams()
+    motion = vertical_motion(sim.imu["t"], vertical_specific_force(sim.imu, "imu"), climb_speed=params.climb_speed)
+    down = climbs(motion, min_rise=0.35 * params.min_storey)[-1]
+    damp_vertical_motion(sim.imu, down.t - 2.0, down.t_end + 2.0, keep=0.45)
+    path = tmp_path_factory.mktemp("h4lo-short-climb") / "session"
+    write_session(path, sim)
+    return path
+
+
+@pytest.fixture
+def h4lo_short_climb_session(_h4lo_short_climb_template: Path, tmp_path: Path) -> Session:
+    """A fresh copy of a 2.5-minute two-floor simulated session (up the stairs at 52 s, down at
+    121 s) whose IMU measures under half of the climb back down (0.4 storeys, so it refuses it): the IMU alone cannot tell
+    whether the walker reached the ground floor again; the scans can (:mod:`h4lo.slam.climbs`)."""
+    target = tmp_path / "session"
+    shutil.copytree(_h4lo_short_climb_template, target)
+    return Session.open(target)
+
+
+def damp_vertical_motion(imu: dict[str, np.ndarray], t0: float, t1: float, keep: float) -> None:
+    """Scale, in place, the vertical part of the specific force (its departure from gravity) of
+    the IMU samples within ``t0``..``t1`` by ``keep``, about the fused orientation's world up:
+    an IMU that under-measures that climb."""
+    w, x, y, z = (np.asarray(imu[k], float) for k in ("qw", "qx", "qy", "qz"))
+    acc = np.column_stack([np.asarray(imu[k], float) for k in ("ax", "ay", "az")])
+    ups = [np.column_stack([2 * (x * z - s * w * y), 2 * (y * z + s * w * x), 1 - 2 * (x * x + y * y)]) for s in (1.0, -1.0)]
+    up = max(ups, key=lambda u: float(np.median(np.sum(u * acc, axis=1))))  # body-to-world or world-to-body
+    along = np.sum(up * acc, axis=1)
+    inside = (np.asarray(imu["t"], float) >= t0) & (np.asarray(imu["t"], float) <= t1)
+    acc[inside] -= (1.0 - keep) * (along[inside] - np.median(along))[:, None] * up[inside]
+    for k, column in zip(("ax", "ay", "az"), acc.T):
+        imu[k][:] = column
+
+
+def check_climb_decided_by_scans(plugin: Any, session: Session, tmp_path: Path) -> StageResult:
+    """On :func:`h4lo_short_climb_session`: the IMU alone leaves the walker upstairs after the
+    short climb down; a poses plugin that lets the scans decide (:mod:`h4lo.slam.climbs`) writes
+    that climb ``decided_by = lidar`` and puts 99 % of the poses at the right floor's height."""
+    from h4lo.floors import FloorParams, session_floors
+    from h4lo.floors.files import read_floor_changes
+
+    truth = session.read_trajectory("ground_truth")
+    imu_alone = session_floors(session, FloorParams())
+    result = check_poses_plugin(plugin, session, tmp_path)
+    folder = tmp_path / "poses"
+    changes = [(tr.from_floor, tr.to_floor, tr.decided_by) for tr in read_floor_changes(folder / "floor_changes.csv")]
+    assert changes == [(0, 1, "imu"), (1, 0, "lidar")], changes
+    trajectory = read_tum(folder / "trajectory.tum")
+    true_z = np.interp(trajectory.t, truth.t, truth.z)
+    imu_z = imu_alone.z_at(trajectory.t)
+    assert np.mean(np.abs(imu_z - true_z) < 1.0) < 0.9, "the IMU alone should miss the climb down"
+    assert np.mean(np.abs(trajectory.z - true_z) < 1.0) > 0.99
+    return result

@@ -26,7 +26,7 @@ from h4lo.params import Params, group, param, params_dict
 from h4lo.stage import API_VERSION, Progress, StageResult, no_progress
 from h4lo.session import Scans, Session
 from h4lo.slam.backend import BackendParams, close_loops_and_optimise
-from h4lo.slam.climbs import lidar_verdicts
+from h4lo.slam.climbs import session_floors_by_scans
 from h4lo import __version__
 from h4lo.slam.local import LocalParams, rebuild, run_local_slam
 from h4lo.slam.mapping import floor_map_files
@@ -199,14 +199,11 @@ class GridSlam:
         floor = track.floor_at(t)
         local, key, reused = frontend(session, t, points, delays, params, odometry, imu_yaw, floor,
                                       lambda d, _: progress(d // 2, n))
-        verdicts = lidar_verdicts(lambda v: session_floors(session, params.floors, v), t, local.poses, local.scans,
-                                  params.submaps.resolution)
-        if verdicts:  # the scans decided an ambiguous climb: the floors, and so the submaps, as they say
-            track = session_floors(session, params.floors, verdicts)
-            if not np.array_equal(track.floor_at(t), floor):
-                floor = track.floor_at(t)
-                local, key, reused = frontend(session, t, points, delays, params, odometry, imu_yaw, floor,
-                                              lambda d, _: progress(d // 2, n))
+        track, _ = session_floors_by_scans(session, params.floors, t, local.poses, local.scans, params.submaps.resolution)
+        if not np.array_equal(track.floor_at(t), floor):  # the scans decided a climb: the submaps follow the floors
+            floor = track.floor_at(t)
+            local, key, reused = frontend(session, t, points, delays, params, odometry, imu_yaw, floor,
+                                          no_progress)  # progress already stands at the front end's end
         result = close_loops_and_optimise(t, local.poses, local.scans, params.backend,
                                           lambda d, _: progress(n // 2 + d // 2, n), submaps=local.submaps,
                                           submap_params=params.submaps, breaks=local.breaks,

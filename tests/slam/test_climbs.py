@@ -1,5 +1,6 @@
 """The LiDAR decides ambiguous climbs on a simulated two-floor walk (up at 52 s, down at 121 s):
-stairs the IMU under-measured, and a fake climb while the walker stays on the ground floor."""
+stairs the IMU under-measured, and a fake climb while the walker stays on the ground floor; and
+the grid plugin's own run on a session whose IMU under-measured the climb down."""
 import dataclasses
 
 import numpy as np
@@ -9,8 +10,10 @@ from h4lo.floors import FloorParams
 from h4lo.floors.detect import Climb, assign_floors, climbs
 from h4lo.slam.climbs import lidar_verdicts
 from h4lo.floors.vertical import vertical_motion, vertical_specific_force
+from h4lo.plugins import load_plugin
 from h4lo.simulate import simulate_walk
 from h4lo.slam.plugin import scan_points
+from h4lo.testing import check_climb_decided_by_scans
 
 
 @pytest.fixture(scope="module")
@@ -59,3 +62,7 @@ def test_a_first_visit_to_a_floor_has_no_map_so_the_imu_decides(walk):
     short = [dataclasses.replace(c, rise=c.rise * (0.45 if i == 0 else 1.0)) for i, c in enumerate(walk["found"])]
     verdicts, imu_hit, hit, _ = decide(walk, short)
     assert verdicts == {} and hit == imu_hit
+
+
+def test_the_grid_plugin_lets_the_scans_decide_a_climb_the_imu_under_measured(h4lo_short_climb_session, tmp_path):
+    check_climb_decided_by_scans(load_plugin("poses", "grid"), h4lo_short_climb_session, tmp_path)

@@ -73,7 +73,7 @@ def test_a_revisit_after_a_slip_of_metres_closes(excerpt):
 
 def test_a_revisit_after_metres_of_drift_closes_without_a_break(excerpt):
     """A yaw bias of 0.07° per scan puts the revisit 4.4 m off; the defaults close it, and with a
-    usual window of only 2 m the uncertainty propagated along the path (no break told) opens the
+    usual window of only 1 m the uncertainty propagated along the path (no break told) opens the
     wider search that finds it, while a search bounded to a tenth of a sigma never does."""
     t, poses, points, revisit = excerpt
     steps = relative(poses[:-1], poses[1:])
@@ -84,10 +84,10 @@ def test_a_revisit_after_metres_of_drift_closes_without_a_break(excerpt):
     drifted = np.array(drifted)
     assert _revisit_error(t, drifted, revisit) > 4.0
     assert _revisit_error(t, close_loops_and_optimise(t, drifted, points, BackendParams()).poses, revisit) < 0.25
-    wide = close_loops_and_optimise(t, drifted, points, BackendParams(loop_linear_window=2.0))
+    wide = close_loops_and_optimise(t, drifted, points, BackendParams(loop_linear_window=1.0))
     assert wide.stats["wide_searches"] >= 1 and wide.stats["wide_loops"] >= 1
     assert _revisit_error(t, wide.poses, revisit) < 0.25
-    narrow = close_loops_and_optimise(t, drifted, points, BackendParams(loop_linear_window=2.0, search_sigmas=0.1))
+    narrow = close_loops_and_optimise(t, drifted, points, BackendParams(loop_linear_window=1.0, search_sigmas=0.1))
     assert narrow.stats["wide_searches"] == 0 and _revisit_error(t, narrow.poses, revisit) > 1.0
 
 

@@ -1,7 +1,8 @@
 """The ``kiss-icp`` poses plugin: KISS-ICP odometry, then h4lo's loop closure and pose graph.
 
 On a multi-floor walk the floor changes found in the IMU (:mod:`h4lo.floors`) give every scan its
-floor: loops close only within a floor, every floor gets its map (``map_floor<k>``), the poses'
+floor (an ambiguous climb decided by the scans, :mod:`h4lo.slam.climbs`, as in ``grid``): loops
+close only within a floor, every floor gets its map (``map_floor<k>``), the poses'
 z is the floor's height, and ``floor_changes.csv``/``floors.json`` are written as by ``grid``."""
 
 from __future__ import annotations
@@ -11,12 +12,12 @@ import json
 import numpy as np
 
 from h4lo.errors import H4loError
-from h4lo.floors import session_floors
 from h4lo.floors.files import session_floor_files
 from h4lo.geometry import Trajectory, compose, format_tum, relative
 from h4lo.stage import API_VERSION, Progress, StageResult
 from h4lo.session import Scans, Session
-from h4lo.slam import build_map, close_loops_and_optimise, floor_map_files, sensor_mount
+from h4lo.slam import (build_map, close_loops_and_optimise, floor_map_files, sensor_mount,
+                       session_floors_by_scans)
 
 from h4lo_kiss_icp import __version__, kiss, priors
 from h4lo_kiss_icp.odometry import run_odometry
@@ -48,7 +49,8 @@ class KissIcpPoses:
             yaw=yaw, prior=prior, progress=lambda done, total: progress(done, stages * n),
         )
         scans_xy = [_points(scans, i, params) for i in range(n)]
-        track = session_floors(session, params.floors)
+        track, _ = session_floors_by_scans(session, params.floors, scans.t, odo.poses, scans_xy,
+                                           params.submaps.resolution)  # the scans decide ambiguous climbs
         floor = track.floor_at(scans.t)
         if params.backend.close_loops:
             result = close_loops_and_optimise(

@@ -17,7 +17,7 @@ from h4lo.params import make_params
 from h4lo.plugins import load_plugin
 from h4lo.session import Scans, Session
 from h4lo.stage import no_progress
-from h4lo.testing import check_poses_plugin
+from h4lo.testing import check_climb_decided_by_scans, check_poses_plugin
 
 from h4lo_kiss_icp import kiss, priors
 from h4lo_kiss_icp.plugin import KissIcpPoses
@@ -157,3 +157,8 @@ def test_plugins_check_names_an_unsupported_kiss_icp(tmp_path):
     assert "Traceback" not in out
     listing = subprocess.run([str(VENV_BIN / "h4lo"), "plugins", "list"], capture_output=True, text=True, env=env)
     assert listing.returncode == 0 and "kiss-icp" in listing.stdout
+
+
+def test_the_scans_decide_a_climb_the_imu_under_measured(h4lo_short_climb_session, tmp_path):
+    """As grid: an ambiguous climb is decided by the scans against each floor's earlier map."""
+    check_climb_decided_by_scans(load_plugin("poses", "kiss-icp"), h4lo_short_climb_session, tmp_path)
