@@ -127,10 +127,19 @@ def refine_level(flat: np.ndarray, h: int, w: int, ox: float, oy: float, inv: fl
 
 
 @numba.njit(cache=True)
-def _bnb_score(levels: np.ndarray, level: int, cx: np.ndarray, cy: np.ndarray, a: int, ox: int, oy: int) -> int:
-    """Sum of the level's values (0-255) under the points at angle a shifted by (ox, oy) cells."""
+def _bnb_score(levels: np.ndarray, flat: np.ndarray, level: int, cx: np.ndarray, cy: np.ndarray, cells: np.ndarray,
+               box: np.ndarray, a: int, ox: int, oy: int) -> int:
+    """Sum of the level's values (0-255) under the points at angle a shifted by (ox, oy) cells,
+    look-ups outside clipped to the border. ``cells`` holds the points' flat cells (row * W +
+    col) per angle and ``box`` their bounding box per angle (column min, max, row min, max): a
+    shift that keeps the box inside needs no clipping, one flat look-up per point."""
     h, w = levels.shape[1], levels.shape[2]
     total = 0
+    if box[a, 0] + ox >= 0 and box[a, 1] + ox < w and box[a, 2] + oy >= 0 and box[a, 3] + oy < h:
+        off = level * h * w + oy * w + ox
+        for p in range(cells.shape[1]):
+            total += flat[off + cells[a, p]]
+        return total
     for p in range(cx.shape[1]):
         r = min(max(cy[a, p] + oy, 0), h - 1)
         c = min(max(cx[a, p] + ox, 0), w - 1)
@@ -142,11 +151,18 @@ def _bnb_score(levels: np.ndarray, level: int, cx: np.ndarray, cy: np.ndarray, a
 def branch_and_bound(levels: np.ndarray, cx: np.ndarray, cy: np.ndarray, win: int, depth: int, min_total: int,
                      max_nodes: int):
     """Exact branch-and-bound (Cartographer's) over angles and cell offsets within ±win: level k of
-    ``levels`` (K, H, W) holds at cell i the maximum over cells [i, i + 2^k), so a candidate's score
-    there bounds every offset it covers. Depth first, best child first; a branch is cut once its
-    bound is no better than the best leaf so far. Returns (angle, ox, oy, total) of the best leaf
-    whose total reaches ``min_total`` (total -1 when none), after at most ``max_nodes`` scores."""
+    ``levels`` (K, H, W, C-contiguous) holds at cell i the maximum over cells [i, i + 2^k), so a
+    candidate's score there bounds every offset it covers. Depth first, best child first (ties in
+    the order the children are made); a branch is cut once its bound is no better than the best
+    leaf so far. Returns (angle, ox, oy, total) of the best leaf whose total reaches ``min_total``
+    (total -1 when none), after at most ``max_nodes`` scores."""
     n_ang = cx.shape[0]
+    w = levels.shape[2]
+    flat = levels.reshape(-1)
+    cells = cy * w + cx
+    box = np.empty((n_ang, 4), np.int64)
+    for a in range(n_ang):
+        box[a, 0], box[a, 1], box[a, 2], box[a, 3] = cx[a].min(), cx[a].max(), cy[a].min(), cy[a].max()
     step = 1 << depth
     n_off = (2 * win) // step + 1
     n_top = n_ang * n_off * n_off
@@ -159,7 +175,7 @@ def branch_and_bound(levels: np.ndarray, cx: np.ndarray, cy: np.ndarray, win: in
         for i in range(n_off):
             for j in range(n_off):
                 top_a[k], top_x[k], top_y[k] = a, -win + i * step, -win + j * step
-                top_s[k] = _bnb_score(levels, depth, cx, cy, a, top_x[k], top_y[k])
+                top_s[k] = _bnb_score(levels, flat, depth, cx, cy, cells, box, a, top_x[k], top_y[k])
                 k += 1
     order = np.argsort(-top_s)
     best, best_a, best_x, best_y = min_total - 1, -1, 0, 0
@@ -176,7 +192,6 @@ def branch_and_bound(levels: np.ndarray, cx: np.ndarray, cy: np.ndarray, win: in
     for t in order:
         if top_s[t] <= best or nodes >= max_nodes:
             break
-        sp = 0
         st_a[0], st_x[0], st_y[0], st_l[0], st_s[0] = top_a[t], top_x[t], top_y[t], depth, top_s[t]
         sp = 1
         while sp > 0:
@@ -192,11 +207,16 @@ def branch_and_bound(levels: np.ndarray, cx: np.ndarray, cy: np.ndarray, win: in
             for dx in (0, half):
                 for dy in (0, half):
                     if x + dx <= win and y + dy <= win:
-                        kid_x[n_kids], kid_y[n_kids] = x + dx, y + dy
-                        kid_s[n_kids] = _bnb_score(levels, lvl - 1, cx, cy, a, x + dx, y + dy)
+                        kx, ky = x + dx, y + dy
+                        ks = _bnb_score(levels, flat, lvl - 1, cx, cy, cells, box, a, kx, ky)
+                        m = n_kids  # insertion sort, ascending and stable: the best child is popped first
+                        while m > 0 and kid_s[m - 1] > ks:
+                            kid_x[m], kid_y[m], kid_s[m] = kid_x[m - 1], kid_y[m - 1], kid_s[m - 1]
+                            m -= 1
+                        kid_x[m], kid_y[m], kid_s[m] = kx, ky, ks
                         n_kids += 1
             nodes += n_kids
-            for i in np.argsort(kid_s[:n_kids]):  # ascending: the best child is popped first
+            for i in range(n_kids):
                 if kid_s[i] > best:
                     st_a[sp], st_x[sp], st_y[sp], st_l[sp], st_s[sp] = a, kid_x[i], kid_y[i], lvl - 1, kid_s[i]
                     sp += 1
