@@ -12,7 +12,7 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
-from h4lo.slam.kernels import MEMO_SIZE, first_per_cell, insert_scan, insert_scans, pool2, smooth
+from h4lo.slam.kernels import MEMO_SIZE, first_per_cell, insert_scan, insert_scans, pool2, scan_cells_box, smooth
 
 
 def logit(p: float) -> float:
@@ -136,9 +136,10 @@ class ProbabilityGrid:
     def _ensure(self, lo: np.ndarray, hi: np.ndarray) -> None:
         """Grow the grid so that the global cells lo..hi (inclusive) are inside it."""
         h, w = self.shape
-        top = self.cell0 + np.array([w, h])
-        if h and w and np.all(lo >= self.cell0) and np.all(hi < top):
+        (x0, y0), (x_lo, y_lo), (x_hi, y_hi) = self.cell0.tolist(), lo.tolist(), hi.tolist()
+        if h and w and x_lo >= x0 and y_lo >= y0 and x_hi < x0 + w and y_hi < y0 + h:
             return
+        top = self.cell0 + np.array([w, h])
         new0 = lo - self.margin_cells
         new1 = hi + self.margin_cells + 1
         if h and w:
@@ -173,7 +174,7 @@ class ProbabilityGrid:
             return
         origin = np.asarray(origin, float)[:2]
         pts = np.ascontiguousarray(points_world, float)
-        lo, hi = self.cells(np.minimum(pts.min(0), origin)[None])[0], self.cells(np.maximum(pts.max(0), origin)[None])[0]
+        lo, hi = scan_cells_box(pts, origin, 1.0 / self.resolution)
         self._ensure(lo, hi)
         self._saw(lo, hi)
         self.inserts += 1

@@ -280,6 +280,19 @@ def insert_scan(logodds: np.ndarray, prob: np.ndarray, stamp: np.ndarray, scan: 
                 p[idx] = memo_prob[slot]
 
 
+@numba.njit(cache=True)
+def scan_cells_box(points: np.ndarray, origin: np.ndarray, inv: float) -> tuple[np.ndarray, np.ndarray]:
+    """The lowest and highest global cells (x, y) of the box around the points (N, 2) and the
+    origin, cells of size 1 / ``inv``."""
+    lo = origin[:2].copy()
+    hi = origin[:2].copy()
+    for i in range(points.shape[0]):
+        for d in range(2):
+            lo[d] = min(lo[d], points[i, d])
+            hi[d] = max(hi[d], points[i, d])
+    return np.floor(lo * inv).astype(np.int64), np.floor(hi * inv).astype(np.int64)
+
+
 @numba.njit(cache=True, nogil=True)
 def insert_scans(logodds: np.ndarray, stamp: np.ndarray, first: int, cell0: np.ndarray, origins: np.ndarray,
                  ends: np.ndarray, offsets: np.ndarray, step: float, inv: float, l_hit: float, l_miss: float,
