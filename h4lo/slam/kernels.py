@@ -315,16 +315,56 @@ def pool2(prob: np.ndarray, fill: float, r0: int, r1: int, c0: int, c1: int) -> 
     h, w = prob.shape
     oh, ow = (h + 1) // 2, (w + 1) // 2
     out = np.full((oh, ow), fill, np.float32)
+    pad = np.float32(fill)
     for r in range(max(r0, 0), min(r1, oh)):
+        top = prob[2 * r]
+        two_rows = 2 * r + 1 < h
+        bottom = prob[2 * r + 1] if two_rows else top
         for c in range(max(c0, 0), min(c1, ow)):
-            m = fill
-            for dr in range(2):
-                for dc in range(2):
-                    rr, cc = 2 * r + dr, 2 * c + dc
-                    v = prob[rr, cc] if rr < h and cc < w else fill
-                    m = max(m, v) if (dr or dc) else v
-            out[r, c] = m
+            cc = 2 * c
+            if cc + 1 < w:
+                m = max(top[cc], top[cc + 1])
+                out[r, c] = max(m, max(bottom[cc], bottom[cc + 1])) if two_rows else max(m, pad)
+            else:
+                out[r, c] = max(max(top[cc], pad), bottom[cc] if two_rows else pad)
     return out
+
+
+@numba.njit(cache=True)
+def _near_row_end(row: np.ndarray, weights: np.ndarray, fill: float, c: int) -> float:
+    """The symmetric kernel ``weights`` at cell c of ``row``, ``fill`` beyond its ends."""
+    acc = weights[0] * row[c]
+    for k in range(1, weights.shape[0]):
+        left = row[c - k] if c - k >= 0 else fill
+        right = row[c + k] if c + k < row.shape[0] else fill
+        acc += weights[k] * (left + right)
+    return acc
+
+
+@numba.njit(cache=True)
+def _smooth_along_rows(src: np.ndarray, dst: np.ndarray, weights: np.ndarray, fill: float, r0: int, r1: int,
+                       c0: int, c1: int) -> None:
+    """``dst[r, c]`` = the symmetric kernel ``weights`` (centre first) along row r of ``src``,
+    ``fill`` beyond its ends, for rows r0..r1 and columns c0..c1 (exclusive, within the array)."""
+    w = src.shape[1]
+    radius = weights.shape[0] - 1
+    for r in range(r0, r1):
+        row, out = src[r], dst[r]
+        lo, hi = max(c0, radius), min(c1, w - radius)  # the columns whose kernel stays inside the row
+        for c in range(c0, min(c1, radius)):
+            out[c] = _near_row_end(row, weights, fill, c)
+        for c in range(max(c0, w - radius, radius), c1):
+            out[c] = _near_row_end(row, weights, fill, c)
+        if radius == 1:  # the matching levels' kernel, written out
+            w0, w1 = weights[0], weights[1]
+            for c in range(lo, hi):
+                out[c] = w0 * row[c] + w1 * (np.float64(row[c - 1]) + np.float64(row[c + 1]))
+            continue
+        for c in range(lo, hi):
+            acc = weights[0] * row[c]
+            for k in range(1, radius + 1):
+                acc += weights[k] * (np.float64(row[c - k]) + np.float64(row[c + k]))
+            out[c] = acc
 
 
 @numba.njit(cache=True)
@@ -335,25 +375,21 @@ def smooth(prob: np.ndarray, weights: np.ndarray, fill: float, r0: int, r1: int,
     ``fill`` (the convolution of a constant, to float32's precision)."""
     h, w = prob.shape
     radius = weights.shape[0] - 1
+    cl, ch = max(c0 - radius, 0), min(c1 + radius, w)
     tmp = np.full((h, w), fill, np.float32)
-    for r in range(max(r0, 0), min(r1, h)):
-        row = prob[r]
-        for c in range(max(c0 - radius, 0), min(c1 + radius, w)):
-            acc = weights[0] * row[c]
-            if radius <= c < w - radius:  # inside: no border to check
-                for k in range(1, radius + 1):
-                    acc += weights[k] * (np.float64(row[c - k]) + np.float64(row[c + k]))
-            else:
-                for k in range(1, radius + 1):
-                    left = row[c - k] if c - k >= 0 else fill
-                    right = row[c + k] if c + k < w else fill
-                    acc += weights[k] * (left + right)
-            tmp[r, c] = acc
+    _smooth_along_rows(prob, tmp, weights, fill, max(r0, 0), min(r1, h), cl, ch)
     out = np.full((h, w), fill, np.float32)
     for r in range(max(r0 - radius, 0), min(r1 + radius, h)):
+        mid, dst = tmp[r], out[r]
+        if radius == 1 and 1 <= r < h - 1:  # inside, the matching levels' kernel written out
+            w0, w1 = weights[0], weights[1]
+            down, up = tmp[r - 1], tmp[r + 1]
+            for c in range(cl, ch):
+                dst[c] = w0 * mid[c] + w1 * (np.float64(down[c]) + np.float64(up[c]))
+            continue
         inside = radius <= r < h - radius
-        for c in range(max(c0 - radius, 0), min(c1 + radius, w)):
-            acc = weights[0] * tmp[r, c]
+        for c in range(cl, ch):
+            acc = weights[0] * mid[c]
             if inside:
                 for k in range(1, radius + 1):
                     acc += weights[k] * (np.float64(tmp[r - k, c]) + np.float64(tmp[r + k, c]))
@@ -362,7 +398,7 @@ def smooth(prob: np.ndarray, weights: np.ndarray, fill: float, r0: int, r1: int,
                     down = tmp[r - k, c] if r - k >= 0 else fill
                     up = tmp[r + k, c] if r + k < h else fill
                     acc += weights[k] * (down + up)
-            out[r, c] = acc
+            dst[c] = acc
     return out
 
 
