@@ -227,6 +227,21 @@ MEMO_SIZE = 4096  # entries of a grid's table of miss updates (a power of two)
 
 
 @numba.njit(cache=True, nogil=True)
+def _samples_near_rows(oy: float, dy: float, length: float, step: float, inv: float, row_lo: int, row_hi: int,
+                       n: int) -> tuple[int, int]:
+    """The range j0..j1 (exclusive) of a ray's samples j < n (at y = oy + (j + 0.5) step / length
+    dy) that holds every sample in the global rows row_lo..row_hi, with two samples to spare on
+    either side (the row is monotone along the ray; the caller still checks each sample)."""
+    if dy == 0.0:
+        return 0, n
+    a = ((row_lo / inv - oy) / dy * length / step) - 0.5
+    b = ((row_hi / inv - oy) / dy * length / step) - 0.5
+    lo, hi = max(min(a, b), -4.0), min(max(a, b), n + 4.0)
+    j0, j1 = max(int(np.floor(lo)) - 2, 0), min(int(np.ceil(hi)) + 3, n)
+    return j0, max(j0, j1)
+
+
+@numba.njit(cache=True, nogil=True)
 def insert_scan(logodds: np.ndarray, prob: np.ndarray, stamp: np.ndarray, scan: int, cell0: np.ndarray,
                 origin: np.ndarray, ends: np.ndarray, step: float, inv: float, l_hit: float, l_miss: float,
                 l_min: float, l_max: float, memo_keys: np.ndarray, memo_prob: np.ndarray, with_prob: bool,
@@ -257,10 +272,14 @@ def insert_scan(logodds: np.ndarray, prob: np.ndarray, stamp: np.ndarray, scan: 
         lo[idx] = v
         if with_prob:
             p[idx] = 1.0 / (1.0 + np.exp(-v))
+    band = row_lo > 0 or row_hi < logodds.shape[0]
     for i in range(ends.shape[0]):
         dx, dy = ends[i, 0] - origin[0], ends[i, 1] - origin[1]
         length = np.hypot(dx, dy)
-        for j in range(max(int(np.floor(length / step)) - 1, 0)):
+        j0, j1 = 0, max(int(np.floor(length / step)) - 1, 0)
+        if band:
+            j0, j1 = _samples_near_rows(origin[1], dy, length, step, inv, cell0[1] + row_lo, cell0[1] + row_hi, j1)
+        for j in range(j0, j1):
             frac = (j + 0.5) * step / length
             row = int(np.floor((origin[1] + frac * dy) * inv)) - cell0[1]
             if row < row_lo or row >= row_hi:

@@ -69,6 +69,28 @@ def test_threads_sharing_the_rows_build_the_same_map(room):
         assert not many.logodds[~inside].any() and not many.stamp[~inside].any()
 
 
+def test_row_bands_skip_only_rays_samples_outside_them():
+    # rays in every direction, horizontal and vertical ones among them, ending on cell borders
+    rng = np.random.default_rng(8)
+    origins = np.array([[0.0, 0.0], [1.05, -0.5], [-2.0, 3.0]])
+    scans = []
+    for o in origins:
+        ang = np.r_[rng.uniform(-np.pi, np.pi, 300), 0.0, np.pi, np.pi / 2, -np.pi / 2]
+        rng_m = np.r_[rng.uniform(0.05, 12.0, 300), 5.0, 5.0, 7.0, 7.0]
+        pts = o + np.column_stack([np.cos(ang), np.sin(ang)]) * rng_m[:, None]
+        pts[:20] = np.round(pts[:20] / 0.05) * 0.05  # on cell borders
+        scans.append(pts)
+    one = ProbabilityGrid(0.05)
+    for o, pts in zip(origins, scans):
+        one.insert(o, pts, 1.0)
+    for threads in (2, 5, 13):
+        many = ProbabilityGrid(0.05)
+        many.insert_all(np.column_stack([origins, np.zeros(3)]), scans, 1.0, threads=threads)
+        (c0, r0), (h, w) = one.cell0 - many.cell0, one.shape
+        assert np.array_equal(many.logodds[r0:r0 + h, c0:c0 + w], one.logodds), threads
+        assert np.array_equal(many.stamp[r0:r0 + h, c0:c0 + w] > 0, one.stamp > 0), threads
+
+
 def test_matching_levels_near_the_observed_box_equal_the_whole_grid(room):
     rng = np.random.default_rng(6)
     for unknown in (0.5, 0.1, 0.3):
