@@ -50,6 +50,20 @@ def test_branch_and_bound_scores_every_shift_with_the_borders_clipped():
         assert total == scores.max() == scores[a, ox + win, oy + win], trial
 
 
+def _smoothed(prob: np.ndarray, weights: np.ndarray, fill: float, axis: int) -> np.ndarray:
+    """The symmetric kernel ``weights`` (centre first) along ``axis``, ``fill`` beyond the ends,
+    summed in float64 centre first and then pair by pair, stored as float32."""
+    radius = len(weights) - 1
+    wide = np.pad(prob.astype(np.float64), [(radius, radius) if a == axis else (0, 0) for a in (0, 1)],
+                  constant_values=fill)
+    n = prob.shape[axis]
+    shifted = [np.take(wide, np.arange(radius + k, radius + k + n), axis=axis) for k in range(-radius, radius + 1)]
+    acc = weights[0] * shifted[radius]
+    for k in range(1, radius + 1):
+        acc = acc + weights[k] * (shifted[radius - k] + shifted[radius + k])
+    return acc.astype(np.float32)
+
+
 def test_pooling_and_smoothing_equal_their_plain_definitions():
     rng = np.random.default_rng(12)
     for trial in range(40):
@@ -63,16 +77,7 @@ def test_pooling_and_smoothing_equal_their_plain_definitions():
         radius = int(2.0 * sigma + 0.5)
         weights = np.exp(-0.5 * (np.arange(radius + 1) / sigma) ** 2)
         weights /= weights[0] + 2 * weights[1:].sum()
-        expected = prob
-        for axis in (1, 0):  # rows first, then columns, in float64, stored as float32 after each pass
-            wide = np.pad(expected.astype(np.float64), [(radius, radius) if a == axis else (0, 0) for a in (0, 1)],
-                          constant_values=fill)
-            n = expected.shape[axis]
-            cut = lambda k: np.take(wide, np.arange(radius + k, radius + k + n), axis=axis)  # noqa: E731
-            acc = weights[0] * cut(0)
-            for k in range(1, radius + 1):
-                acc = acc + weights[k] * (cut(-k) + cut(k))
-            expected = acc.astype(np.float32)
+        expected = _smoothed(_smoothed(prob, weights, fill, 1), weights, fill, 0)  # rows first, then columns
         assert np.array_equal(smooth(prob, weights, fill, 0, 1 << 30, 0, 1 << 30), expected), trial
 
 
