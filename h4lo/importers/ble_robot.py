@@ -13,7 +13,8 @@
   by the turn and the distance over every 2 s; the median speeds during the commands, 0.285 m/s
   and 0.96 rad/s, under-count the turns by a fifth);
 - ``lidar`` from ``*_scan.txt`` where present (calib3, calib4; angles counter-clockwise, one
-  revolution per record, stamped at its end: ``t`` = the stamp, ``point_dt`` <= 0 along the turn);
+  revolution per record, stamped at its end: ``t`` = the stamp, ``point_dt`` <= 0 along the turn;
+  the bursts of records whose points all lie at one angle are dropped and counted in the notes);
 - the authors' LiDAR SLAM poses as the poses stage (``derived/poses/trajectory.tum``) and the
   tag's trajectory as ``ground_truth``, both in the layout frame
   ``p = R(179°)·p_slam + (0.4608, 6.3429)``; the tag sits at (-0.14, 0.01) m in the robot frame
@@ -170,9 +171,10 @@ def parse_motion(path: Path) -> Trajectory:
     return Trajectory(t[keep], np.column_stack([x, y, np.angle(np.exp(1j * yaw))])[keep])
 
 
-def parse_scans(path: Path) -> Scans:
+def parse_scans(path: Path) -> tuple[Scans, int]:
     """Scans of a ``*_scan.txt`` file: an epoch line, then numpy-printed angles (milli-degrees)
-    and distances (cm). Read up to the first incomplete scan."""
+    and distances (cm). Read up to the first incomplete scan; records that are not a revolution
+    are dropped (see :func:`_revolutions`). Returns the scans and the number dropped."""
     text = Path(path).read_text()
     stamps, arrays = [], []
     for body, number in re.findall(r"\[([^\]]*)\]|(\d+\.\d+)", text):
@@ -184,6 +186,9 @@ def parse_scans(path: Path) -> Scans:
     ang = [arrays[2 * i] for i in range(n)]
     dist = [arrays[2 * i + 1] for i in range(n)]
     n = next((i for i in range(n) if len(ang[i]) != len(dist[i])), n)
+    keep = _revolutions(ang[:n])
+    stamps, ang, dist = [stamps[i] for i in keep], [ang[i] for i in keep], [dist[i] for i in keep]
+    dropped, n = n - len(keep), len(keep)
     counts = np.array([len(a) for a in ang[:n]], np.int64)
     offsets = np.r_[0, np.cumsum(counts)]
     angle = np.deg2rad(np.concatenate(ang[:n]) / 1000.0) if n else np.zeros(0)
@@ -194,7 +199,16 @@ def parse_scans(path: Path) -> Scans:
     stamp = np.asarray(stamps[:n], float)
     period = float(np.median(np.diff(stamp))) if n > 1 else 0.0
     return Scans(stamp, offsets, angle, rng, np.zeros(len(rng), np.uint8),
-                 point_dt=_sweep_point_dt(period, offsets, angle))
+                 point_dt=_sweep_point_dt(period, offsets, angle)), dropped
+
+
+def _revolutions(angles: list[np.ndarray]) -> list[int]:
+    """Indices of the records whose angles turn through at least half a revolution (milli-degrees
+    as in the file). The Sweep's file holds bursts of about 7 records, 0.01-0.1 s apart, whose
+    points all lie at one or two angles (calib3: 13 bursts, 91 records; calib4: 9, 64): matched,
+    such a line of points jumps the pose by up to 20 deg and 0.5 m and back, and the constant-velocity
+    guess of the next scans follows it. The first record may start mid-turn and is kept."""
+    return [i for i, a in enumerate(angles) if len(a) and np.mod(a - a[0], 360_000.0).max() >= 180_000.0]
 
 
 def _sweep_point_dt(period: float, offsets: np.ndarray, angle: np.ndarray) -> np.ndarray:
@@ -246,6 +260,9 @@ class BleRobotImporter(SessionImporter, name="ble-robot", source_kind="folder", 
                  f"{counts['packets']} packets, {counts['not_heard']} 'not heard' entries dropped")
         if counts["damaged_line"]:
             notes += f"; {files['ble'].name} read up to its damaged line {counts['damaged_line']}"
+        scans, dropped = parse_scans(files["scan"]) if "scan" in files else (None, 0)
+        if dropped:
+            notes += f"; {dropped} scan records that are not a revolution dropped"
         session = Session.create(out, f"ble-robot-{params.run}", notes=notes, clock="epoch", devices=[
             {"id": "anchors", "type": "ble-gateway", "model": "6 anchors x 2 receivers"},
             {"id": "tag", "type": "ble-tag", "lever_arm": list(TAG_LEVER)},
@@ -267,8 +284,8 @@ class BleRobotImporter(SessionImporter, name="ble-robot", source_kind="folder", 
         if "motion" in files:
             session.write_trajectory("odometry", parse_motion(files["motion"]), device="robot",
                                      clock="session", raw=[f"raw/{files['motion'].name}"], decoder="ble-robot")
-        if "scan" in files:
-            session.write_scans("lidar", parse_scans(files["scan"]), device="robot", rate_hz=2.0,
+        if scans is not None:
+            session.write_scans("lidar", scans, device="robot", rate_hz=2.0,
                                 clock="session", raw=[f"raw/{files['scan'].name}"], decoder="ble-robot")
         if "df" in files and params.run.startswith("calib"):
             traj = parse_authors_poses(files["df"])

@@ -1,4 +1,5 @@
 """The ble-robot importer on the shared dataset files."""
+import re
 import shutil
 
 import numpy as np
@@ -39,7 +40,7 @@ def test_calibration_run_imports_every_packet_and_the_authors_poses(imported, bl
     poses = s.poses()
     assert s.read_provenance("poses")["dataset"] == "ble-rss-robot" and len(poses) == len(gt)
     scans = s.read_scans("lidar")
-    assert len(scans) > 600 and 0.3 < np.median(scans.range[scans.range > 0]) < 8.0
+    assert len(scans) > 500 and 0.3 < np.median(scans.range[scans.range > 0]) < 8.0
     # Odometry from the commands covers about the distance the authors' SLAM travelled.
     odo = s.read_trajectory("odometry")
     assert 0.7 < odo.distance() / poses.distance() < 1.3
@@ -107,3 +108,16 @@ def test_odometry_turns_as_the_authors_poses_turn(imported, run):
     turned = np.diff(np.interp(t, odo.t, np.unwrap(odo.poses[:, 2])))
     truth = np.diff(np.interp(t, at, ayaw))
     assert np.sqrt(np.mean((turned - truth) ** 2)) < 0.14
+
+
+def test_scan_records_that_are_not_a_revolution_are_dropped(ble_dataset, imported):
+    raw = (ble_dataset / "calibration" / "calib4_scan.txt").read_text()
+    records = re.findall(r"\[([^\]]*)\]", raw)[0::2]  # angle arrays (milli-degrees), one per record
+    one_angle = sum(len(set(r.split())) <= 2 for r in records)
+    assert one_angle > 40  # the file's bursts of records whose points all lie at one or two angles
+    s = Session.open(imported("calib4"))
+    scans = s.read_scans("lidar")
+    assert len(scans) <= len(records) - one_angle
+    turned = [np.ptp(np.unwrap(scans.scan(i)[0])) for i in range(len(scans))]
+    assert min(turned) > np.pi  # every kept record turns through at least half a revolution
+    assert f"{len(records) - len(scans)} scan records that are not a revolution dropped" in s.manifest["notes"]
