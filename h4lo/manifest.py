@@ -89,7 +89,9 @@ def _stream(name: str, entry: dict, manifest: Mapping[str, Any], where: str) -> 
     for rel in raw:
         inside_path(rel, f"{where}: {label} 'raw'")
     _optional(entry, where, label, {"decoder": "str", "device": "str", "clock": "str", "rate_hz": "number",
-                                    "reference": "bool"})
+                                    "reference": "bool", "motion": "str"})
+    _check(entry.get("motion") in (None, "measured", "commanded"), where,
+           f"{label} motion {entry.get('motion')!r}; expected 'measured' or 'commanded'")
     clock = entry.get("clock", "session")
     _check(clock == "session" or clock in manifest.get("clocks", {}), where,
            f"{label} uses clock {clock!r} not in [clocks]")

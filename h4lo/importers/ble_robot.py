@@ -8,7 +8,7 @@
   ``anchors.csv``), ``tag``, ``rx`` (receiver 1 or 2), ``seq`` (the packet's BLE timestamp), ``packet`` (its
   index in the anchor's report; one report can carry several packets with equal ``seq``) and
   ``rssi`` (dBm; 0 = "not heard" is dropped and counted);
-- ``odometry`` from the robot's motion commands, integrated at 0.31 m/s and 1.25 rad/s per
+- ``odometry`` (``motion = "commanded"``) from the robot's motion commands, integrated at 0.31 m/s and 1.25 rad/s per
   0.15 motor setting (fitted to the authors' poses of calib1 and calib2, the runs without scans,
   by the turn and the distance over every 2 s; the median speeds during the commands, 0.285 m/s
   and 0.96 rad/s, under-count the turns by a fifth);
@@ -282,7 +282,7 @@ class BleRobotImporter(SessionImporter, name="ble-robot", source_kind="folder", 
         layout = read_csv_table(source / "layout.csv", required=("x", "y"))
         atomic_write(session.resolve("streams/layout.csv"), format_csv_table({"x": layout["x"], "y": layout["y"]}))
         if "motion" in files:
-            session.write_trajectory("odometry", parse_motion(files["motion"]), device="robot",
+            session.write_trajectory("odometry", parse_motion(files["motion"]), device="robot", motion="commanded",
                                      clock="session", raw=[f"raw/{files['motion'].name}"], decoder="ble-robot")
         if scans is not None:
             session.write_scans("lidar", scans, device="robot", rate_hz=2.0,

@@ -60,6 +60,10 @@ class LocalParams(Params):
     prior_sigma_step: float = param(0.1, "... plus this fraction of the step length", ge=0)
     prior_sigma_yaw_deg: float = param(1.0, "noise of the odometry's / IMU's turn (deg) ...", gt=0)
     prior_sigma_turn: float = param(0.1, "... plus this fraction of the turn", ge=0)
+    command_sigma_step: float = param(0.2, "commanded odometry: the step's noise, as a fraction of the step "
+                                           "(instead of prior_sigma_step)", ge=0)
+    command_sigma_turn: float = param(0.3, "commanded odometry: the turn's noise, as a fraction of the turn "
+                                           "(instead of prior_sigma_turn)", ge=0)
     slip_score_drop: float = param(0.15, "a score this far below the median of the segment's last scans "
                                          "starts a new segment", gt=0)
     slip_window: int = param(30, "scans in that median", ge=2)
@@ -149,10 +153,14 @@ def run_local_slam(
     progress: Callable[[int, int], None] | None = None,
     point_dt: list[np.ndarray] | None = None,
     floors: np.ndarray | None = None,
+    commanded: bool = False,
 ) -> LocalResult:
     """Poses (N, 3) of sensor-frame scans by scan-to-submap matching; empty scans are carried;
     ``floors`` (N,) the floor of every scan (None: all on one): a scan on a new floor starts that
     floor's submaps at its predicted pose.
+
+    ``commanded``: the odometry integrates the motion the robot was told to make, not what its
+    wheels measured (see :func:`_prior_sigma` and :func:`_predict`).
 
     With ``point_dt`` (each point's delay after its scan's time, s) every scan is first motion
     compensated: a point measured τ later is moved by τ times the predicted motion per second, so
@@ -173,7 +181,7 @@ def run_local_slam(
     out_scans = list(scans_xy)
     for k in range(n):
         scan = scans_xy[k]
-        guesses = _predict(k, prev, t, poses, odometry, imu_yaw)
+        guesses = _predict(k, prev, t, poses, odometry, imu_yaw, commanded)
         scan = out_scans[k] = _compensated(k, prev, t, scan, poses, odometry, imu_yaw, point_dt)
         floor = 0 if floors is None else int(floors[k])
         if len(scan) == 0:
@@ -183,7 +191,7 @@ def run_local_slam(
             builder.finish_all()  # a new floor: its own submaps from here
         sub = builder.matching()
         pts = voxel_filter(scan, params.match_voxel)
-        sigma = _prior_sigma(k, prev, odometry, imu_yaw, params) if prev >= 0 else None
+        sigma = _prior_sigma(k, prev, odometry, imu_yaw, params, commanded) if prev >= 0 else None
         if sub is None:
             pose, score = guesses[0], 1.0
         else:
@@ -233,13 +241,17 @@ def deskew(points: np.ndarray, dt: np.ndarray, rate: np.ndarray) -> np.ndarray:
 
 
 def _prior_sigma(k: int, prev: int, odometry: np.ndarray | None, imu_yaw: np.ndarray | None,
-                 params: LocalParams) -> tuple[float, float] | None:
+                 params: LocalParams, commanded: bool = False) -> tuple[float, float] | None:
     """Standard deviation (m, rad) of the odometry's motion (or the IMU's turn: m = 0) from scan
-    ``prev`` to scan k; None without either."""
+    ``prev`` to scan k; None without either. Commanded motion is as good as the robot's response
+    to its commands (``command_sigma_*``: the BLE robot's turns come out 0.7-1.9 times the
+    commanded turn), measured motion as its wheels (``prior_sigma_*``)."""
     if odometry is not None:
         step = relative(odometry[prev], odometry[k])
-        return (params.prior_sigma_xy + params.prior_sigma_step * np.hypot(step[0], step[1]),
-                np.radians(params.prior_sigma_yaw_deg) + params.prior_sigma_turn * abs(wrap_angle(step[2])))
+        per_step, per_turn = ((params.command_sigma_step, params.command_sigma_turn) if commanded
+                              else (params.prior_sigma_step, params.prior_sigma_turn))
+        return (params.prior_sigma_xy + per_step * np.hypot(step[0], step[1]),
+                np.radians(params.prior_sigma_yaw_deg) + per_turn * abs(wrap_angle(step[2])))
     if imu_yaw is not None:
         turn = wrap_angle(imu_yaw[k] - imu_yaw[prev])
         return 0.0, np.radians(params.prior_sigma_yaw_deg) + params.prior_sigma_turn * abs(turn)
@@ -287,10 +299,12 @@ def _slip(k: int, prev: int, start: int, pose: np.ndarray, score: float, scores:
 
 
 def _predict(k: int, prev: int, t: np.ndarray, poses: np.ndarray, odometry: np.ndarray | None,
-             imu_yaw: np.ndarray | None) -> list[np.ndarray]:
+             imu_yaw: np.ndarray | None, commanded: bool = False) -> list[np.ndarray]:
     """Initial guesses of scan k from the last matched scan ``prev``: from odometry when given,
     and from constant velocity (kept as a second guess only when it differs from the first, which
-    catches odometry that stalls and then jumps)."""
+    catches odometry that stalls and then jumps). Commanded odometry does not stall (it is what
+    the robot was told, at the time it was told), so it is the only guess: a robot driven by short
+    turn commands between 2 Hz scans is rarely still turning at the rate of the last interval."""
     if prev < 0:
         return [np.zeros(3)]
     guesses = []
@@ -305,6 +319,8 @@ def _predict(k: int, prev: int, t: np.ndarray, poses: np.ndarray, odometry: np.n
     if imu_yaw is not None:
         for g in guesses + [cv]:
             g[2] = wrap_angle(poses[prev][2] + wrap_angle(imu_yaw[k] - imu_yaw[prev]))
+    if commanded and guesses:
+        return guesses
     if not guesses or np.hypot(*(cv[:2] - guesses[0][:2])) > 0.05 or abs(wrap_angle(cv[2] - guesses[0][2])) > 0.035:
         guesses.append(cv)
     return guesses

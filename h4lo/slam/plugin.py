@@ -93,13 +93,13 @@ FRONTEND = "frontend.npz"  # the local SLAM's result, reused when only the back 
 
 def frontend(session: Session, t: np.ndarray, points: list[np.ndarray], delays: list[np.ndarray] | None,
              params: GridSlamParams, odometry: np.ndarray | None, imu_yaw: np.ndarray | None, floors: np.ndarray,
-             progress: Progress):
+             progress: Progress, commanded: bool = False):
     """The local SLAM of these scans on these floors: the previous run's
     (``derived/poses/frontend.npz``) when it had the same inputs (scans, point delays, odometry
-    through the mount, IMU yaw, the scans' floors) and front-end parameters (``local``,
+    through the mount and whether it is commanded, IMU yaw, the scans' floors) and front-end parameters (``local``,
     ``submaps``; a rejected loop only re-runs the back end), else run now. Returns the result, the
     key of its inputs and whether it was reused."""
-    settings = [__version__, params_dict(params.local), params_dict(params.submaps)]
+    settings = [__version__, params_dict(params.local), params_dict(params.submaps), commanded]
     digest = hashlib.sha256(json.dumps(settings, sort_keys=True, default=str).encode())
     for a in (t, np.concatenate(points) if points else np.zeros((0, 2)), np.array([len(p) for p in points]),
               None if delays is None else (np.concatenate(delays) if delays else np.zeros(0)), odometry, imu_yaw,
@@ -110,7 +110,7 @@ def frontend(session: Session, t: np.ndarray, points: list[np.ndarray], delays: 
     if arrays is not None and str(arrays["key"]) == key:
         return rebuild(arrays, t, points, params.local, params.submaps, odometry, imu_yaw, delays, floors), key, True
     return run_local_slam(t, points, params.local, params.submaps, odometry, imu_yaw, progress, delays,
-                          floors), key, False
+                          floors, commanded), key, False
 
 
 def _read_frontend(path, n: int) -> dict[str, np.ndarray] | None:
@@ -183,8 +183,9 @@ class GridSlam:
         if empty == len(points):
             raise H4loError(f"{session.path}: no scan of {params.scan_stream!r} has valid returns within "
                             f"{params.min_range}-{params.max_range} m")
-        odometry = None
+        odometry, commanded = None, False
         if params.use_odometry and session.has_stream("odometry"):
+            commanded = session.streams()["odometry"].get("motion") == "commanded"
             # the odometry moves the robot; the scans' own pose is the robot's composed with the mount
             odometry = compose(_interp_poses(t, session.read_trajectory("odometry")),
                                sensor_mount(session, params.scan_stream))
@@ -198,7 +199,7 @@ class GridSlam:
         track = session_floors(session, params.floors)
         floor = track.floor_at(t)
         local, key, reused = frontend(session, t, points, delays, params, odometry, imu_yaw, floor,
-                                      lambda d, _: progress(d // 2, n))
+                                      lambda d, _: progress(d // 2, n), commanded)
         verdicts = lidar_verdicts(lambda v: session_floors(session, params.floors, v), t, local.poses, local.scans,
                                   params.submaps.resolution)
         if verdicts:  # the scans decided an ambiguous climb: the floors, and so the submaps, as they say
@@ -206,7 +207,7 @@ class GridSlam:
             if not np.array_equal(track.floor_at(t), floor):
                 floor = track.floor_at(t)
                 local, key, reused = frontend(session, t, points, delays, params, odometry, imu_yaw, floor,
-                                              lambda d, _: progress(d // 2, n))
+                                              lambda d, _: progress(d // 2, n), commanded)
         result = close_loops_and_optimise(t, local.poses, local.scans, params.backend,
                                           lambda d, _: progress(n // 2 + d // 2, n), submaps=local.submaps,
                                           submap_params=params.submaps, breaks=local.breaks,
@@ -223,6 +224,6 @@ class GridSlam:
                    "loop_closures": result.graph["loop_closures"], "correlative_searches": local.searches,
                    "segments": len(local.breaks) + 1, "floors": len(result.floor_maps),
                    "floor_changes": len(track.transitions), "frontend_reused": reused,
-                   "odometry": odometry is not None, "imu_yaw": imu_yaw is not None,
+                   "odometry": odometry is not None, "commanded_odometry": commanded, "imu_yaw": imu_yaw is not None,
                    "seconds": round(elapsed, 2), "scans_per_s": round(n / elapsed, 1)}
         return StageResult(files=files, summary=summary)
