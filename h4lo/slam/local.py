@@ -67,6 +67,8 @@ class LocalParams(Params):
     slip_score_drop: float = param(0.15, "a score this far below the median of the segment's last scans "
                                          "starts a new segment", gt=0)
     slip_window: int = param(30, "scans in that median", ge=2)
+    recompensate: bool = param(True, "motion-compensate each scan again by its matched motion and refine it "
+                                     "once more (scans with point delays)")
     unknown: float = param(0.5, "probability of never observed cells in matching (0.5: neither hit nor free)",
                            gt=0, lt=1)
     levels: tuple[int, ...] = field(default=(2, 1), metadata={"help": "matching levels (pooling factors)"}, init=False)
@@ -114,6 +116,8 @@ def rebuild(arrays: dict[str, np.ndarray], t: np.ndarray, scans_xy: list[np.ndar
     prev = -1
     for k in range(len(scans_xy)):
         out_scans[k] = _compensated(k, prev, t, scans_xy[k], poses, odometry, imu_yaw, point_dt)
+        if inserted[k] and params.recompensate:
+            out_scans[k] = _compensated_by(k, prev, t, scans_xy[k], poses[prev], poses[k], point_dt)
         if not inserted[k]:
             continue
         if k in starts:
@@ -133,6 +137,15 @@ def _compensated(k: int, prev: int, t: np.ndarray, scan: np.ndarray, poses: np.n
         return scan
     guess = _predict(k, prev, t, poses, odometry, imu_yaw)[0]
     return deskew(scan, point_dt[k], relative(poses[prev], guess) / (t[k] - t[prev]))
+
+
+def _compensated_by(k: int, prev: int, t: np.ndarray, scan: np.ndarray, start: np.ndarray, end: np.ndarray,
+                    point_dt: list[np.ndarray] | None) -> np.ndarray:
+    """Scan k motion-compensated by the steady motion from pose ``start`` (of scan ``prev``) to
+    ``end`` (unchanged without point delays)."""
+    if point_dt is None or prev < 0 or not len(scan) or t[k] <= t[prev]:
+        return scan
+    return deskew(scan, point_dt[k], relative(start, end) / (t[k] - t[prev]))
 
 
 def _insert(builder: SubmapBuilder, k: int, pose: np.ndarray, scan: np.ndarray, params: LocalParams,
@@ -215,15 +228,24 @@ def run_local_slam(
                     s2 = sub.grid.score(transform_points(p2, pts))
                     if s2 > score + params.fallback_margin:
                         pose, score = p2, s2
+            if params.recompensate and point_dt is not None:  # the shape the matched motion saw
+                pts = voxel_filter(_compensated_by(k, prev, t, scans_xy[k], poses[prev], pose, point_dt),
+                                   params.match_voxel)
+                pose, _ = refine(levels, pts, pose, pose, params.translation_weight, params.rotation_weight,
+                                 params.iterations, coarse_iterations=params.coarse_iterations)
+                score = sub.grid.score(transform_points(pose, pts))
         slip = _slip(k, prev, breaks[-1] if breaks else 0, pose, score, scores, poses, odometry, imu_yaw, sigma,
                      params) if sub is not None else None
         if slip is not None:  # the better fit is kept; loop closure decides between the two
             breaks.append(k)
             sigmas.append(slip)
             builder.restart()
+        if params.recompensate and point_dt is not None:
+            scan = out_scans[k] = _compensated_by(k, prev, t, scans_xy[k], poses[prev], pose, point_dt)
         poses[k], scores[k] = pose, score
+        same = params.voxel == params.match_voxel and not (params.recompensate and point_dt is not None)
         prev = k
-        _insert(builder, k, pose, scan, params, floor, pts if params.voxel == params.match_voxel else None)
+        _insert(builder, k, pose, scan, params, floor, pts if same else None)
         inserted[k] = True
         if progress is not None and k % 100 == 0:
             progress(k, n)

@@ -28,6 +28,8 @@ HEAD = 'format_version = 1\nname = "x"\ncreated = "2026-01-01T00:00:00Z"\n'
     (HEAD + '[streams.rss]\nkind = "table"\nfile = "streams/rss.csv"\nraw = [1]\n', "'raw'"),
     (HEAD + '[streams.rss]\nkind = "table"\nfile = "streams/rss.csv"\ndecoder = 3\n', "decoder"),
     (HEAD + '[streams.rss]\nkind = "table"\nfile = ""\n', "file"),
+    (HEAD + '[streams.odometry]\nkind = "trajectory"\nfile = "streams/odometry.tum"\nmotion = "guessed"\n', "motion"),
+    (HEAD + '[streams.odometry]\nkind = "trajectory"\nfile = "streams/odometry.tum"\nmotion = 1\n', "motion"),
     (HEAD + '[[floors]]\nindex = "one"\nheight = 0.0\n', "floors[0]"),
     (HEAD + '[access_points.a]\nx = 1\ny = 2\nfloor = "g"\n', "access_points.a"),
 ])

@@ -31,3 +31,11 @@ def test_by_score_alone_standing_still_wins_in_the_corridor():
     t, scans, truth = _corridor_walk()
     local = run_local_slam(t, scans, LocalParams(), SubmapParams(), truth.copy())
     assert abs(local.poses[-1, 0]) < 0.05
+
+
+def test_commanded_odometry_is_the_only_guess():
+    """Odometry that integrates the robot's commands does not stall: the constant-velocity guess
+    (which catches stalls) is not tried, so the robot that starts to drive is followed."""
+    t, scans, truth = _corridor_walk()
+    local = run_local_slam(t, scans, LocalParams(), SubmapParams(), truth.copy(), commanded=True)
+    assert abs(local.poses[-1, 0] - truth[-1, 0]) < 0.05
