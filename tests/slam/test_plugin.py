@@ -112,7 +112,7 @@ def test_the_saved_front_end_rebuilds_its_segments_and_compensated_scans(room):
     points = [scan_at(room, p, noise=0.01, rng=rng) for p in poses]
     delays = [np.linspace(-0.1, 0.0, len(p)) for p in points]
     odometry = poses.copy()
-    odometry[25:, :2] += [1.5, 0.8]  # the wheels slip: the scans do not move with them
+    odometry[25:, 2] += 0.3  # the wheels slip by 17 deg: the scans do not turn with them
     local, submaps = LocalParams(), SubmapParams(scans=10)
     run = run_local_slam(t, points, local, submaps, odometry, point_dt=delays)
     assert run.breaks and len(run.break_sigma) == len(run.breaks)
