@@ -1,26 +1,60 @@
-"""The BLE robot's runs (2 Hz Sweep scans; odometry integrated from the motion commands, declared
-``motion = "commanded"`` by the importer): the front end follows the authors' poses when it takes
-the odometry for what it is, and loses them when it takes it for wheel odometry."""
+"""The BLE robot's runs (2 Hz Sweep scans on a robot turning on the spot; odometry integrated from
+the motion commands, declared ``motion = "commanded"`` by the importer), and slow scans taken
+while turning: each scan is compensated by the motion its match found, not only the predicted."""
 
 import numpy as np
 
 from h4lo.evaluate.slam import ate
-from h4lo.geometry import Trajectory
+from h4lo.geometry import read_tum, wrap_angle
 from h4lo.session import Session
+from h4lo.simulate.building import raycast
 from h4lo.slam.local import LocalParams, run_local_slam
-from h4lo.slam.plugin import _interp_poses, scan_point_delays, scan_points
+from h4lo.slam.plugin import GridSlam, GridSlamParams
 from h4lo.slam.submaps import SubmapParams
+from h4lo.stage import no_progress
 
 
-def test_commanded_odometry_keeps_the_front_end_on_the_authors_track(imported):
+def test_the_ble_robot_s_calib4_run_follows_the_authors_poses(imported, tmp_path):
     s = Session.open(imported("calib4"))
     assert s.streams()["odometry"]["motion"] == "commanded"
-    scans = s.read_scans("lidar")
-    points, delays = scan_points(scans, 0.1, 30.0), scan_point_delays(scans, 0.1, 30.0)
-    odometry = _interp_poses(scans.t, s.read_trajectory("odometry"))
+    result = GridSlam().run(s, GridSlamParams(), no_progress)
+    assert result.summary["commanded_odometry"] is True
+    (tmp_path / "t.tum").write_text(result.files["trajectory.tum"])
+    assert ate(read_tum(tmp_path / "t.tum"), s.poses())["rmse"] < 0.2  # before issue 12b: 0.22-1.9 m
+
+
+def _turning_in_a_room(room, period=0.5, beams=360):
+    """Scans of a LiDAR revolving once per ``period`` s on a robot that turns at 1 rad/s from 5 s to
+    12 s, each point taken from where the robot was when it was measured (stamped at the
+    revolution's end), and odometry that under-counts the turns by a quarter."""
+    t = period * np.arange(40)
+
+    def pose(tt):
+        return np.column_stack([3.0 + 0.05 * tt, np.full(len(tt), 4.0), np.clip(tt - 5.0, 0.0, 7.0)])
+
+    scans, delays = [], []
+    for stamp in t:
+        dt = (np.arange(beams) / beams - 1.0) * period
+        a = 2 * np.pi * np.arange(beams) / beams
+        p = pose(stamp + dt)
+        dist, _ = raycast(room, p[:, :2], a + p[:, 2], 15.0)
+        ok = np.isfinite(dist)
+        scans.append(np.column_stack([dist[ok] * np.cos(a[ok]), dist[ok] * np.sin(a[ok])]))
+        delays.append(dt[ok])
+    truth = pose(t)
+    odometry = truth.copy()
+    odometry[:, 2] *= 0.75
+    return t, scans, delays, truth, odometry
+
+
+def test_scans_are_compensated_by_their_matched_motion(room):
+    t, scans, delays, truth, odometry = _turning_in_a_room(room)
     errors = {}
-    for commanded in (True, False):
-        local = run_local_slam(scans.t, points, LocalParams(), SubmapParams(), odometry.copy(), point_dt=delays,
-                               commanded=commanded)
-        errors[commanded] = ate(Trajectory(scans.t, local.poses), s.poses())["rmse"]
-    assert errors[True] < 0.3 and errors[True] < 0.5 * errors[False], errors
+    for recompensate in (True, False):
+        local = run_local_slam(t, scans, LocalParams(recompensate=recompensate), SubmapParams(), odometry,
+                               point_dt=delays, commanded=True)
+        moved, true_moved = local.poses - local.poses[0], truth - truth[0]
+        errors[recompensate] = (np.abs(wrap_angle(moved[:, 2] - true_moved[:, 2])).max(),
+                                np.hypot(*(moved[:, :2] - true_moved[:, :2]).T).max())
+    assert errors[True][0] < np.radians(4.5) and errors[True][1] < 0.12, errors
+    assert errors[True][0] < 0.6 * errors[False][0] and errors[True][1] < 0.6 * errors[False][1], errors
