@@ -14,7 +14,8 @@
   and 0.96 rad/s, under-count the turns by a fifth);
 - ``lidar`` from ``*_scan.txt`` where present (calib3, calib4; angles counter-clockwise, one
   revolution per record, stamped at its end: ``t`` = the stamp, ``point_dt`` <= 0 along the turn;
-  the bursts of records whose points all lie at one angle are dropped and counted in the notes);
+  points repeating a neighbour's angle and the bursts of records whose points all lie at one angle
+  are dropped and counted in the notes);
 - the authors' LiDAR SLAM poses as the poses stage (``derived/poses/trajectory.tum``) and the
   tag's trajectory as ``ground_truth``, both in the layout frame
   ``p = R(179°)·p_slam + (0.4608, 6.3429)``; the tag sits at (-0.14, 0.01) m in the robot frame
@@ -171,10 +172,11 @@ def parse_motion(path: Path) -> Trajectory:
     return Trajectory(t[keep], np.column_stack([x, y, np.angle(np.exp(1j * yaw))])[keep])
 
 
-def parse_scans(path: Path) -> tuple[Scans, int]:
+def parse_scans(path: Path) -> tuple[Scans, int, int]:
     """Scans of a ``*_scan.txt`` file: an epoch line, then numpy-printed angles (milli-degrees)
-    and distances (cm). Read up to the first incomplete scan; records that are not a revolution
-    are dropped (see :func:`_revolutions`). Returns the scans and the number dropped."""
+    and distances (cm). Read up to the first incomplete scan; points that repeat a neighbour's
+    angle and then records that are not a revolution are dropped (see :func:`_revolutions`).
+    Returns the scans, the number of records and the number of points dropped."""
     text = Path(path).read_text()
     stamps, arrays = [], []
     for body, number in re.findall(r"\[([^\]]*)\]|(\d+\.\d+)", text):
@@ -186,7 +188,10 @@ def parse_scans(path: Path) -> tuple[Scans, int]:
     ang = [arrays[2 * i] for i in range(n)]
     dist = [arrays[2 * i + 1] for i in range(n)]
     n = next((i for i in range(n) if len(ang[i]) != len(dist[i])), n)
-    keep = _revolutions(ang[:n])
+    single = [_single_angles(a) for a in ang[:n]]
+    repeated = sum(int((~m).sum()) for m in single)
+    ang, dist = [a[m] for a, m in zip(ang, single)], [d[m] for d, m in zip(dist, single)]
+    keep = _revolutions(ang)
     stamps, ang, dist = [stamps[i] for i in keep], [ang[i] for i in keep], [dist[i] for i in keep]
     dropped, n = n - len(keep), len(keep)
     counts = np.array([len(a) for a in ang[:n]], np.int64)
@@ -199,7 +204,16 @@ def parse_scans(path: Path) -> tuple[Scans, int]:
     stamp = np.asarray(stamps[:n], float)
     period = float(np.median(np.diff(stamp))) if n > 1 else 0.0
     return Scans(stamp, offsets, angle, rng, np.zeros(len(rng), np.uint8),
-                 point_dt=_sweep_point_dt(period, offsets, angle)), dropped
+                 point_dt=_sweep_point_dt(period, offsets, angle)), dropped, repeated
+
+
+def _single_angles(angles: np.ndarray) -> np.ndarray:
+    """Mask of the points whose angle differs from both neighbours'. A revolving head never
+    measures twice at one angle; the Sweep's file holds runs of up to 90 points at exactly 0 or
+    360 deg beside (and as whole records in) the bursts below (calib3 record 411: 86 of its 508
+    points), which, matched as a line, turned the pose 28 deg too far."""
+    same = np.diff(angles) == 0
+    return ~(np.r_[same, False] | np.r_[False, same])
 
 
 def _revolutions(angles: list[np.ndarray]) -> list[int]:
@@ -260,9 +274,10 @@ class BleRobotImporter(SessionImporter, name="ble-robot", source_kind="folder", 
                  f"{counts['packets']} packets, {counts['not_heard']} 'not heard' entries dropped")
         if counts["damaged_line"]:
             notes += f"; {files['ble'].name} read up to its damaged line {counts['damaged_line']}"
-        scans, dropped = parse_scans(files["scan"]) if "scan" in files else (None, 0)
-        if dropped:
-            notes += f"; {dropped} scan records that are not a revolution dropped"
+        scans, dropped, repeated = parse_scans(files["scan"]) if "scan" in files else (None, 0, 0)
+        if dropped or repeated:
+            notes += (f"; {repeated} scan points repeating a neighbour's angle and {dropped} scan records "
+                      "that are not a revolution dropped")
         session = Session.create(out, f"ble-robot-{params.run}", notes=notes, clock="epoch", devices=[
             {"id": "anchors", "type": "ble-gateway", "model": "6 anchors x 2 receivers"},
             {"id": "tag", "type": "ble-tag", "lever_arm": list(TAG_LEVER)},

@@ -110,14 +110,18 @@ def test_odometry_turns_as_the_authors_poses_turn(imported, run):
     assert np.sqrt(np.mean((turned - truth) ** 2)) < 0.14
 
 
-def test_scan_records_that_are_not_a_revolution_are_dropped(ble_dataset, imported):
+def test_scan_points_and_records_that_are_not_a_revolution_are_dropped(ble_dataset, imported):
     raw = (ble_dataset / "calibration" / "calib4_scan.txt").read_text()
-    records = re.findall(r"\[([^\]]*)\]", raw)[0::2]  # angle arrays (milli-degrees), one per record
-    one_angle = sum(len(set(r.split())) <= 2 for r in records)
+    records = [np.array(r.split(), float) for r in re.findall(r"\[([^\]]*)\]", raw)[0::2]]  # angles, mdeg
+    one_angle = sum(len(set(r)) <= 2 for r in records)
     assert one_angle > 40  # the file's bursts of records whose points all lie at one or two angles
+    repeats = sum(int(np.sum(np.diff(r) == 0)) for r in records if len(set(r)) > 2)
+    assert repeats > 100  # and runs of points at one angle inside whole revolutions
     s = Session.open(imported("calib4"))
     scans = s.read_scans("lidar")
     assert len(scans) <= len(records) - one_angle
-    turned = [np.ptp(np.unwrap(scans.scan(i)[0])) for i in range(len(scans))]
-    assert min(turned) > np.pi  # every kept record turns through at least half a revolution
-    assert f"{len(records) - len(scans)} scan records that are not a revolution dropped" in s.manifest["notes"]
+    for i in range(len(scans)):
+        angle = scans.scan(i)[0]
+        assert np.all(np.diff(angle) != 0)  # no two neighbouring points at one angle
+        assert np.ptp(np.unwrap(angle)) > np.pi  # every kept record turns through at least half a revolution
+    assert f"and {len(records) - len(scans)} scan records that are not a revolution dropped" in s.manifest["notes"]
