@@ -60,9 +60,15 @@ class LocalParams(Params):
     prior_sigma_step: float = param(0.1, "... plus this fraction of the step length", ge=0)
     prior_sigma_yaw_deg: float = param(1.0, "noise of the odometry's / IMU's turn (deg) ...", gt=0)
     prior_sigma_turn: float = param(0.1, "... plus this fraction of the turn", ge=0)
+    command_sigma_step: float = param(0.2, "commanded odometry: the step's noise, as a fraction of the step "
+                                           "(instead of prior_sigma_step)", ge=0)
+    command_sigma_turn: float = param(0.3, "commanded odometry: the turn's noise, as a fraction of the turn "
+                                           "(instead of prior_sigma_turn)", ge=0)
     slip_score_drop: float = param(0.15, "a score this far below the median of the segment's last scans "
                                          "starts a new segment", gt=0)
     slip_window: int = param(30, "scans in that median", ge=2)
+    recompensate: bool = param(True, "motion-compensate each scan again by its matched motion and refine it "
+                                     "once more (scans with point delays)")
     unknown: float = param(0.5, "probability of never observed cells in matching (0.5: neither hit nor free)",
                            gt=0, lt=1)
     levels: tuple[int, ...] = field(default=(2, 1), metadata={"help": "matching levels (pooling factors)"}, init=False)
@@ -110,6 +116,8 @@ def rebuild(arrays: dict[str, np.ndarray], t: np.ndarray, scans_xy: list[np.ndar
     prev = -1
     for k in range(len(scans_xy)):
         out_scans[k] = _compensated(k, prev, t, scans_xy[k], poses, odometry, imu_yaw, point_dt)
+        if inserted[k] and params.recompensate:
+            out_scans[k] = _compensated_by(k, prev, t, scans_xy[k], poses[prev], poses[k], point_dt)
         if not inserted[k]:
             continue
         if k in starts:
@@ -131,6 +139,15 @@ def _compensated(k: int, prev: int, t: np.ndarray, scan: np.ndarray, poses: np.n
     return deskew(scan, point_dt[k], relative(poses[prev], guess) / (t[k] - t[prev]))
 
 
+def _compensated_by(k: int, prev: int, t: np.ndarray, scan: np.ndarray, start: np.ndarray, end: np.ndarray,
+                    point_dt: list[np.ndarray] | None) -> np.ndarray:
+    """Scan k motion-compensated by the steady motion from pose ``start`` (of scan ``prev``) to
+    ``end`` (unchanged without point delays)."""
+    if point_dt is None or prev < 0 or not len(scan) or t[k] <= t[prev]:
+        return scan
+    return deskew(scan, point_dt[k], relative(start, end) / (t[k] - t[prev]))
+
+
 def _insert(builder: SubmapBuilder, k: int, pose: np.ndarray, scan: np.ndarray, params: LocalParams,
             floor: int, filtered: np.ndarray | None = None) -> None:
     """Insert scan k at its pose (``filtered``: the scan's voxel filter by ``params.voxel`` when
@@ -149,10 +166,14 @@ def run_local_slam(
     progress: Callable[[int, int], None] | None = None,
     point_dt: list[np.ndarray] | None = None,
     floors: np.ndarray | None = None,
+    commanded: bool = False,
 ) -> LocalResult:
     """Poses (N, 3) of sensor-frame scans by scan-to-submap matching; empty scans are carried;
     ``floors`` (N,) the floor of every scan (None: all on one): a scan on a new floor starts that
     floor's submaps at its predicted pose.
+
+    ``commanded``: the odometry integrates the motion the robot was told to make, not what its
+    wheels measured (see :func:`_prior_sigma` and :func:`_predict`).
 
     With ``point_dt`` (each point's delay after its scan's time, s) every scan is first motion
     compensated: a point measured τ later is moved by τ times the predicted motion per second, so
@@ -173,7 +194,7 @@ def run_local_slam(
     out_scans = list(scans_xy)
     for k in range(n):
         scan = scans_xy[k]
-        guesses = _predict(k, prev, t, poses, odometry, imu_yaw)
+        guesses = _predict(k, prev, t, poses, odometry, imu_yaw, commanded)
         scan = out_scans[k] = _compensated(k, prev, t, scan, poses, odometry, imu_yaw, point_dt)
         floor = 0 if floors is None else int(floors[k])
         if len(scan) == 0:
@@ -183,7 +204,7 @@ def run_local_slam(
             builder.finish_all()  # a new floor: its own submaps from here
         sub = builder.matching()
         pts = voxel_filter(scan, params.match_voxel)
-        sigma = _prior_sigma(k, prev, odometry, imu_yaw, params) if prev >= 0 else None
+        sigma = _prior_sigma(k, prev, odometry, imu_yaw, params, commanded) if prev >= 0 else None
         if sub is None:
             pose, score = guesses[0], 1.0
         else:
@@ -207,15 +228,24 @@ def run_local_slam(
                     s2 = sub.grid.score(transform_points(p2, pts))
                     if s2 > score + params.fallback_margin:
                         pose, score = p2, s2
+            if params.recompensate and point_dt is not None:  # the shape the matched motion saw
+                pts = voxel_filter(_compensated_by(k, prev, t, scans_xy[k], poses[prev], pose, point_dt),
+                                   params.match_voxel)
+                pose, _ = refine(levels, pts, pose, pose, params.translation_weight, params.rotation_weight,
+                                 params.iterations, coarse_iterations=params.coarse_iterations)
+                score = sub.grid.score(transform_points(pose, pts))
         slip = _slip(k, prev, breaks[-1] if breaks else 0, pose, score, scores, poses, odometry, imu_yaw, sigma,
                      params) if sub is not None else None
         if slip is not None:  # the better fit is kept; loop closure decides between the two
             breaks.append(k)
             sigmas.append(slip)
             builder.restart()
+        if params.recompensate and point_dt is not None:
+            scan = out_scans[k] = _compensated_by(k, prev, t, scans_xy[k], poses[prev], pose, point_dt)
         poses[k], scores[k] = pose, score
+        same = params.voxel == params.match_voxel and not (params.recompensate and point_dt is not None)
         prev = k
-        _insert(builder, k, pose, scan, params, floor, pts if params.voxel == params.match_voxel else None)
+        _insert(builder, k, pose, scan, params, floor, pts if same else None)
         inserted[k] = True
         if progress is not None and k % 100 == 0:
             progress(k, n)
@@ -233,13 +263,17 @@ def deskew(points: np.ndarray, dt: np.ndarray, rate: np.ndarray) -> np.ndarray:
 
 
 def _prior_sigma(k: int, prev: int, odometry: np.ndarray | None, imu_yaw: np.ndarray | None,
-                 params: LocalParams) -> tuple[float, float] | None:
+                 params: LocalParams, commanded: bool = False) -> tuple[float, float] | None:
     """Standard deviation (m, rad) of the odometry's motion (or the IMU's turn: m = 0) from scan
-    ``prev`` to scan k; None without either."""
+    ``prev`` to scan k; None without either. Commanded motion is as good as the robot's response
+    to its commands (``command_sigma_*``: the BLE robot's turns come out 0.7-1.9 times the
+    commanded turn), measured motion as its wheels (``prior_sigma_*``)."""
     if odometry is not None:
         step = relative(odometry[prev], odometry[k])
-        return (params.prior_sigma_xy + params.prior_sigma_step * np.hypot(step[0], step[1]),
-                np.radians(params.prior_sigma_yaw_deg) + params.prior_sigma_turn * abs(wrap_angle(step[2])))
+        per_step, per_turn = ((params.command_sigma_step, params.command_sigma_turn) if commanded
+                              else (params.prior_sigma_step, params.prior_sigma_turn))
+        return (params.prior_sigma_xy + per_step * np.hypot(step[0], step[1]),
+                np.radians(params.prior_sigma_yaw_deg) + per_turn * abs(wrap_angle(step[2])))
     if imu_yaw is not None:
         turn = wrap_angle(imu_yaw[k] - imu_yaw[prev])
         return 0.0, np.radians(params.prior_sigma_yaw_deg) + params.prior_sigma_turn * abs(turn)
@@ -287,10 +321,12 @@ def _slip(k: int, prev: int, start: int, pose: np.ndarray, score: float, scores:
 
 
 def _predict(k: int, prev: int, t: np.ndarray, poses: np.ndarray, odometry: np.ndarray | None,
-             imu_yaw: np.ndarray | None) -> list[np.ndarray]:
+             imu_yaw: np.ndarray | None, commanded: bool = False) -> list[np.ndarray]:
     """Initial guesses of scan k from the last matched scan ``prev``: from odometry when given,
     and from constant velocity (kept as a second guess only when it differs from the first, which
-    catches odometry that stalls and then jumps)."""
+    catches odometry that stalls and then jumps). Commanded odometry does not stall (it is what
+    the robot was told, at the time it was told), so it is the only guess: a robot driven by short
+    turn commands between 2 Hz scans is rarely still turning at the rate of the last interval."""
     if prev < 0:
         return [np.zeros(3)]
     guesses = []
@@ -305,6 +341,8 @@ def _predict(k: int, prev: int, t: np.ndarray, poses: np.ndarray, odometry: np.n
     if imu_yaw is not None:
         for g in guesses + [cv]:
             g[2] = wrap_angle(poses[prev][2] + wrap_angle(imu_yaw[k] - imu_yaw[prev]))
+    if commanded and guesses:
+        return guesses
     if not guesses or np.hypot(*(cv[:2] - guesses[0][:2])) > 0.05 or abs(wrap_angle(cv[2] - guesses[0][2])) > 0.035:
         guesses.append(cv)
     return guesses
