@@ -47,6 +47,8 @@ class HmmParams(Params):
     pool_m: float = param(0.0, "each state pools the training observations around it with Gaussian weights of "
                           "this length (m; 0 = its own only)", ge=0)
     smooth_m: float = param(0.0, "prior of unmeasured states by kernel regression over space, length scale (m; 0 = off)", ge=0)
+    kriging: bool = param(True, "with access point positions: each state's prior from the path-loss trend plus "
+                          "its neighbourhood's kriged residual (length scale by marginal likelihood)")
     trend_var: float = param(1.0, "scale of the path-loss residual variance in the prior of unmeasured states", ge=0)
     estimate: str = param("mean", "estimates.csv position: mean (posterior mean), map or viterbi",
                           choices=("mean", "map", "viterbi"))
@@ -261,7 +263,8 @@ class HmmFingerprints(FingerprintPlugin, name="hmm"):
         """The radio map, with the spatial kernel prior when ``params.smooth_m > 0`` and the
         path-loss residual variance scaled by ``params.trend_var``."""
         return radio_map_from_sums(sums, states.centres, states.floor, states.adjacency, params.std_floor,
-                                   params.shrinkage, ap_pos, params.smooth_m, params.trend_var, params.pool_m)
+                                   params.shrinkage, ap_pos, params.smooth_m, params.trend_var, params.pool_m,
+                                   params.kriging)
 
     def infer(self, rss: np.ndarray, dt: np.ndarray, new_seq: np.ndarray, rm: RadioMap,
               params: HmmParams) -> dict[str, np.ndarray]:

@@ -236,7 +236,8 @@ def train_radio_map(rss: np.ndarray, state: np.ndarray, centres: np.ndarray, flo
 
 def radio_map_from_sums(sums: LabelledSums, centres: np.ndarray, floor: np.ndarray, adjacency: np.ndarray,
                         std_floor: float, shrinkage: float, ap_pos: np.ndarray | None = None,
-                        smooth_m: float = 0.0, trend_var: float = 1.0, pool_m: float = 0.0) -> RadioMap:
+                        smooth_m: float = 0.0, trend_var: float = 1.0, pool_m: float = 0.0,
+                        kriging: bool = False) -> RadioMap:
     """Gaussian per state and access point from the sums of labelled observations.
 
     Each state's mean and variance are shrunk towards a prior with the weight of ``shrinkage``
@@ -286,12 +287,20 @@ def radio_map_from_sums(sums: LabelledSums, centres: np.ndarray, floor: np.ndarr
                                       np.where(n > 0, m, 0.0), n)
         far_m, far_v = pred, trend_var * resid[None, :]
     far_v = np.broadcast_to(far_v, (S, A))
-    if smooth_m > 0:
+    if smooth_m > 0 and not (kriging and ap_pos is not None):
         far_m, far_v = smooth_prior(np.asarray(centres, float), np.asarray(floor), m, n,
                                     np.broadcast_to(far_m, (S, A)), far_v, smooth_m, shrinkage)
     with np.errstate(invalid="ignore", divide="ignore"):
         prior_m = np.where(nb_n > 0, nb_sx / nb_n, far_m)
     prior_v = pooled[None, :] + np.where(nb_n > 0, 0.0, far_v)
+    if kriging and ap_pos is not None:
+        # A measured state shrinks to its kriged (leave-one-out) level, a state without a measured
+        # neighbour takes the kriged one; an unmeasured state beside measured ones keeps their mean.
+        km, kv, _ = kriging_prior(np.asarray(centres, float), np.asarray(floor), np.where(n > 0, m, 0.0), n,
+                                  pred, pooled)
+        use = (n > 0) | (nb_n == 0)
+        prior_m = np.where(use, km, prior_m)
+        prior_v = np.where(nb_n == 0, pooled[None, :] + trend_var * kv, prior_v)
     k = float(shrinkage)
     m0 = np.where(n > 0, m, 0.0)
     v0 = np.where(n > 0, v, 0.0)
@@ -368,6 +377,61 @@ def smooth_prior(centres: np.ndarray, floor: np.ndarray, m: np.ndarray, n: np.nd
     k0 = max(float(weight), 1e-6)
     prior_m = trend + (K @ (n * r)) / (kn + k0)
     return prior_m, trend_v * (k0 / (kn + k0))
+
+
+GP_LENGTHS = (0.35, 0.5, 0.7, 1.0, 1.5, 2.0, 3.0, 4.0, 6.0, 8.0)   # m: the length scales the marginal likelihood chooses from
+
+
+def kriging_prior(centres: np.ndarray, floor: np.ndarray, m: np.ndarray, n: np.ndarray, trend: np.ndarray,
+                  noise_v: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+    """Prior mean and variance ``(S, A)`` of every state's mean RSS by kriging the measured states'
+    residuals from ``trend`` (a Gaussian process per access point and floor, squared-exponential
+    covariance ``s_a^2 exp(-d^2 / (2 l^2))``).
+
+    A measured state's residual is observed with the noise ``noise_v[a] / n`` (``noise_v``: the
+    pooled within-state variance). ``s_a^2`` is the residuals' variance beyond that noise (at
+    least 1 dB^2); the length scale ``l`` (one per building, from ``GP_LENGTHS``) maximises the
+    marginal likelihood of all residuals. A measured state's prior is its leave-one-out
+    prediction (from the other states only), an unmeasured one's the prediction from all; far from
+    measurements the prior returns to the trend with variance ``s_a^2``. Returns the prior mean, its
+    variance and the chosen length scale."""
+    centres, floor = np.asarray(centres, float), np.asarray(floor)
+    S, A = m.shape
+    r = np.where(n > 0, m - trend, 0.0)
+    w = np.where(n > 0, n, 0.0)
+    excess = np.sum(w * r ** 2, axis=0) / np.maximum(w.sum(axis=0), 1.0) - noise_v * np.sum(n > 0, axis=0) / np.maximum(w.sum(axis=0), 1.0)
+    signal = np.maximum(excess, 1.0)
+    d2 = {f: np.sum((centres[floor == f][:, None] - centres[floor == f][None]) ** 2, axis=2) for f in np.unique(floor)}
+
+    def solve(length: float, want: bool):
+        logml, mean, var = 0.0, np.zeros((S, A)), np.broadcast_to(signal, (S, A)).copy()
+        for f, D in d2.items():
+            on = np.flatnonzero(floor == f)
+            C = np.exp(-0.5 * D / length ** 2)
+            for a in range(A):
+                obs = n[on, a] > 0
+                if not obs.any():
+                    continue
+                K = signal[a] * C[np.ix_(obs, obs)] + np.diag(noise_v[a] / n[on[obs], a])
+                L = np.linalg.cholesky(K + 1e-9 * np.eye(len(K)))
+                y = r[on[obs], a]
+                alpha = np.linalg.solve(L.T, np.linalg.solve(L, y))
+                logml -= 0.5 * y @ alpha + np.log(np.diag(L)).sum()
+                if not want:
+                    continue
+                Ks = signal[a] * C[:, obs]
+                mean[on, a] = Ks @ alpha
+                V = np.linalg.solve(L, Ks.T)
+                var[on, a] = np.maximum(signal[a] - np.sum(V * V, axis=0), 0.0)
+                Kinv = np.linalg.solve(L.T, np.linalg.solve(L, np.eye(len(K))))
+                dinv = np.diag(Kinv)     # leave-one-out: mean y - alpha / Kinv_ii, variance 1 / Kinv_ii - noise
+                mean[on[obs], a] = y - alpha / dinv
+                var[on[obs], a] = np.maximum(1.0 / dinv - noise_v[a] / n[on[obs], a], 0.0)
+        return logml, mean, var
+
+    best = max(GP_LENGTHS, key=lambda length: solve(length, False)[0])
+    _, mean, var = solve(best, True)
+    return trend + mean, var, best
 
 
 CHUNK = 4096   # observations per block of the emission products (bounds the temporaries)
