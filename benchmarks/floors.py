@@ -16,11 +16,16 @@
    (an option, not the default). The sessions start with only the ground floor in their manifest, so every other
    floor is found.
 
-3. LiDAR (``--lidar``): on the TEST walks, ambiguous climbs decided by the scans
+3. Choosing the fingerprint model (``--choose``): on the CHOOSE walks labelled with the true
+   poses, the fingerprint stage's self-evaluated p90 for each parameter set of ``MENU``, and the
+   nested leave-one-walk-out figure: each walk scored with the set that has the lowest mean p90
+   over the other walks (:func:`choose_model`). Nothing here uses a TEST seed.
+
+4. LiDAR (``--lidar``): on the TEST walks, ambiguous climbs decided by the scans
    (:func:`lidar_figures`): true changes the IMU is made to under-measure, and a fake climb.
 
 No seed here is used by the tests (they use 1-9, 21, 31, 101-102). Usage:
-``.venv/bin/python benchmarks/floors.py [--pipeline] [--walks N] [--lidar]``; ends with one JSON line.
+``.venv/bin/python benchmarks/floors.py [--pipeline] [--walks N] [--lidar] [--choose]``; ends with one JSON line.
 """
 from __future__ import annotations
 
@@ -43,6 +48,9 @@ TEST = [(1000 + i, floors, lift) for i, (floors, lift) in enumerate([(2, False),
 SPEEDS = (0.05, 0.07, 0.1, 0.14, 0.2, 0.28)
 MINUTES = {2: 4.0, 3: 6.0}
 MARGIN_S = 1.0  # a pose within this of a change of floor is on the stairs / in the lift
+MENU = {"defaults": {}, "kriging off": {"kriging": False}, "kriging off, smooth_m 4": {"kriging": False, "smooth_m": 4.0},
+        "shrinkage 10": {"shrinkage": 10.0}, "trend_var 2": {"trend_var": 2.0}, "motion speed": {"motion": "speed"},
+        "missing detect": {"missing": "detect"}}
 
 
 def changes(truth) -> list[tuple[float, float, str, int]]:
@@ -217,11 +225,49 @@ def pipeline_figures(walk: tuple[int, int, bool], root: Path) -> dict:
     return out
 
 
+def truth_labelled(walk: tuple[int, int, bool], root: Path):
+    """One walk as a session at ``root``, its states made from the true poses (``--poses reference``)."""
+    from h4lo.pipeline import run_pipeline
+    from h4lo.simulate import simulate_session
+
+    seed, floors, lift = walk
+    session = simulate_session(root / f"s{seed}", seed=seed, floors=floors, minutes=MINUTES[floors], lift=lift)
+    session.update_manifest(floors=[{"index": 0, "name": "ground", "height": 0.0}])
+    run_pipeline(session, {"poses": "reference"}, {}, {}, None, stages=("poses", "states"))
+    return session
+
+
+def choose_model(walks: list, menu: dict[str, dict], root: Path) -> dict:
+    """The fingerprint stage's self-evaluated p90 (m) of every walk under every parameter set of
+    ``menu`` (``hmm`` on the states of the true poses), each set's mean, and the nested
+    leave-one-walk-out choice: per walk, the set with the lowest mean over the other walks, and
+    that set's p90 on the walk."""
+    from h4lo.fingerprint.hmm import HmmFingerprints, HmmParams
+
+    p90 = {name: [] for name in menu}
+    for walk in walks:
+        session = truth_labelled(walk, root)
+        for name, kw in menu.items():
+            p90[name].append(HmmFingerprints().run(session, HmmParams(**kw)).summary["p90"])
+        print(f"  seed {walk[0]}: " + ", ".join(f"{name} {v[-1]:.2f}" for name, v in p90.items()), flush=True)
+    table = {name: np.asarray(v) for name, v in p90.items()}
+    chosen, held_out = [], []
+    for i in range(len(walks)):
+        others = {name: float(np.mean(np.delete(v, i))) for name, v in table.items()}
+        best = min(others, key=others.get)
+        chosen.append(best)
+        held_out.append(float(table[best][i]))
+    return {"seeds": [w[0] for w in walks], "p90": {k: [round(float(x), 3) for x in v] for k, v in table.items()},
+            "mean": {k: round(float(v.mean()), 3) for k, v in table.items()}, "chosen": chosen,
+            "nested_mean": round(float(np.mean(held_out)), 3), "nested_p90": [round(x, 3) for x in held_out]}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--pipeline", action="store_true", help="also run the pipeline on the TEST sessions")
     parser.add_argument("--walks", type=int, default=len(TEST), help="TEST walks of the pipeline part")
     parser.add_argument("--lidar", action="store_true", help="also the LiDAR on ambiguous climbs of the TEST walks")
+    parser.add_argument("--choose", action="store_true", help="also the fingerprint model's menu on the CHOOSE walks")
     args = parser.parse_args()
     started = time.perf_counter()
     chosen, scores = choose_speed(CHOOSE, SPEEDS)
@@ -248,6 +294,13 @@ def main() -> None:
         total = {k: sum(r[k] for r in rows) for k in ("cases", "decided", "right")}
         print(f"TEST seeds: {total['cases']} ambiguous climbs, {total['decided']} decided by the scans, {total['right']} right")
         result["lidar"] = {"total": total, "walks": rows}
+    if args.choose:
+        with tempfile.TemporaryDirectory() as tmp:
+            result["choose"] = choose_model(CHOOSE, MENU, Path(tmp))
+        c = result["choose"]
+        print("CHOOSE walks, true poses, mean self-evaluated p90: " + ", ".join(f"{k} {v:.3f} m" for k, v in c["mean"].items())
+              + f"; nested leave-one-walk-out {c['nested_mean']:.3f} m (chosen: "
+              + ", ".join(f"{k} {c['chosen'].count(k)}x" for k in dict.fromkeys(c["chosen"])) + ")")
     if args.pipeline:
         rows = []
         with tempfile.TemporaryDirectory() as tmp:

@@ -227,11 +227,12 @@ class LabelledSums:
 def train_radio_map(rss: np.ndarray, state: np.ndarray, centres: np.ndarray, floor: np.ndarray,
                     adjacency: np.ndarray, aps: list[str], std_floor: float,
                     shrinkage: float, ap_pos: np.ndarray | None = None,
-                    smooth_m: float = 0.0, trend_var: float = 1.0, pool_m: float = 0.0) -> RadioMap:
+                    smooth_m: float = 0.0, trend_var: float = 1.0, pool_m: float = 0.0,
+                    kriging: bool = False) -> RadioMap:
     """Gaussian per state and access point from observations ``rss (B, A)`` labelled ``state``
     (see :func:`radio_map_from_sums`)."""
     return radio_map_from_sums(LabelledSums.of(rss, state, len(centres), aps), centres, floor, adjacency,
-                               std_floor, shrinkage, ap_pos, smooth_m, trend_var, pool_m)
+                               std_floor, shrinkage, ap_pos, smooth_m, trend_var, pool_m, kriging)
 
 
 def radio_map_from_sums(sums: LabelledSums, centres: np.ndarray, floor: np.ndarray, adjacency: np.ndarray,
