@@ -46,10 +46,13 @@ class HmmParams(Params):
     jump: float = param(0.002, "probability of a jump anywhere (occupancy prior) over one bin", gt=0, lt=1)
     pool_m: float = param(0.0, "each state pools the training observations around it with Gaussian weights of "
                           "this length (m; 0 = its own only)", ge=0)
-    smooth_m: float = param(0.0, "prior of unmeasured states by kernel regression over space, length scale (m; 0 = off)", ge=0)
-    kriging: bool = param(True, "with access point positions: each state's prior from the path-loss trend plus "
-                          "its neighbourhood's kriged residual (length scale by marginal likelihood)")
-    trend_var: float = param(1.0, "scale of the path-loss residual variance in the prior of unmeasured states", ge=0)
+    smooth_m: float = param(0.0, "kriging off or no AP positions: prior of unmeasured states by kernel regression "
+                            "over space, length scale (m; 0 = off)", ge=0)
+    kriging: bool = param(True, "with AP positions: the prior of measured states and of states without a measured "
+                          "neighbour is the path-loss trend plus the residual kriged from the measured states "
+                          "(length scale by marginal likelihood)")
+    trend_var: float = param(1.0, "scale of the path-loss residual (or kriging) variance in the prior of states "
+                             "without a measured neighbour", ge=0)
     estimate: str = param("mean", "estimates.csv position: mean (posterior mean), map or viterbi",
                           choices=("mean", "map", "viterbi"))
     z_max: float = param(4.0, "an observation further than this RMS z from every state is unexplained", gt=0)
@@ -260,8 +263,9 @@ class HmmFingerprints(FingerprintPlugin, name="hmm"):
 
     def fit_sums(self, sums: LabelledSums, states: States, params: HmmParams,
                  ap_pos: np.ndarray | None = None) -> RadioMap:
-        """The radio map, with the spatial kernel prior when ``params.smooth_m > 0`` and the
-        path-loss residual variance scaled by ``params.trend_var``."""
+        """The radio map, with the kriging prior (``params.kriging``) or the spatial kernel prior
+        (``params.smooth_m > 0``), the prior variance of states far from data scaled by
+        ``params.trend_var``."""
         return radio_map_from_sums(sums, states.centres, states.floor, states.adjacency, params.std_floor,
                                    params.shrinkage, ap_pos, params.smooth_m, params.trend_var, params.pool_m,
                                    params.kriging)

@@ -256,6 +256,10 @@ def radio_map_from_sums(sums: LabelledSums, centres: np.ndarray, floor: np.ndarr
     With ``smooth_m > 0`` the prior of states without a measured neighbour is instead a kernel
     regression over space (see :func:`smooth_prior`): such a state borrows from the measured
     states on its floor within a few ``smooth_m``, around the path-loss (or global-mean) trend.
+
+    With ``kriging`` and ``ap_pos`` (instead of ``smooth_m``): a measured state is shrunk to its
+    leave-one-out kriged level and a state without a measured neighbour takes the kriged level,
+    with ``trend_var`` x the kriging variance (see :func:`kriging_prior`).
     """
     seen = sums.n.sum(axis=0) > 0
     dropped = tuple(a for a, h in zip(sums.aps, seen) if not h)
