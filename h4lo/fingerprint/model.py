@@ -299,12 +299,12 @@ def radio_map_from_sums(sums: LabelledSums, centres: np.ndarray, floor: np.ndarr
         prior_m = np.where(nb_n > 0, nb_sx / nb_n, far_m)
     prior_v = pooled[None, :] + np.where(nb_n > 0, 0.0, far_v)
     if kriging and ap_pos is not None:
-        # A measured state shrinks to its kriged (leave-one-out) level, a state without a measured
-        # neighbour takes the kriged one; an unmeasured state beside measured ones keeps their mean.
+        # A state without a measured neighbour takes the kriged level; the others keep their
+        # neighbours' mean (the leave-one-out kriged level, tried for measured states, made the
+        # BLE robot runs worse).
         km, kv, _ = kriging_prior(np.asarray(centres, float), np.asarray(floor), np.where(n > 0, m, 0.0), n,
                                   pred, pooled)
-        use = (n > 0) | (nb_n == 0)
-        prior_m = np.where(use, km, prior_m)
+        prior_m = np.where(nb_n == 0, km, prior_m)
         prior_v = np.where(nb_n == 0, pooled[None, :] + trend_var * kv, prior_v)
     k = float(shrinkage)
     m0 = np.where(n > 0, m, 0.0)
