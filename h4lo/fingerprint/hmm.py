@@ -48,9 +48,9 @@ class HmmParams(Params):
                           "this length (m; 0 = its own only)", ge=0)
     smooth_m: float = param(0.0, "kriging off or no AP positions: prior of unmeasured states by kernel regression "
                             "over space, length scale (m; 0 = off)", ge=0)
-    kriging: bool = param(True, "with AP positions: the prior of measured states and of states without a measured "
-                          "neighbour is the path-loss trend plus the residual kriged from the measured states "
-                          "(length scale by marginal likelihood)")
+    kriging: bool = param(True, "with AP positions: the prior of states without a measured neighbour is the "
+                          "path-loss trend plus the residual kriged from the measured states (length scale by "
+                          "marginal likelihood)")
     trend_var: float = param(1.0, "scale of the path-loss residual (or kriging) variance in the prior of states "
                              "without a measured neighbour", ge=0)
     estimate: str = param("mean", "estimates.csv position: mean (posterior mean), map or viterbi",

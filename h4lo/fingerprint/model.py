@@ -257,9 +257,9 @@ def radio_map_from_sums(sums: LabelledSums, centres: np.ndarray, floor: np.ndarr
     regression over space (see :func:`smooth_prior`): such a state borrows from the measured
     states on its floor within a few ``smooth_m``, around the path-loss (or global-mean) trend.
 
-    With ``kriging`` and ``ap_pos`` (instead of ``smooth_m``): a measured state is shrunk to its
-    leave-one-out kriged level and a state without a measured neighbour takes the kriged level,
-    with ``trend_var`` x the kriging variance (see :func:`kriging_prior`).
+    With ``kriging`` and ``ap_pos`` (instead of ``smooth_m``): a state without a measured
+    neighbour takes the trend plus the kriged residual, with ``trend_var`` x the kriging variance
+    (see :func:`kriging_prior`).
     """
     seen = sums.n.sum(axis=0) > 0
     dropped = tuple(a for a, h in zip(sums.aps, seen) if not h)
@@ -396,19 +396,19 @@ def kriging_prior(centres: np.ndarray, floor: np.ndarray, m: np.ndarray, n: np.n
     A measured state's residual is observed with the noise ``noise_v[a] / n`` (``noise_v``: the
     pooled within-state variance). ``s_a^2`` is the residuals' variance beyond that noise (at
     least 1 dB^2); the length scale ``l`` (one per building, from ``GP_LENGTHS``) maximises the
-    marginal likelihood of all residuals. A measured state's prior is its leave-one-out
-    prediction (from the other states only), an unmeasured one's the prediction from all; far from
-    measurements the prior returns to the trend with variance ``s_a^2``. Returns the prior mean, its
-    variance and the chosen length scale."""
+    marginal likelihood of all residuals. Far from measurements the prior returns to the trend
+    with variance ``s_a^2``. Returns the prior mean, its variance (of the state's mean level) and
+    the chosen length scale."""
     centres, floor = np.asarray(centres, float), np.asarray(floor)
     S, A = m.shape
     r = np.where(n > 0, m - trend, 0.0)
     w = np.where(n > 0, n, 0.0)
-    excess = np.sum(w * r ** 2, axis=0) / np.maximum(w.sum(axis=0), 1.0) - noise_v * np.sum(n > 0, axis=0) / np.maximum(w.sum(axis=0), 1.0)
-    signal = np.maximum(excess, 1.0)
+    total = np.maximum(w.sum(axis=0), 1.0)    # E[n r^2] = n s^2 + noise: the excess of the weighted residuals
+    signal = np.maximum((np.sum(w * r ** 2, axis=0) - noise_v * np.sum(n > 0, axis=0)) / total, 1.0)
     d2 = {f: np.sum((centres[floor == f][:, None] - centres[floor == f][None]) ** 2, axis=2) for f in np.unique(floor)}
 
-    def solve(length: float, want: bool):
+    def solve(length: float, want: bool) -> tuple[float, np.ndarray, np.ndarray]:
+        """The log marginal likelihood at ``length`` (and with ``want`` the predictions)."""
         logml, mean, var = 0.0, np.zeros((S, A)), np.broadcast_to(signal, (S, A)).copy()
         for f, D in d2.items():
             on = np.flatnonzero(floor == f)
@@ -428,10 +428,6 @@ def kriging_prior(centres: np.ndarray, floor: np.ndarray, m: np.ndarray, n: np.n
                 mean[on, a] = Ks @ alpha
                 V = np.linalg.solve(L, Ks.T)
                 var[on, a] = np.maximum(signal[a] - np.sum(V * V, axis=0), 0.0)
-                Kinv = np.linalg.solve(L.T, np.linalg.solve(L, np.eye(len(K))))
-                dinv = np.diag(Kinv)     # leave-one-out: mean y - alpha / Kinv_ii, variance 1 / Kinv_ii - noise
-                mean[on[obs], a] = y - alpha / dinv
-                var[on[obs], a] = np.maximum(1.0 / dinv - noise_v[a] / n[on[obs], a], 0.0)
         return logml, mean, var
 
     best = max(GP_LENGTHS, key=lambda length: solve(length, False)[0])
