@@ -15,10 +15,11 @@ Parameters are chosen on in-memory arrays (the plugins' own ``fit`` / ``infer`` 
 observations, the same numbers as through model files); every reported held-out figure goes
 through the plugins' ``train`` / ``localise`` (model files, ``estimates.csv``).
 
-Usage: ``.venv/bin/python benchmarks/fingerprints.py [DATASET_DIR] [--quick] [--cache DIR]``:
+Usage: ``.venv/bin/python benchmarks/fingerprints.py [DATASET_DIR] [--quick] [--fixed] [--cache DIR]``:
 ``--quick`` runs the nested leave-one-run-out only (for iterating; the reported figures come
-from a full run); ``--cache DIR`` keeps the imported sessions in DIR between runs. Ends with one
-JSON line.
+from a full run); ``--fixed`` only the leave-one-run-out of the HMM at the fixed parameter sets
+``FIXED`` (states 0.6/0.2 with fill, ``bin_s`` 1 s; the check of a default before it moves);
+``--cache DIR`` keeps the imported sessions in DIR between runs. Ends with one JSON line.
 """
 from __future__ import annotations
 
@@ -47,6 +48,8 @@ RUNS = ["calib1", "calib2", "calib3", "calib4"]
 STATE_GRID = [(0.6, 0.2, False), (0.6, 0.2, True), (0.4, 0.1, True)]   # buffer states: size, buffer, fill
 HMM_GRID = [dict(std_floor=f, stay=s, bin_s=b, shrinkage=k, smooth_m=m, trend_var=v) for f in (5.0, 7.0)
             for s in (0.5, 0.8) for b in (0.5, 1.0) for k in (3.0, 10.0) for m in (0.0, 1.0) for v in (1.0, 4.0)]
+FIXED = {"defaults": {}, "kriging off": {"kriging": False}, "shrinkage 10, trend_var 4": {"shrinkage": 10.0, "trend_var": 4.0},
+         "shrinkage 10, trend_var 4, kriging off": {"shrinkage": 10.0, "trend_var": 4.0, "kriging": False}}
 KNN_GRID = [dict(k=k, bin_s=b, split_rx=x) for k in (1, 3, 5) for b in (0.5, 1.0) for x in (True, False)]
 
 
@@ -216,6 +219,21 @@ def test_walk(b: Bench, dataset: Path) -> dict:
     return out
 
 
+def fixed_sets(b: Bench) -> dict:
+    """Leave one calibration run out for each HMM parameter set of ``FIXED`` (states 0.6/0.2 with
+    fill, ``bin_s`` 1 s; the plugin's ``fit`` / ``infer`` on cached arrays): per-run mean and p90 (m)."""
+    out = {}
+    for name, kw in FIXED.items():
+        params = HmmFingerprints.Params(**{"bin_s": 1.0, **kw})
+        errors = {t: b.quick_errors([r for r in RUNS if r != t], t, HmmFingerprints(), params, 0.6, 0.2, True) for t in RUNS}
+        out[name] = {"mean": round(float(np.mean([e.mean() for e in errors.values()])), 3),
+                     "p90": round(float(np.mean([np.percentile(e, 90) for e in errors.values()])), 3),
+                     "per_run": {t: round(float(e.mean()), 3) for t, e in errors.items()}}
+        print(f"  {name}: mean {out[name]['mean']:.3f} m, p90 {out[name]['p90']:.3f} m, per run "
+              + ", ".join(f"{t} {v:.3f}" for t, v in out[name]["per_run"].items()), flush=True)
+    return out
+
+
 def pooled_blocks(b: Bench, chosen: dict[str, dict], folds: int = 5) -> dict:
     """Time-blocked cross-validation over the pooled calibration runs: each run is cut into
     ``folds`` contiguous blocks; a block is localised by a model trained on every other block of
@@ -367,9 +385,16 @@ def main() -> None:
     ap.add_argument("dataset", nargs="?", type=Path,
                     default=Path(__file__).resolve().parents[1].parent / "shared" / "datasets" / "ble-rss-robot")
     ap.add_argument("--quick", action="store_true", help="nested leave-one-run-out only")
+    ap.add_argument("--fixed", action="store_true", help="only the HMM at the fixed parameter sets FIXED")
     ap.add_argument("--cache", type=Path, help="keep the imported sessions in this folder between runs")
     args = ap.parse_args()
     dataset = args.dataset
+    if args.fixed:
+        with tempfile.TemporaryDirectory() as tmp:
+            b = Bench(dataset, Path(tmp), args.cache or Path(tmp) / "sessions", RUNS)
+            print("leave one calibration run out at fixed parameters (states 0.6/0.2 with fill, bin_s 1 s):", flush=True)
+            print(json.dumps({"benchmark": "fingerprints", "fixed": fixed_sets(b)}))
+        return
     started = time.perf_counter()
     walk = pooled = grid = fast = {}
     with tempfile.TemporaryDirectory() as tmp:
