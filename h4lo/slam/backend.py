@@ -93,6 +93,10 @@ class BackendParams(Params):
     wide_min_isotropy: float = param(0.1, "... and a wide-search loop whose match constrains its position in one "
                                           "direction less than this fraction of the other (eigenvalues of the "
                                           "match's normal matrix: a corridor) is refused", ge=0, le=1)
+    wide_min_known: float = param(0.3, "a wide-search match with between this and loop_min_known of its scan on "
+                                       "observed cells (a long-range revisit seeing far beyond the submap) is kept as "
+                                       "weak evidence: it enters only with a pairwise-consistent partner, never on the "
+                                       "scan after it alone", ge=0, le=1)
     optimise_every: int = param(90, "optimise after this many scans when there are new loops ...", ge=1)
     correction_distance: float = param(0.3, "... or at once when a loop moves its scan this far (m) ...", ge=0)
     correction_angle_deg: float = param(3.0, "... or turns it this much (deg)", ge=0)
@@ -318,7 +322,7 @@ def close_loops_and_optimise(
     depth = max(int(np.ceil(np.log2(2 * win_cells + 1))) - 1, 0)
     stats = {"loop_queries": 0, "loops_rejected_by_drift": 0, "wide_searches": 0, "wide_loops": 0,
              "verified_loops": 0, "confirmed_loops": 0, "wide_refused": 0, "unverified_left": 0,
-             "wide_search_s": 0.0}
+             "weak_loops": 0, "wide_search_s": 0.0}
     refused = _refused_pairs(t, params.rejected_loops)
     closed_until: dict[int, float] = {}  # submap -> path length before which it is not searched again
     wide_until: dict[int, float] = {}  # the same for wide searches
@@ -338,16 +342,22 @@ def close_loops_and_optimise(
         cache.move_to_end(key)
         return cache[key]
 
-    def confirm(cand: _Candidate, loop: _Tentative, pose: np.ndarray) -> list[_Tentative]:
+    def confirm(cand: _Candidate, loop: _Tentative, pose: np.ndarray, weak: bool) -> list[_Tentative]:
         """A wide-search loop's group. Refused along a corridor, or when the scan
         ``confirm_distance`` further on matches best elsewhere than the loop puts it; with that
         scan's loop when it agrees and the correction is within the propagated uncertainty; else
         (no match further on, or a correction beyond that uncertainty) it waits for a
-        pairwise-consistent partner from another search."""
+        pairwise-consistent partner from another search. A ``weak`` match (too little of its
+        scan on observed cells to stand alone) always waits for such a partner."""
         lm = loop_map(cand.sub)
         if _isotropy(lm, scans_xy[loop.k], pose) < params.wide_min_isotropy:
             stats["wide_refused"] += 1
             return []
+        if weak:
+            stats["weak_loops"] += 1
+            group = _verify(loop, tentative, est, poses, path, unc, params)
+            stats["verified_loops"] += len(group)
+            return group
         follow = _follow_up(loop, pose, lm, poses, scans_xy, path, chain.breaks, params)
         if follow is not None and not consistent(loop, follow, est, poses, unc, params):
             stats["wide_refused"] += 1
@@ -359,7 +369,8 @@ def close_loops_and_optimise(
         stats["verified_loops"] += len(group)
         return group
 
-    def accept(cand: _Candidate, k: int, pose: np.ndarray, score: float, gate: float, wide: bool = False) -> int:
+    def accept(cand: _Candidate, k: int, pose: np.ndarray, score: float, known: float, gate: float,
+               wide: bool = False) -> int:
         """Loops entered into the graph by this match: within the drift gate at once, within the
         propagated uncertainty once enough loops agree, beyond it none; a wide-search loop with
         ``wide_confirm`` as ``confirm`` says."""
@@ -367,7 +378,7 @@ def close_loops_and_optimise(
         correction = float(np.hypot(*(pose[:2] - cand.guess[:2])))
         loop = _Tentative(cand.sub, k, relative(poses[cand.sub.anchor], pose), score)
         if wide and params.wide_confirm:
-            group = confirm(cand, loop, pose)
+            group = confirm(cand, loop, pose, known < params.loop_min_known)
         elif correction > max(gate, cand.reach):
             stats["loops_rejected_by_drift"] += 1  # more than the front end can have drifted
             return 0
@@ -420,7 +431,8 @@ def close_loops_and_optimise(
                 angular = max(np.radians(params.loop_angular_window_deg), min(cand.yaw_reach, np.pi))
                 started = time.process_time()
                 match = _match_loop(loop_map(cand.sub), pts, scans_xy[k], cand.guess, window, params,
-                                    angular)
+                                    angular, min_known=min(params.wide_min_known, params.loop_min_known)
+                                    if params.wide_confirm else None)
                 stats["wide_search_s"] += time.process_time() - started
                 if match is not None:
                     gate = params.loop_max_correction + params.loop_drift * (path[k] - path[cand.sub.nodes[-1]])
@@ -692,18 +704,21 @@ class _LoopMap:
 
 def _match_loop(loop_map: _LoopMap, points: np.ndarray, scan: np.ndarray, guess: np.ndarray,
                 window: float, params: BackendParams, angular_window: float,
-                min_score: float | None = None) -> tuple[np.ndarray, float] | None:
+                min_score: float | None = None, min_known: float | None = None
+                ) -> tuple[np.ndarray, float, float] | None:
     """Branch-and-bound search of the scan in the submap within ``window`` m of ``guess`` (the best
-    pose there), refined on the full scan; the pose and score, or None below ``min_score``
-    (default ``loop_min_score``; or with less than ``loop_min_known`` of the scan on observed cells)."""
+    pose there), refined on the full scan; the pose, score and fraction of the scan on observed
+    cells, or None below ``min_score`` (default ``loop_min_score``) or with less than
+    ``min_known`` (default ``loop_min_known``) of the scan on observed cells."""
     min_score = params.loop_min_score if min_score is None else min_score
+    min_known = params.loop_min_known if min_known is None else min_known
     found = search(loop_map.pyramid, points, guess, window, angular_window, min_score,
                    np.radians(params.loop_angular_step_deg))
     if found is None:
         return None
     pose, _ = refine([loop_map.view], scan, found[0], translation_weight=0.0, rotation_weight=0.0, iterations=10)
     score, known = loop_map.score(transform_points(pose, scan))
-    return (pose, score) if score >= min_score and known >= params.loop_min_known else None
+    return (pose, score, known) if score >= min_score and known >= min_known else None
 
 
 def _optimise_prefix(est: np.ndarray, poses: np.ndarray, loops: _Edges, m: int,

@@ -123,3 +123,35 @@ def test_wide_search_loops_that_disagree_are_refused(excerpt):
     accepted = _verify(loop(far), pool, est, poses, path, unc, params)
     assert sorted(c.k for c in accepted) == [315, far]
     assert all(c.k in (300, 305, 310, near) for c in pool)
+
+
+def test_a_revisit_seeing_far_beyond_its_submaps_closes_only_with_a_partner(excerpt):
+    """Submaps built from the scans cut to 4 m (what they observed is a strip along the path) and
+    revisit scans of up to 30 m: the right match has less of its scan on observed cells than
+    ``loop_min_known``. Kept as weak evidence (``wide_min_known``) it enters the graph once a
+    second weak match 2 m further on agrees with it, never alone (no partner possible:
+    ``wide_agree`` 99); held to ``loop_min_known`` the revisit is never closed."""
+    t, poses, points, revisit = excerpt
+    slipped = _slipped(poses)
+    short = [p[np.hypot(p[:, 0], p[:, 1]) <= 4.0] for p in points]
+    builder = SubmapBuilder(0.05, 60)
+    for k, (pose, pts) in enumerate(zip(slipped, short)):
+        if k == BREAK:
+            builder.restart()
+        builder.insert(k, pose, transform_points(pose, pts))
+    builder.finish_all()
+    sigma = np.array([[1.5, 1.5, np.radians(5.0)]])
+
+    def run(**kw):
+        return close_loops_and_optimise(t, slipped, points, BackendParams(**kw), submaps=builder.submaps,
+                                        breaks=[BREAK], break_sigma=sigma)
+
+    weak = run()
+    assert weak.stats["weak_loops"] >= 2 and weak.stats["verified_loops"] >= 2
+    assert _revisit_error(t, weak.poses, revisit) < 0.25
+    alone = run(wide_agree=99)
+    assert alone.stats["weak_loops"] >= 1 and alone.stats["wide_loops"] == 0
+    assert _revisit_error(t, alone.poses, revisit) > 1.0
+    strict = run(wide_min_known=BackendParams().loop_min_known)
+    assert strict.stats["weak_loops"] == 0 and strict.stats["wide_loops"] == 0
+    assert _revisit_error(t, strict.poses, revisit) > 1.0
