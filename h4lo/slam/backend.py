@@ -94,9 +94,10 @@ class BackendParams(Params):
                                           "direction less than this fraction of the other (eigenvalues of the "
                                           "match's normal matrix: a corridor) is refused", ge=0, le=1)
     wide_min_known: float = param(0.3, "a wide-search match with between this and loop_min_known of its scan on "
-                                       "observed cells (a long-range revisit seeing far beyond the submap) is kept as "
-                                       "weak evidence: it enters only with a pairwise-consistent partner, never on the "
-                                       "scan after it alone", ge=0, le=1)
+                                       "observed cells (a long-range revisit seeing far beyond the submap) is weak "
+                                       "evidence: it enters only when the scan after it agrees (matched with as "
+                                       "little), its correction lies within the propagated uncertainty and a "
+                                       "pairwise-consistent partner agrees; never alone", ge=0, le=1)
     optimise_every: int = param(90, "optimise after this many scans when there are new loops ...", ge=1)
     correction_distance: float = param(0.3, "... or at once when a loop moves its scan this far (m) ...", ge=0)
     correction_angle_deg: float = param(3.0, "... or turns it this much (deg)", ge=0)
@@ -353,15 +354,19 @@ def close_loops_and_optimise(
         if _isotropy(lm, scans_xy[loop.k], pose) < params.wide_min_isotropy:
             stats["wide_refused"] += 1
             return []
-        if weak:
+        follow = _follow_up(loop, pose, lm, poses, scans_xy, path, chain.breaks, params,
+                            params.wide_min_known if weak else None)
+        if follow is not None and not consistent(loop, follow, est, poses, unc, params):
+            stats["wide_refused"] += 1
+            return []
+        if weak:  # the scan further on must agree, the correction lie within the reach, and a partner agree
+            if follow is None or not _plausible(pose, cand):
+                stats["wide_refused"] += 1
+                return []
             stats["weak_loops"] += 1
             group = _verify(loop, tentative, est, poses, path, unc, params)
             stats["verified_loops"] += len(group)
             return group
-        follow = _follow_up(loop, pose, lm, poses, scans_xy, path, chain.breaks, params)
-        if follow is not None and not consistent(loop, follow, est, poses, unc, params):
-            stats["wide_refused"] += 1
-            return []
         if follow is not None and _plausible(pose, cand):
             stats["confirmed_loops"] += 1
             return [loop, follow]
@@ -565,10 +570,11 @@ def _isotropy(loop_map: "_LoopMap", scan: np.ndarray, pose: np.ndarray) -> float
 
 def _follow_up(loop: _Tentative, pose: np.ndarray, loop_map: "_LoopMap", poses: np.ndarray,
                scans_xy: list[np.ndarray], path: np.ndarray, breaks: np.ndarray,
-               params: BackendParams) -> _Tentative | None:
+               params: BackendParams, min_known: float | None = None) -> _Tentative | None:
     """The first scan ``confirm_distance`` of path after the loop's (none across a segment break),
     searched in the usual window around where the loop puts it: its best match there as a loop, or
-    None when nothing there scores ``confirm_min_score``."""
+    None when nothing there scores ``confirm_min_score`` (with ``min_known`` of it on observed
+    cells, default ``loop_min_known``)."""
     k = loop.k
     k2 = int(np.searchsorted(path, path[k] + params.confirm_distance))
     while k2 < len(poses) and not len(scans_xy[k2]):
@@ -578,7 +584,7 @@ def _follow_up(loop: _Tentative, pose: np.ndarray, loop_map: "_LoopMap", poses: 
     guess = compose(pose, relative(poses[k], poses[k2]))
     pts = adaptive_voxel_filter(scans_xy[k2], params.loop_voxel, params.loop_max_points)
     found = _match_loop(loop_map, pts, scans_xy[k2], guess, params.loop_linear_window, params,
-                        np.radians(params.loop_angular_window_deg), params.confirm_min_score)
+                        np.radians(params.loop_angular_window_deg), params.confirm_min_score, min_known)
     if found is None:
         return None
     return _Tentative(loop.sub, k2, relative(poses[loop.sub.anchor], found[0]), found[1])
