@@ -349,7 +349,8 @@ def close_loops_and_optimise(
         scan's loop when it agrees and the correction is within the propagated uncertainty; else
         (no match further on, or a correction beyond that uncertainty) it waits for a
         pairwise-consistent partner from another search. A ``weak`` match (too little of its
-        scan on observed cells to stand alone) always waits for such a partner."""
+        scan on observed cells to stand alone) needs all three: the scan further on agreeing,
+        the correction within the uncertainty, and such a partner."""
         lm = loop_map(cand.sub)
         if _isotropy(lm, scans_xy[loop.k], pose) < params.wide_min_isotropy:
             stats["wide_refused"] += 1

@@ -128,9 +128,9 @@ def test_wide_search_loops_that_disagree_are_refused(excerpt):
 def test_a_revisit_seeing_far_beyond_its_submaps_closes_only_with_a_partner(excerpt):
     """Submaps built from the scans cut to 4 m (what they observed is a strip along the path) and
     revisit scans of up to 30 m: the right match has less of its scan on observed cells than
-    ``loop_min_known``. Kept as weak evidence (``wide_min_known``) it enters the graph once a
-    second weak match 2 m further on agrees with it, never alone (no partner possible:
-    ``wide_agree`` 99); held to ``loop_min_known`` the revisit is never closed."""
+    ``loop_min_known``. Kept as weak evidence (``wide_min_known``) it enters the graph once the
+    scan 2 m further on agrees and a second weak match agrees with it, never alone (no partner
+    possible: ``wide_agree`` 99); held to ``loop_min_known`` the revisit is never closed."""
     t, poses, points, revisit = excerpt
     slipped = _slipped(poses)
     short = [p[np.hypot(p[:, 0], p[:, 1]) <= 4.0] for p in points]
