@@ -355,13 +355,16 @@ def close_loops_and_optimise(
         if _isotropy(lm, scans_xy[loop.k], pose) < params.wide_min_isotropy:
             stats["wide_refused"] += 1
             return []
+        if weak and not _plausible(pose, cand):  # before the search further on: it could not help
+            stats["wide_refused"] += 1
+            return []
         follow = _follow_up(loop, pose, lm, poses, scans_xy, path, chain.breaks, params,
                             params.wide_min_known if weak else None)
         if follow is not None and not consistent(loop, follow, est, poses, unc, params):
             stats["wide_refused"] += 1
             return []
-        if weak:  # the scan further on must agree, the correction lie within the reach, and a partner agree
-            if follow is None or not _plausible(pose, cand):
+        if weak:  # the correction within the reach, the scan further on agreeing, and a partner
+            if follow is None:
                 stats["wide_refused"] += 1
                 return []
             stats["weak_loops"] += 1
