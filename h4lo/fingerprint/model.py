@@ -13,6 +13,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from scipy.linalg import cholesky, solve_triangular
+from scipy.spatial.distance import cdist
 
 from h4lo.errors import H4loError
 from h4lo.jsonfiles import json_default
@@ -387,6 +389,18 @@ def smooth_prior(centres: np.ndarray, floor: np.ndarray, m: np.ndarray, n: np.nd
 GP_LENGTHS = (0.35, 0.5, 0.7, 1.0, 1.5, 2.0, 3.0, 4.0, 6.0, 8.0)   # m: the length scales the marginal likelihood chooses from
 
 
+GP_STATES = 500   # measured states at most in one access point's Gaussian process on a floor
+
+
+def gp_states(measured: np.ndarray) -> np.ndarray:
+    """The measured states (indices) a floor's Gaussian process conditions on: all of them, or
+    ``GP_STATES`` picked evenly in state order on a larger floor (the factorisation is cubic in
+    them: 500 take about a second per access point and length scale, 2,000 a minute)."""
+    if len(measured) <= GP_STATES:
+        return measured
+    return measured[np.linspace(0, len(measured) - 1, GP_STATES).round().astype(int)]
+
+
 def kriging_prior(centres: np.ndarray, floor: np.ndarray, m: np.ndarray, n: np.ndarray, trend: np.ndarray,
                   noise_v: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
     """Prior mean and variance ``(S, A)`` of every state's mean RSS by kriging the measured states'
@@ -396,7 +410,7 @@ def kriging_prior(centres: np.ndarray, floor: np.ndarray, m: np.ndarray, n: np.n
     A measured state's residual is observed with the noise ``noise_v[a] / n`` (``noise_v``: the
     pooled within-state variance). ``s_a^2`` is the residuals' variance beyond that noise (at
     least 1 dB^2); the length scale ``l`` (one per building, from ``GP_LENGTHS``) maximises the
-    marginal likelihood of all residuals. Far from measurements the prior returns to the trend
+    marginal likelihood of the residuals (of at most ``GP_STATES`` measured states per floor). Far from measurements the prior returns to the trend
     with variance ``s_a^2``. Returns the prior mean, its variance (of the state's mean level) and
     the chosen length scale."""
     centres, floor = np.asarray(centres, float), np.asarray(floor)
@@ -405,28 +419,26 @@ def kriging_prior(centres: np.ndarray, floor: np.ndarray, m: np.ndarray, n: np.n
     w = np.where(n > 0, n, 0.0)
     total = np.maximum(w.sum(axis=0), 1.0)    # E[n r^2] = n s^2 + noise: the excess of the weighted residuals
     signal = np.maximum((np.sum(w * r ** 2, axis=0) - noise_v * np.sum(n > 0, axis=0)) / total, 1.0)
-    d2 = {f: np.sum((centres[floor == f][:, None] - centres[floor == f][None]) ** 2, axis=2) for f in np.unique(floor)}
+    floors = {f: np.flatnonzero(floor == f) for f in np.unique(floor)}
 
     def solve(length: float, want: bool) -> tuple[float, np.ndarray, np.ndarray]:
         """The log marginal likelihood at ``length`` (and with ``want`` the predictions)."""
         logml, mean, var = 0.0, np.zeros((S, A)), np.broadcast_to(signal, (S, A)).copy()
-        for f, D in d2.items():
-            on = np.flatnonzero(floor == f)
-            C = np.exp(-0.5 * D / length ** 2)
+        for on in floors.values():
             for a in range(A):
-                obs = n[on, a] > 0
-                if not obs.any():
+                obs = gp_states(on[n[on, a] > 0])
+                if not len(obs):
                     continue
-                K = signal[a] * C[np.ix_(obs, obs)] + np.diag(noise_v[a] / n[on[obs], a])
-                L = np.linalg.cholesky(K + 1e-9 * np.eye(len(K)))
-                y = r[on[obs], a]
-                alpha = np.linalg.solve(L.T, np.linalg.solve(L, y))
+                K = signal[a] * np.exp(-0.5 * cdist(centres[obs], centres[obs], "sqeuclidean") / length ** 2)
+                L = cholesky(K + np.diag(noise_v[a] / n[obs, a] + 1e-9), lower=True)
+                y = r[obs, a]
+                alpha = solve_triangular(L, solve_triangular(L, y, lower=True), lower=True, trans="T")
                 logml -= 0.5 * y @ alpha + np.log(np.diag(L)).sum()
                 if not want:
                     continue
-                Ks = signal[a] * C[:, obs]
+                Ks = signal[a] * np.exp(-0.5 * cdist(centres[on], centres[obs], "sqeuclidean") / length ** 2)
                 mean[on, a] = Ks @ alpha
-                V = np.linalg.solve(L, Ks.T)
+                V = solve_triangular(L, Ks.T, lower=True)
                 var[on, a] = np.maximum(signal[a] - np.sum(V * V, axis=0), 0.0)
         return logml, mean, var
 

@@ -1,7 +1,7 @@
 """The kriging prior of the radio map: path-loss trend plus a spatially correlated residual."""
 import numpy as np
 
-from h4lo.fingerprint.model import TAG_HEIGHT, kriging_prior, train_radio_map
+from h4lo.fingerprint.model import GP_STATES, TAG_HEIGHT, gp_states, kriging_prior, train_radio_map
 
 
 def field(length_m: float, xy: np.ndarray, seed: int) -> np.ndarray:
@@ -60,3 +60,25 @@ def test_without_access_point_positions_kriging_changes_nothing():
     a, b = train_radio_map(*args), train_radio_map(*args, kriging=True)
     np.testing.assert_array_equal(a.mean, b.mean)
     np.testing.assert_array_equal(a.std, b.std)
+
+
+def test_a_large_floor_is_kriged_from_a_spread_subset_of_its_measured_states():
+    # 2,400 measured states of a 60 x 20 m floor (a long field of 3 m correlation): the process
+    # conditions on GP_STATES of them spread over the floor, and still predicts held-out states
+    # between them far better than the trend (0) does.
+    xy = np.array([(x, y) for x in np.arange(0.0, 60.0, 0.5) for y in np.arange(0.0, 20.0, 0.5)])
+    rng = np.random.default_rng(4)
+    coarse = np.array([(x, y) for x in np.arange(-3.0, 63.0, 1.5) for y in np.arange(-3.0, 23.0, 1.5)])
+    weights = field(3.0, coarse, 5)             # the field on a coarse grid, interpolated smoothly
+    d2 = np.sum((xy[:, None] - coarse[None]) ** 2, axis=2)
+    kernel = np.exp(-0.5 * d2 / 1.5 ** 2)
+    truth = kernel @ weights / kernel.sum(axis=1)
+    truth = 4.0 * truth / truth.std()
+    held = rng.random(len(xy)) < 0.2
+    n = np.where(held, 0.0, 10.0)[:, None]
+    chosen = gp_states(np.flatnonzero(~held))
+    assert len(chosen) == GP_STATES and np.ptp(xy[chosen, 0]) > 55.0 and np.ptp(xy[chosen, 1]) > 15.0
+    mean, _, _ = kriging_prior(xy, np.zeros(len(xy), int), np.where(held, 0.0, truth)[:, None], n,
+                               np.zeros((len(xy), 1)), np.array([1.0]))
+    error = np.abs(mean[held, 0] - truth[held])
+    assert np.sqrt(np.mean(error ** 2)) < 0.5 * truth[held].std()
