@@ -38,6 +38,7 @@ from h4lo.fingerprint.hmm import HmmFingerprints
 from h4lo.fingerprint.knn import KnnFingerprints
 from h4lo.fingerprint.model import bin_observations, train_radio_map, walking_speed
 from h4lo.importers.ble_robot import BleRobotImporter, BleRobotParams
+from h4lo.plugins import source_digest
 from h4lo.rss import read_rss
 from h4lo.session import Session
 from h4lo.states.buffer import BufferParams, BufferStates
@@ -66,11 +67,13 @@ class Bench:
     def __init__(self, dataset: Path, work: Path, sessions_dir: Path, runs: list[str]):
         self.work = work
         self.sessions = {}
+        code = source_digest(BleRobotImporter)   # a session imported by other code is not reused
         for run in runs:
-            if (sessions_dir / run / "session.toml").is_file():
-                self.sessions[run] = Session.open(sessions_dir / run)
+            folder = sessions_dir / f"{run}-{code}"
+            if (folder / "session.toml").is_file():
+                self.sessions[run] = Session.open(folder)
             else:
-                self.sessions[run] = BleRobotImporter().import_session(dataset, sessions_dir / run, BleRobotParams(run=run))
+                self.sessions[run] = BleRobotImporter().import_session(dataset, folder, BleRobotParams(run=run))
         self.truth = {r: self.sessions[r].read_trajectory("ground_truth") for r in RUNS}
         self.n = 0
         self.labelled = None

@@ -7,7 +7,8 @@ and with the parameter set chosen without each dataset (leave one dataset out).
 
 Every ``*.clf`` / ``*.bag`` with a ``*.relations`` beside it (``mit-csail.orig.bag`` goes with
 ``mit-csail.relations``) is imported (carmen / rosbag importer; with ``--cache`` once, into that
-folder) and run by each installed plugin in a fresh process per run, so that peak memory is per
+folder, keyed by the file, the import parameters and a hash of the importer's sources, so a
+session imported by other code is never reused) and run by each installed plugin in a fresh process per run, so that peak memory is per
 run. Relations are compared on the robot's poses (the LiDAR's pose composed with the inverse of
 its ``mount`` when the importer found one). Besides the mean over all relations, every run prints
 the mean of each time-gap class (< 5 s, 5–60 s, 60–600 s, > 600 s between the two poses): on
@@ -85,7 +86,11 @@ def _session(job: dict, tmp: Path, cache: Path | None):
     from h4lo.plugins import load_plugin
     from h4lo.session import Session
 
-    key = f"{Path(job['source']).name or 'sim'}-{job['importer']}-" + \
+    import h4lo.simulate
+    from h4lo.plugins import source_digest
+
+    code = h4lo.simulate if job["importer"] == "simulate" else load_plugin("importers", job["importer"])
+    key = f"{Path(job['source']).name or 'sim'}-{job['importer']}-{source_digest(code)}-" + \
         "-".join(f"{k}{v}" for k, v in sorted(job["import_params"].items()))
     if cache is not None and (cache / key / "session.toml").is_file():
         return Session.open(cache / key), 0.0

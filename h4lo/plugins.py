@@ -8,8 +8,11 @@ dataclass and the method of its group (see docs/plugins.md).
 from __future__ import annotations
 
 import dataclasses
+import hashlib
+import sys
 from dataclasses import dataclass
 from importlib import metadata
+from pathlib import Path
 from typing import Any
 
 from h4lo.errors import H4loError
@@ -107,6 +110,18 @@ def load_plugin(group: str, name: str) -> Any:
     """Import and instantiate one plugin; H4loError (one line) when unknown or broken."""
     info, ep = _find(group, name)
     return _instantiate(info, ep)
+
+
+def source_digest(obj: Any) -> str:
+    """A short hash of the Python sources of the package that defines ``obj`` (a plugin, a class
+    or a module): what a benchmark's cache of imported sessions keys on besides the file and the
+    parameters, so that a session imported by other code is not reused."""
+    module = obj if isinstance(obj, type(sys)) else sys.modules[getattr(obj, "__module__", None) or type(obj).__module__]
+    folder = Path(module.__file__).parent
+    digest = hashlib.sha1()
+    for file in sorted(folder.glob("*.py")):
+        digest.update(file.name.encode() + b"\0" + file.read_bytes())
+    return digest.hexdigest()[:10]
 
 
 def plugin_info(group: str, name: str) -> PluginInfo:

@@ -96,3 +96,23 @@ def test_bad_parameters_give_one_line(values, message):
 def test_parameters_are_coerced():
     params = make_params(load_plugin("poses", "reference"), {"rate_hz": "2.5", "seed": "3"}, "--set poses")
     assert params.rate_hz == 2.5 and params.seed == 3
+
+
+def test_source_digest_follows_the_package_sources(tmp_path, monkeypatch):
+    """A benchmark's cache of imported sessions keys on it: a change to any source of the package
+    that defines a plugin changes it, the same sources give the same digest."""
+    import importlib
+
+    from h4lo.plugins import source_digest
+
+    package = tmp_path / "digested"
+    package.mkdir()
+    (package / "__init__.py").write_text("")
+    (package / "reader.py").write_text("class Reader:\n    pass\n")
+    (package / "helpers.py").write_text("SCALE = 1.0\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    reader = importlib.import_module("digested.reader")
+    first = source_digest(reader.Reader())
+    assert source_digest(reader.Reader) == first == source_digest(reader)
+    (package / "helpers.py").write_text("SCALE = 2.0\n")
+    assert source_digest(reader.Reader()) != first
