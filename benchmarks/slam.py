@@ -82,26 +82,21 @@ def find_jobs(dirs: list[Path], plugins: list[str], variants: list[str]) -> list
 def _session(job: dict, tmp: Path, cache: Path | None):
     """The job's session: imported (or simulated) into ``tmp``, or taken from / put into ``cache``;
     returns it and the seconds the import took (0 when cached or simulated)."""
+    import h4lo.simulate
     from h4lo.params import make_params
-    from h4lo.plugins import load_plugin
+    from h4lo.plugins import load_plugin, source_digest
     from h4lo.session import Session
 
-    import h4lo.simulate
-    from h4lo.plugins import source_digest
-
-    code = h4lo.simulate if job["importer"] == "simulate" else load_plugin("importers", job["importer"])
-    key = f"{Path(job['source']).name or 'sim'}-{job['importer']}-{source_digest(code)}-" + \
+    importer = None if job["importer"] == "simulate" else load_plugin("importers", job["importer"])
+    key = f"{Path(job['source']).name or 'sim'}-{job['importer']}-{source_digest(h4lo.simulate if importer is None else importer)}-" + \
         "-".join(f"{k}{v}" for k, v in sorted(job["import_params"].items()))
     if cache is not None and (cache / key / "session.toml").is_file():
         return Session.open(cache / key), 0.0
     out = tmp / "s"
     t0 = time.perf_counter()
-    if job["importer"] == "simulate":
-        from h4lo.simulate import simulate_session
-
-        session, took = simulate_session(out, **job["import_params"]), 0.0  # the simulation is not timed
+    if importer is None:
+        session, took = h4lo.simulate.simulate_session(out, **job["import_params"]), 0.0  # the simulation is not timed
     else:
-        importer = load_plugin("importers", job["importer"])
         session = importer.import_session(Path(job["source"]), out,
                                           make_params(importer, job["import_params"], "import"))
         took = time.perf_counter() - t0

@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import sys
+import types
 from dataclasses import dataclass
 from importlib import metadata
 from pathlib import Path
@@ -116,7 +117,7 @@ def source_digest(obj: Any) -> str:
     """A short hash of the Python sources of the package that defines ``obj`` (a plugin, a class
     or a module): what a benchmark's cache of imported sessions keys on besides the file and the
     parameters, so that a session imported by other code is not reused."""
-    module = obj if isinstance(obj, type(sys)) else sys.modules[getattr(obj, "__module__", None) or type(obj).__module__]
+    module = obj if isinstance(obj, types.ModuleType) else sys.modules[getattr(obj, "__module__", None) or type(obj).__module__]
     folder = Path(module.__file__).parent
     digest = hashlib.sha1()
     for file in sorted(folder.glob("*.py")):

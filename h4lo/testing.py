@@ -245,10 +245,11 @@ def damp_vertical_motion(imu: dict[str, np.ndarray], t0: float, t1: float, keep:
     """Scale, in place, the vertical part of the specific force (its departure from gravity) of
     the IMU samples within ``t0``..``t1`` by ``keep``, about the fused orientation's world up:
     an IMU that under-measures that climb."""
-    w, x, y, z = (np.asarray(imu[k], float) for k in ("qw", "qx", "qy", "qz"))
+    from h4lo.floors.vertical import world_up_in_body
+
     acc = np.column_stack([np.asarray(imu[k], float) for k in ("ax", "ay", "az")])
-    ups = [np.column_stack([2 * (x * z - s * w * y), 2 * (y * z + s * w * x), 1 - 2 * (x * x + y * y)]) for s in (1.0, -1.0)]
-    up = max(ups, key=lambda u: float(np.median(np.sum(u * acc, axis=1))))  # body-to-world or world-to-body
+    up = world_up_in_body(imu, acc)
+    assert up is not None, "the IMU table needs its fused orientation (qw qx qy qz)"
     along = np.sum(up * acc, axis=1)
     inside = (np.asarray(imu["t"], float) >= t0) & (np.asarray(imu["t"], float) <= t1)
     acc[inside] -= (1.0 - keep) * (along[inside] - np.median(along))[:, None] * up[inside]

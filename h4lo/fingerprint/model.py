@@ -279,6 +279,8 @@ def radio_map_from_sums(sums: LabelledSums, centres: np.ndarray, floor: np.ndarr
     with np.errstate(invalid="ignore", divide="ignore"):
         m = sx / n
         v = np.maximum(sxx / n - m * m, 0.0)
+    m0, v0 = np.where(n > 0, m, 0.0), np.where(n > 0, v, 0.0)   # unmeasured states: 0, never NaN
+    kriged = kriging and ap_pos is not None
     n_tot = n.sum(axis=0)
     g_mean = sx.sum(axis=0) / n_tot
     dof = np.maximum(n - 1, 0).sum(axis=0)
@@ -291,26 +293,24 @@ def radio_map_from_sums(sums: LabelledSums, centres: np.ndarray, floor: np.ndarr
     far_m, far_v = g_mean[None, :], np.zeros((1, A))
     if ap_pos is not None:
         pred, resid = path_loss_prior(np.asarray(centres, float), np.asarray(floor), np.asarray(ap_pos, float),
-                                      np.where(n > 0, m, 0.0), n)
+                                      m0, n)
         far_m, far_v = pred, trend_var * resid[None, :]
     far_v = np.broadcast_to(far_v, (S, A))
-    if smooth_m > 0 and not (kriging and ap_pos is not None):
+    if smooth_m > 0 and not kriged:
         far_m, far_v = smooth_prior(np.asarray(centres, float), np.asarray(floor), m, n,
                                     np.broadcast_to(far_m, (S, A)), far_v, smooth_m, shrinkage)
     with np.errstate(invalid="ignore", divide="ignore"):
         prior_m = np.where(nb_n > 0, nb_sx / nb_n, far_m)
     prior_v = pooled[None, :] + np.where(nb_n > 0, 0.0, far_v)
-    if kriging and ap_pos is not None:
+    if kriged:
         # A state without a measured neighbour takes the kriged level; the others keep their
         # neighbours' mean (the leave-one-out kriged level, tried for measured states, made the
         # BLE robot runs worse).
-        km, kv, _ = kriging_prior(np.asarray(centres, float), np.asarray(floor), np.where(n > 0, m, 0.0), n,
+        km, kv, _ = kriging_prior(np.asarray(centres, float), np.asarray(floor), m0, n,
                                   pred, pooled)
         prior_m = np.where(nb_n == 0, km, prior_m)
         prior_v = np.where(nb_n == 0, pooled[None, :] + trend_var * kv, prior_v)
     k = float(shrinkage)
-    m0 = np.where(n > 0, m, 0.0)
-    v0 = np.where(n > 0, v, 0.0)
     mean = (n * m0 + k * prior_m) / np.maximum(n + k, 1e-12)
     var = (n * v0 + k * prior_v) / np.maximum(n + k, 1e-12)
     std = np.maximum(np.sqrt(var), std_floor)

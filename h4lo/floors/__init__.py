@@ -9,6 +9,7 @@ cuts its scans by ``track.floor_at(t)`` (one map and pose graph per floor), writ
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 
@@ -17,7 +18,7 @@ from h4lo.floors.vertical import VerticalMotion, vertical_motion, vertical_speci
 from h4lo.params import Params, param
 
 __all__ = ["Climb", "FloorParams", "FloorTrack", "Transition", "VerticalMotion", "detect_floors",
-           "session_floors"]
+           "floor_tracker", "session_floor_tracker", "session_floors"]
 
 
 @dataclass
@@ -36,22 +37,36 @@ def detect_floors(imu: dict, params: FloorParams, known: dict[int, float] | None
     """The floor track of a walk from its IMU table (``t ax ay az`` [+ ``qw qx qy qz``]) and the
     floors known before (index -> height), with the climbs it was cut from (``verdicts``: see
     :func:`h4lo.floors.detect.assign_floors`)."""
+    track_of, found = floor_tracker(imu, params, known, where)
+    return track_of(verdicts), found
+
+
+def floor_tracker(imu: dict, params: FloorParams, known: dict[int, float] | None = None,
+                  where: str = "imu") -> tuple[Callable[[dict[float, bool] | None], FloorTrack], list[Climb]]:
+    """The walk's climbs, found once in its IMU table, and the floor track they give for any
+    ``verdicts`` (see :func:`detect_floors`)."""
     known = dict(known or {})
     if len(imu.get("t", ())):  # rows the format allows without the accelerometer are left out
         ok = np.all([np.isfinite(np.asarray(imu[k], float)) for k in ("ax", "ay", "az")], axis=0)
         imu = {k: np.asarray(v)[ok] for k, v in imu.items()}
     if not params.detect or len(imu.get("t", ())) < 2:
-        return FloorTrack(params.start_floor, {params.start_floor: known.get(params.start_floor, 0.0), **known}), []
+        return (lambda verdicts=None: FloorTrack(params.start_floor,
+                                                 {params.start_floor: known.get(params.start_floor, 0.0), **known})), []
     motion = vertical_motion(imu["t"], vertical_specific_force(imu, where), climb_speed=params.climb_speed)
     found = climbs(motion, min_rise=0.35 * params.min_storey)
-    return assign_floors(found, params.start_floor, known, params.min_storey, motion, verdicts), found
+    return (lambda verdicts=None: assign_floors(found, params.start_floor, known, params.min_storey, motion,
+                                                verdicts)), found
+
+
+def session_floor_tracker(session, params: FloorParams) -> Callable[[dict[float, bool] | None], FloorTrack]:
+    """The floor track of a session for any verdicts (the ambiguous climbs decided otherwise, see
+    :func:`h4lo.slam.climbs.lidar_verdicts`): its ``imu`` stream (none: one floor), read and cut
+    into climbs once, against the heights of the manifest's ``[[floors]]``."""
+    known = {int(f.get("index", i)): float(f.get("height", 0.0)) for i, f in enumerate(session.floors())}
+    imu = session.read_table("imu") if session.has_stream("imu") else {}
+    return floor_tracker(imu, params, known, str(session.stream_path("imu")) if imu else "imu")[0]
 
 
 def session_floors(session, params: FloorParams, verdicts: dict[float, bool] | None = None) -> FloorTrack:
-    """The floor track of a session: its ``imu`` stream (none: one floor) against the heights of
-    the manifest's ``[[floors]]`` (``verdicts``: the ambiguous climbs decided otherwise, see
-    :func:`h4lo.slam.climbs.lidar_verdicts`)."""
-    known = {int(f.get("index", i)): float(f.get("height", 0.0)) for i, f in enumerate(session.floors())}
-    imu = session.read_table("imu") if session.has_stream("imu") else {}
-    track, _ = detect_floors(imu, params, known, str(session.stream_path("imu")) if imu else "imu", verdicts)
-    return track
+    """The floor track of a session (see :func:`session_floor_tracker`)."""
+    return session_floor_tracker(session, params)(verdicts)

@@ -42,6 +42,22 @@ class VerticalMotion:
         return np.interp(t, self.t, self.height)
 
 
+def world_up_in_body(imu: dict[str, np.ndarray], acc: np.ndarray) -> np.ndarray | None:
+    """The world's z axis in the body frame (N, 3) of every sample, from the fused orientation
+    (``qw qx qy qz``, normalised): of its body-to-world and world-to-body readings, the one that
+    turns the specific force ``acc`` (N, 3) nearest to straight up; None without the quaternion
+    or when it is not about unit length."""
+    if not all(k in imu for k in ("qw", "qx", "qy", "qz")):
+        return None
+    w, x, y, z = (np.asarray(imu[k], float) for k in ("qw", "qx", "qy", "qz"))
+    norm = np.sqrt(w * w + x * x + y * y + z * z)
+    if not (np.all(np.isfinite(norm)) and np.median(np.abs(norm - 1.0)) < 0.05):
+        return None
+    w, x, y, z = w / norm, x / norm, y / norm, z / norm
+    ups = [np.column_stack([2 * (x * z - s * w * y), 2 * (y * z + s * w * x), 1 - 2 * (x * x + y * y)]) for s in (1.0, -1.0)]
+    return max(ups, key=lambda u: float(np.median(np.sum(u * acc, axis=1))))
+
+
 def vertical_specific_force(imu: dict[str, np.ndarray], where: str = "imu") -> np.ndarray:
     """The specific force along gravity (m/s^2, about +9.8 at rest) of every IMU sample.
 
@@ -53,18 +69,11 @@ def vertical_specific_force(imu: dict[str, np.ndarray], where: str = "imu") -> n
     if not np.isfinite(acc).all():
         bad = int(np.flatnonzero(~np.isfinite(acc).all(axis=1))[0])
         raise H4loError(f"{where}: row {bad + 2}: expected finite ax, ay, az (m/s^2)")
-    if all(k in imu for k in ("qw", "qx", "qy", "qz")):
-        w, x, y, z = (np.asarray(imu[k], float) for k in ("qw", "qx", "qy", "qz"))
-        norm = np.sqrt(w * w + x * x + y * y + z * z)
-        if np.all(np.isfinite(norm)) and np.median(np.abs(norm - 1.0)) < 0.05:
-            w, x, y, z = w / norm, x / norm, y / norm, z / norm
-            # the world's z axis in the body frame, for body-to-world and for world-to-body
-            # quaternions: the right one turns the specific force nearest to straight up
-            ups = [np.sum(np.column_stack([2 * (x * z - s * w * y), 2 * (y * z + s * w * x), 1 - 2 * (x * x + y * y)])
-                          * acc, axis=1) for s in (1.0, -1.0)]
-            up = max(ups, key=np.median)
-            if np.median(up) > 0.98 * np.median(np.linalg.norm(acc, axis=1)):
-                return up
+    up = world_up_in_body(imu, acc)
+    if up is not None:
+        along = np.sum(up * acc, axis=1)
+        if np.median(along) > 0.98 * np.median(np.linalg.norm(acc, axis=1)):
+            return along
     t = np.asarray(imu["t"], float)
     rate = 1.0 / max(float(np.median(np.diff(t))), 1e-3) if len(t) > 1 else 100.0
     down = uniform_filter1d(acc, max(1, int(round(rate))), axis=0, mode="nearest")

@@ -176,7 +176,7 @@ def parse_scans(path: Path) -> tuple[Scans, int, int]:
     """Scans of a ``*_scan.txt`` file: an epoch line, then numpy-printed angles (milli-degrees)
     and distances (cm). Read up to the first incomplete scan; points that repeat a neighbour's
     angle and then records that are not a revolution are dropped (see :func:`_revolutions`).
-    Returns the scans, the number of records and the number of points dropped."""
+    Returns the scans, the number of records dropped and the number of points dropped."""
     text = Path(path).read_text()
     stamps, arrays = [], []
     for body, number in re.findall(r"\[([^\]]*)\]|(\d+\.\d+)", text):
@@ -194,14 +194,13 @@ def parse_scans(path: Path) -> tuple[Scans, int, int]:
     keep = _revolutions(ang)
     stamps, ang, dist = [stamps[i] for i in keep], [ang[i] for i in keep], [dist[i] for i in keep]
     dropped, n = n - len(keep), len(keep)
-    counts = np.array([len(a) for a in ang[:n]], np.int64)
+    counts = np.array([len(a) for a in ang], np.int64)
     offsets = np.r_[0, np.cumsum(counts)]
-    angle = np.deg2rad(np.concatenate(ang[:n]) / 1000.0) if n else np.zeros(0)
-    rng = np.concatenate(dist[:n]) / 100.0 if n else np.zeros(0)
-    order = np.argsort(stamps[:n], kind="stable")
-    if np.any(order != np.arange(n)):
+    angle = np.deg2rad(np.concatenate(ang) / 1000.0) if n else np.zeros(0)
+    rng = np.concatenate(dist) / 100.0 if n else np.zeros(0)
+    stamp = np.asarray(stamps, float)
+    if np.any(np.argsort(stamp, kind="stable") != np.arange(n)):
         raise H4loError(f"{path}: scan timestamps are not in order")
-    stamp = np.asarray(stamps[:n], float)
     period = float(np.median(np.diff(stamp))) if n > 1 else 0.0
     return Scans(stamp, offsets, angle, rng, np.zeros(len(rng), np.uint8),
                  point_dt=_sweep_point_dt(period, offsets, angle)), dropped, repeated

@@ -16,7 +16,6 @@ from typing import Callable
 
 import numpy as np
 
-from h4lo.floors import FloorParams, session_floors
 from h4lo.floors.detect import AMBIGUOUS, FloorTrack
 from h4lo.geometry import transform_points
 from h4lo.slam.grid import ProbabilityGrid
@@ -78,12 +77,13 @@ def lidar_verdicts(retrack: Callable[[dict[float, bool]], FloorTrack], t: np.nda
             verdicts[u.t] = changed
 
 
-def session_floors_by_scans(session, params: FloorParams, t: np.ndarray, poses: np.ndarray, scans: list[np.ndarray],
-                            resolution: float) -> tuple[FloorTrack, dict[float, bool]]:
-    """The session's floor track (:func:`h4lo.floors.session_floors`) with its ambiguous climbs
-    decided by the scans at ``poses`` (see :func:`lidar_verdicts`), and those verdicts."""
-    verdicts = lidar_verdicts(lambda v: session_floors(session, params, v), t, poses, scans, resolution)
-    return session_floors(session, params, verdicts), verdicts
+def floors_by_scans(track_of: Callable[[dict[float, bool]], FloorTrack], t: np.ndarray, poses: np.ndarray,
+                    scans: list[np.ndarray], resolution: float) -> tuple[FloorTrack, dict[float, bool]]:
+    """The floor track (``track_of``: :func:`h4lo.floors.session_floor_tracker`'s, the IMU read
+    and cut into climbs once) with its ambiguous climbs decided by the scans at ``poses`` (see
+    :func:`lidar_verdicts`), and those verdicts."""
+    verdicts = lidar_verdicts(track_of, t, poses, scans, resolution)
+    return track_of(verdicts), verdicts
 
 
 def changes_floor(u: Undecided, floor: np.ndarray, t: np.ndarray, poses: np.ndarray, scans: list[np.ndarray],

@@ -115,9 +115,9 @@ def rebuild(arrays: dict[str, np.ndarray], t: np.ndarray, scans_xy: list[np.ndar
     out_scans = list(scans_xy)
     prev = -1
     for k in range(len(scans_xy)):
-        out_scans[k] = _compensated(k, prev, t, scans_xy[k], poses, odometry, imu_yaw, point_dt)
-        if inserted[k] and params.recompensate:
-            out_scans[k] = _compensated_by(k, prev, t, scans_xy[k], poses[prev], poses[k], point_dt)
+        out_scans[k] = (_compensated_by(k, prev, t, scans_xy[k], poses[prev], poses[k], point_dt)
+                        if inserted[k] and params.recompensate else
+                        _compensated(k, prev, t, scans_xy[k], poses, odometry, imu_yaw, point_dt))
         if not inserted[k]:
             continue
         if k in starts:
@@ -192,6 +192,8 @@ def run_local_slam(
     sigmas: list[np.ndarray] = []
     prev = -1  # index of the last scan with a pose from matching
     out_scans = list(scans_xy)
+    recompensate = params.recompensate and point_dt is not None
+    same_voxels = params.voxel == params.match_voxel and not recompensate  # insert the matched points
     for k in range(n):
         scan = scans_xy[k]
         guesses = _predict(k, prev, t, poses, odometry, imu_yaw, commanded)
@@ -228,7 +230,7 @@ def run_local_slam(
                     s2 = sub.grid.score(transform_points(p2, pts))
                     if s2 > score + params.fallback_margin:
                         pose, score = p2, s2
-            if params.recompensate and point_dt is not None:  # the shape the matched motion saw
+            if recompensate:  # the shape the matched motion saw
                 pts = voxel_filter(_compensated_by(k, prev, t, scans_xy[k], poses[prev], pose, point_dt),
                                    params.match_voxel)
                 pose, _ = refine(levels, pts, pose, pose, params.translation_weight, params.rotation_weight,
@@ -240,12 +242,11 @@ def run_local_slam(
             breaks.append(k)
             sigmas.append(slip)
             builder.restart()
-        if params.recompensate and point_dt is not None:
+        if recompensate:
             scan = out_scans[k] = _compensated_by(k, prev, t, scans_xy[k], poses[prev], pose, point_dt)
         poses[k], scores[k] = pose, score
-        same = params.voxel == params.match_voxel and not (params.recompensate and point_dt is not None)
         prev = k
-        _insert(builder, k, pose, scan, params, floor, pts if same else None)
+        _insert(builder, k, pose, scan, params, floor, pts if same_voxels else None)
         inserted[k] = True
         if progress is not None and k % 100 == 0:
             progress(k, n)

@@ -19,14 +19,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from h4lo.errors import H4loError
-from h4lo.floors import FloorParams, session_floors
+from h4lo.floors import FloorParams, session_floor_tracker
 from h4lo.floors.files import session_floor_files
 from h4lo.geometry import Trajectory, compose, format_tum, quaternion_to_yaw
 from h4lo.params import Params, group, param, params_dict
 from h4lo.stage import API_VERSION, Progress, StageResult, no_progress
 from h4lo.session import Scans, Session
 from h4lo.slam.backend import BackendParams, close_loops_and_optimise
-from h4lo.slam.climbs import session_floors_by_scans
+from h4lo.slam.climbs import floors_by_scans
 from h4lo import __version__
 from h4lo.slam.local import LocalParams, rebuild, run_local_slam
 from h4lo.slam.mapping import floor_map_files
@@ -196,11 +196,11 @@ class GridSlam:
                                   "backend.map_resolution": params.backend.map_resolution},
                           params.min_range, params.max_range)
         n = len(t)
-        track = session_floors(session, params.floors)
-        floor = track.floor_at(t)
+        track_of = session_floor_tracker(session, params.floors)
+        floor = track_of(None).floor_at(t)
         local, key, reused = frontend(session, t, points, delays, params, odometry, imu_yaw, floor,
                                       lambda d, _: progress(d // 2, n), commanded)
-        track, _ = session_floors_by_scans(session, params.floors, t, local.poses, local.scans, params.submaps.resolution)
+        track, _ = floors_by_scans(track_of, t, local.poses, local.scans, params.submaps.resolution)
         if not np.array_equal(track.floor_at(t), floor):  # the scans decided a climb: the submaps follow the floors
             floor = track.floor_at(t)
             local, key, reused = frontend(session, t, points, delays, params, odometry, imu_yaw, floor,

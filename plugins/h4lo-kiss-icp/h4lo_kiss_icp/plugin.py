@@ -12,12 +12,12 @@ import json
 import numpy as np
 
 from h4lo.errors import H4loError
+from h4lo.floors import session_floor_tracker
 from h4lo.floors.files import session_floor_files
 from h4lo.geometry import Trajectory, compose, format_tum, relative
 from h4lo.stage import API_VERSION, Progress, StageResult
 from h4lo.session import Scans, Session
-from h4lo.slam import (build_map, close_loops_and_optimise, floor_map_files, sensor_mount,
-                       session_floors_by_scans)
+from h4lo.slam import build_map, close_loops_and_optimise, floor_map_files, floors_by_scans, sensor_mount
 
 from h4lo_kiss_icp import __version__, kiss, priors
 from h4lo_kiss_icp.odometry import run_odometry
@@ -49,8 +49,8 @@ class KissIcpPoses:
             yaw=yaw, prior=prior, progress=lambda done, total: progress(done, stages * n),
         )
         scans_xy = [_points(scans, i, params) for i in range(n)]
-        track, _ = session_floors_by_scans(session, params.floors, scans.t, odo.poses, scans_xy,
-                                           params.submaps.resolution)  # the scans decide ambiguous climbs
+        track, _ = floors_by_scans(session_floor_tracker(session, params.floors), scans.t, odo.poses, scans_xy,
+                                   params.submaps.resolution)  # the scans decide ambiguous climbs
         floor = track.floor_at(scans.t)
         if params.backend.close_loops:
             result = close_loops_and_optimise(
