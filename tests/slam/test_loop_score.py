@@ -3,11 +3,14 @@ not held against the space the submap never saw, a scan off the submap's part is
 neighbouring submaps merge into one search map. A wide-search loop is checked by the scan after
 it and by how well its match pins the position down (a featureless corridor does not)."""
 
+import dataclasses
+
 import numpy as np
 
 from h4lo.geometry import relative, transform_points
 from h4lo.slam.backend import BackendParams, _follow_up, _isotropy, _LoopMap, _match_loop, _Tentative, consistent
 from h4lo.slam.grid import adaptive_voxel_filter
+from h4lo.slam.matcher import Pyramid
 from h4lo.slam.submaps import SubmapBuilder
 from h4lo.slam.uncertainty import Uncertainty
 from tests.slam.conftest import boxes, scan_at
@@ -111,3 +114,26 @@ def test_a_match_in_a_featureless_corridor_does_not_pin_its_position_down():
         assert (_isotropy(loop_map, scan, found[0]) >= params.wide_min_isotropy) is pinned
         if pinned:
             assert np.hypot(*(found[0][:2] - truth[:2])) < 0.1
+
+
+def test_a_scan_seeing_past_the_submaps_rectangle_is_still_found():
+    """A 30 m scan from the hall's left end, against a submap of 4 m scans: half of its points lie
+    beyond the submap's rectangle. They are unseen space, as the unobserved cells inside it: the
+    search's pyramid holds the same value there. Padded with 0 (as before), those points drag
+    every candidate pose below the minimum score and the right match is never found."""
+    sub = _submaps([np.linspace(1.0, 8.0, 15)])[0]
+    truth = np.array([6.0, 3.0, 0.1])
+    scan = scan_at(HALL, truth, max_range=30.0)
+    pts = adaptive_voxel_filter(scan, 0.1, 150)
+    guess = truth + np.array([0.8, -0.5, np.radians(4)])
+    params = BackendParams(loop_min_known=0.2)  # how much is observed is not what this checks
+    loop_map = _LoopMap.build([sub], 7, params)
+    cells = np.floor(transform_points(truth, pts) / 0.05).astype(int) - loop_map.cell0
+    beyond = (cells < 0).any(axis=1) | (cells[:, 0] >= loop_map.known.shape[1]) | (cells[:, 1] >= loop_map.known.shape[0])
+    assert beyond.mean() > 0.3
+    assert loop_map.score(transform_points(truth, scan))[0] >= params.loop_min_score
+    found = _match_loop(loop_map, pts, scan, guess, 4.0, params, np.radians(30))
+    assert found is not None
+    assert np.hypot(*(found[0][:2] - truth[:2])) < 0.1 and abs(found[0][2] - truth[2]) < np.radians(1)
+    zero_padded = dataclasses.replace(loop_map, pyramid=Pyramid.build(loop_map.view, 7))
+    assert _match_loop(zero_padded, pts, scan, guess, 4.0, params, np.radians(30)) is None
