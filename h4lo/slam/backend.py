@@ -65,9 +65,6 @@ class BackendParams(Params):
     loop_merge: int = param(1, "search a submap merged with its finished neighbours of the same segment, this "
                                "many on either side (0: the submap alone)", ge=0)
     loop_max_distance: float = param(3.0, "only submaps built along a path this close to the scan's estimate (m)", gt=0)
-    near_within_reach: bool = param(True, "... or within that plus the scan's reach (search_sigmas standard "
-                                          "deviations of the propagated uncertainty, at most loop_linear_window): "
-                                          "where the scan may be")
     loop_skip_recent: int = param(2, "skip the submaps holding the last n x submap_scans scans", ge=0)
     loop_recheck_distance: float = param(2.5, "after a loop to a submap, search it again only this much path later (m)", ge=0)
     loop_max_correction: float = param(0.5, "a loop may move its scan at most this far (m) ...", gt=0)
@@ -388,8 +385,8 @@ def close_loops_and_optimise(
     def accept(cand: _Candidate, k: int, pose: np.ndarray, score: float, known: float, gate: float,
                wide: bool = False) -> int:
         """Loops entered into the graph by this match: within the drift gate at once, within the
-        propagated uncertainty once enough loops agree, beyond it none; a wide-search loop with
-        ``wide_confirm`` as ``confirm`` says."""
+        propagated uncertainty once enough loops agree, beyond it none; with ``wide_confirm`` a
+        wide-search loop, and a weak match of either search, as ``confirm`` says."""
         nonlocal pending, urgent
         correction = float(np.hypot(*(pose[:2] - cand.guess[:2])))
         loop = _Tentative(cand.sub, k, relative(poses[cand.sub.anchor], pose), score)
@@ -422,9 +419,7 @@ def close_loops_and_optimise(
             for cand in cands:
                 if params.loop_max_per_query and found_here >= params.loop_max_per_query:
                     break
-                if cand.near > params.loop_max_distance + (min(cand.reach, params.loop_linear_window)
-                                                           if params.near_within_reach else 0.0) \
-                        or closed_until.get(cand.sub.index, -1.0) > path[k] \
+                if cand.near > params.loop_max_distance or closed_until.get(cand.sub.index, -1.0) > path[k] \
                         or (cand.sub.anchor, k) in refused:
                     continue
                 stats["loop_queries"] += 1
@@ -435,9 +430,8 @@ def close_loops_and_optimise(
                     else params.loop_linear_window
                 match = _match_loop(loop_map(cand.sub), pts, scans_xy[k], cand.guess, window, params,
                                     np.radians(params.loop_angular_window_deg), min_known=window_known)
-                if match is not None:  # farther than loop_max_distance, only the reach made it a candidate:
-                    # checked as a wide-search loop is, not by the drift gate
-                    found_here += accept(cand, k, *match, gate, wide=cand.near > params.loop_max_distance)
+                if match is not None:
+                    found_here += accept(cand, k, *match, gate)
             # the usual window found nothing and the scan may be farther: one wide search, the most
             # likely submap first (fewest standard deviations away)
             wide = [c for c in cands if c.reach > params.loop_linear_window and wide_until.get(c.sub.index, -1.0) <= path[k]
