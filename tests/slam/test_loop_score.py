@@ -8,10 +8,11 @@ import dataclasses
 import numpy as np
 
 from h4lo.geometry import relative, transform_points
-from h4lo.slam.backend import BackendParams, _follow_up, _isotropy, _LoopMap, _match_loop, _Tentative, consistent
+from h4lo.slam.backend import (BackendParams, _follow_up, _isotropy, _LoopMap, _match_loop, _Tentative,
+                               close_loops_and_optimise, consistent)
 from h4lo.slam.grid import adaptive_voxel_filter
 from h4lo.slam.matcher import Pyramid
-from h4lo.slam.submaps import SubmapBuilder
+from h4lo.slam.submaps import SubmapBuilder, SubmapParams
 from h4lo.slam.uncertainty import Uncertainty
 from tests.slam.conftest import boxes, scan_at
 
@@ -137,3 +138,48 @@ def test_a_scan_seeing_past_the_submaps_rectangle_is_still_found():
     assert np.hypot(*(found[0][:2] - truth[:2])) < 0.1 and abs(found[0][2] - truth[2]) < np.radians(1)
     zero_padded = dataclasses.replace(loop_map, pyramid=Pyramid.build(loop_map.view, 7))
     assert _match_loop(zero_padded, pts, scan, guess, 4.0, params, np.radians(30)) is None
+
+
+def _hall_walk(drift: np.ndarray):
+    """Along the hall's middle and back 1 m beside it (truth), the front end's poses drifting by up
+    to ``drift`` on the way back, every scan 30 m, and submaps of the first 8 m of 4 m scans."""
+    out = np.column_stack([np.arange(1.0, 16.0, 0.25), np.full(60, 4.0), np.zeros(60)])
+    back = np.column_stack([np.arange(16.0, 1.0, -0.25), np.full(60, 3.0), np.full(60, np.pi)])
+    truth = np.vstack([out, back])
+    grow = np.r_[np.zeros(len(out)), np.linspace(0.0, 1.0, len(back))][:, None]
+    poses = truth + grow * drift
+    scans = [scan_at(HALL, p, max_range=30.0) for p in truth]
+    builder = SubmapBuilder(0.05, 10)
+    for k in range(32):  # x 1-9 m
+        builder.insert(k, poses[k], transform_points(poses[k], scan_at(HALL, truth[k], max_range=4.0)))
+    builder.finish_all()
+    return truth, poses, scans, builder.submaps
+
+
+def test_a_weak_match_in_the_usual_window_closes_a_revisit_with_a_partner_never_alone():
+    """The walk back sees the whole hall, its first submaps (10 scans each) only their 4 m strip: every right match
+    has less than ``loop_min_known`` of its scan on observed cells, within the usual window of a
+    front end 0.6 m and 2° off. As weak evidence (``weak_in_window``) such matches enter the graph
+    only with the scan further on agreeing and a partner; held to ``loop_min_known`` (and with no
+    drift wide enough for a wide search) the revisit stays open; without a partner (``wide_agree``
+    99) a weak match never enters alone."""
+    truth, poses, scans, subs = _hall_walk(np.array([0.5, -0.35, np.radians(2.0)]))
+    t = np.arange(len(poses)) * 0.5
+    end = len(poses) - 8  # the walk back at x = 3 m, beside the first submap's path
+
+    def error(result) -> float:
+        est = relative(result.poses[4], result.poses[end])
+        return float(np.hypot(*(est[:2] - relative(truth[4], truth[end])[:2])))
+
+    def run(**kw):
+        return close_loops_and_optimise(t, poses, scans, BackendParams(**kw), submaps=subs,
+                                        submap_params=SubmapParams(scans=10))
+
+    assert float(np.hypot(*(relative(poses[4], poses[end]) - relative(truth[4], truth[end]))[:2])) > 0.4
+    weak = run()
+    assert weak.stats["weak_loops"] >= 2 and weak.stats["loop_closures"] >= 2
+    assert error(weak) < 0.15
+    strict = run(weak_in_window=False)
+    assert strict.stats["weak_loops"] == 0 and strict.stats["loop_closures"] == 0 and error(strict) > 0.4
+    alone = run(wide_agree=99)
+    assert alone.stats["weak_loops"] >= 2 and alone.stats["loop_closures"] == 0 and error(alone) > 0.4
