@@ -98,8 +98,6 @@ class BackendParams(Params):
                                        "evidence: it enters only when the scan after it agrees (matched with as "
                                        "little), its correction lies within the propagated uncertainty and a "
                                        "pairwise-consistent partner agrees; never alone", ge=0, le=1)
-    weak_in_window: bool = param(True, "... and so is such a match of the usual window (false: the usual window "
-                                       "needs loop_min_known)")
     optimise_every: int = param(90, "optimise after this many scans when there are new loops ...", ge=1)
     correction_distance: float = param(0.3, "... or at once when a loop moves its scan this far (m) ...", ge=0)
     correction_angle_deg: float = param(3.0, "... or turns it this much (deg)", ge=0)
@@ -327,8 +325,6 @@ def close_loops_and_optimise(
              "verified_loops": 0, "confirmed_loops": 0, "wide_refused": 0, "unverified_left": 0,
              "weak_loops": 0, "wide_search_s": 0.0}
     refused = _refused_pairs(t, params.rejected_loops)
-    weak_known = min(params.wide_min_known, params.loop_min_known) if params.wide_confirm else None
-    window_known = weak_known if params.weak_in_window else None  # the usual window's least evidence
     closed_until: dict[int, float] = {}  # submap -> path length before which it is not searched again
     wide_until: dict[int, float] = {}  # the same for wide searches
     path = np.r_[0.0, np.cumsum(np.hypot(*np.diff(poses[:, :2], axis=0).T))] if n > 1 else np.zeros(n)
@@ -385,14 +381,13 @@ def close_loops_and_optimise(
     def accept(cand: _Candidate, k: int, pose: np.ndarray, score: float, known: float, gate: float,
                wide: bool = False) -> int:
         """Loops entered into the graph by this match: within the drift gate at once, within the
-        propagated uncertainty once enough loops agree, beyond it none; with ``wide_confirm`` a
-        wide-search loop, and a weak match of either search, as ``confirm`` says."""
+        propagated uncertainty once enough loops agree, beyond it none; a wide-search loop with
+        ``wide_confirm`` as ``confirm`` says."""
         nonlocal pending, urgent
         correction = float(np.hypot(*(pose[:2] - cand.guess[:2])))
         loop = _Tentative(cand.sub, k, relative(poses[cand.sub.anchor], pose), score)
-        weak = known < params.loop_min_known
-        if (wide or weak) and params.wide_confirm:
-            group = confirm(cand, loop, pose, weak)
+        if wide and params.wide_confirm:
+            group = confirm(cand, loop, pose, known < params.loop_min_known)
         elif correction > max(gate, cand.reach):
             stats["loops_rejected_by_drift"] += 1  # more than the front end can have drifted
             return 0
@@ -429,7 +424,7 @@ def close_loops_and_optimise(
                 window = min(params.loop_linear_window, gate) if params.window_from_drift \
                     else params.loop_linear_window
                 match = _match_loop(loop_map(cand.sub), pts, scans_xy[k], cand.guess, window, params,
-                                    np.radians(params.loop_angular_window_deg), min_known=window_known)
+                                    np.radians(params.loop_angular_window_deg))
                 if match is not None:
                     found_here += accept(cand, k, *match, gate)
             # the usual window found nothing and the scan may be farther: one wide search, the most
@@ -445,7 +440,8 @@ def close_loops_and_optimise(
                 angular = max(np.radians(params.loop_angular_window_deg), min(cand.yaw_reach, np.pi))
                 started = time.process_time()
                 match = _match_loop(loop_map(cand.sub), pts, scans_xy[k], cand.guess, window, params,
-                                    angular, min_known=weak_known)
+                                    angular, min_known=min(params.wide_min_known, params.loop_min_known)
+                                    if params.wide_confirm else None)
                 stats["wide_search_s"] += time.process_time() - started
                 if match is not None:
                     gate = params.loop_max_correction + params.loop_drift * (path[k] - path[cand.sub.nodes[-1]])
@@ -668,10 +664,9 @@ class _LoopMap:
     Scored over its observed cells (``loop_score_known``), the unseen ones hold just under
     ``loop_min_score`` in the pyramid and the view: then the mean over all points reaches that
     score exactly when the mean over the points on observed cells does, so the branch-and-bound
-    stays exact for the score over known cells, and refinement feels no pull towards or away from
-    unseen space. Otherwise unseen cells count 0.1 (the finished submaps' value). Points beyond
-    the map's rectangle are unseen too: the pyramid's padding holds the same value (at 0, a
-    30 m scan that sees past a submap was cut from the search by the points it saw there)."""
+    stays exact for the score over known cells (for points within the map's rectangle: the
+    pyramid's padding beyond it counts 0), and refinement feels no pull towards or away from
+    unseen space. Otherwise unseen cells count 0.1 (the finished submaps' value)."""
 
     cell0: np.ndarray
     known: np.ndarray
@@ -687,7 +682,7 @@ class _LoopMap:
             sub = subs[0]
             prob = sub.grid.prob if fill == sub.grid.p_min else np.where(sub.known, sub.grid.prob, fill)
             view = GridView(res, sub.grid.cell0 * res, prob, fill)
-            return cls(sub.grid.cell0, sub.known, view, Pyramid.build(view, depth, fill), params.loop_score_known)
+            return cls(sub.grid.cell0, sub.known, view, Pyramid.build(view, depth), params.loop_score_known)
         lo = np.min([s.grid.cell0 for s in subs], axis=0)
         hi = np.max([s.grid.cell0 + np.array(s.grid.shape[::-1]) for s in subs], axis=0)
         total = np.zeros((int(hi[1] - lo[1]), int(hi[0] - lo[0])), np.float32)
@@ -699,7 +694,7 @@ class _LoopMap:
         known = count > 0
         prob = np.where(known, total / np.maximum(count, 1), fill)
         view = GridView(res, lo * res, prob, fill)
-        return cls(lo, known, view, Pyramid.build(view, depth, fill), params.loop_score_known)
+        return cls(lo, known, view, Pyramid.build(view, depth), params.loop_score_known)
 
     def score(self, xy: np.ndarray) -> tuple[float, float]:
         """The match score of world points and the fraction of them on observed cells: the mean

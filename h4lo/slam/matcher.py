@@ -60,8 +60,7 @@ def refine(
 class Pyramid:
     """Max-pooled copies of a grid's probabilities (uint8, 255 = 1): level k holds, at cell i,
     the maximum over cells [i, i + 2^k) in both axes. Arrays are padded by ``pad`` cells before
-    and one cell after the grid, so that shifted look-ups stay inside; look-ups beyond the grid
-    read the padding's value (``outside``)."""
+    and one cell after the grid, so that shifted look-ups stay inside."""
 
     origin: np.ndarray
     resolution: float
@@ -69,10 +68,10 @@ class Pyramid:
     levels: np.ndarray  # (depth + 1, H, W) uint8
 
     @classmethod
-    def build(cls, grid: ProbabilityGrid | GridView, depth: int, outside: float = 0.0) -> "Pyramid":
+    def build(cls, grid: ProbabilityGrid | GridView, depth: int) -> "Pyramid":
         pad = 2**depth - 1
         h, w = grid.shape
-        base = np.full((h + pad + 1, w + pad + 1), np.round(outside * 255), np.uint8)
+        base = np.zeros((h + pad + 1, w + pad + 1), np.uint8)
         base[pad : pad + h, pad : pad + w] = np.round(grid.prob * 255).astype(np.uint8)
         levels = [base]
         for k in range(1, depth + 1):

@@ -3,16 +3,12 @@ not held against the space the submap never saw, a scan off the submap's part is
 neighbouring submaps merge into one search map. A wide-search loop is checked by the scan after
 it and by how well its match pins the position down (a featureless corridor does not)."""
 
-import dataclasses
-
 import numpy as np
 
 from h4lo.geometry import relative, transform_points
-from h4lo.slam.backend import (BackendParams, _follow_up, _isotropy, _LoopMap, _match_loop, _Tentative,
-                               close_loops_and_optimise, consistent)
+from h4lo.slam.backend import BackendParams, _follow_up, _isotropy, _LoopMap, _match_loop, _Tentative, consistent
 from h4lo.slam.grid import adaptive_voxel_filter
-from h4lo.slam.matcher import Pyramid
-from h4lo.slam.submaps import SubmapBuilder, SubmapParams
+from h4lo.slam.submaps import SubmapBuilder
 from h4lo.slam.uncertainty import Uncertainty
 from tests.slam.conftest import boxes, scan_at
 
@@ -115,71 +111,3 @@ def test_a_match_in_a_featureless_corridor_does_not_pin_its_position_down():
         assert (_isotropy(loop_map, scan, found[0]) >= params.wide_min_isotropy) is pinned
         if pinned:
             assert np.hypot(*(found[0][:2] - truth[:2])) < 0.1
-
-
-def test_a_scan_seeing_past_the_submaps_rectangle_is_still_found():
-    """A 30 m scan from the hall's left end, against a submap of 4 m scans: half of its points lie
-    beyond the submap's rectangle. They are unseen space, as the unobserved cells inside it: the
-    search's pyramid holds the same value there. Padded with 0 (as before), those points drag
-    every candidate pose below the minimum score and the right match is never found."""
-    sub = _submaps([np.linspace(1.0, 8.0, 15)])[0]
-    truth = np.array([6.0, 3.0, 0.1])
-    scan = scan_at(HALL, truth, max_range=30.0)
-    pts = adaptive_voxel_filter(scan, 0.1, 150)
-    guess = truth + np.array([0.8, -0.5, np.radians(4)])
-    params = BackendParams(loop_min_known=0.2)  # how much is observed is not what this checks
-    loop_map = _LoopMap.build([sub], 7, params)
-    cells = np.floor(transform_points(truth, pts) / 0.05).astype(int) - loop_map.cell0
-    beyond = (cells < 0).any(axis=1) | (cells[:, 0] >= loop_map.known.shape[1]) | (cells[:, 1] >= loop_map.known.shape[0])
-    assert beyond.mean() > 0.3
-    assert loop_map.score(transform_points(truth, scan))[0] >= params.loop_min_score
-    found = _match_loop(loop_map, pts, scan, guess, 4.0, params, np.radians(30))
-    assert found is not None
-    assert np.hypot(*(found[0][:2] - truth[:2])) < 0.1 and abs(found[0][2] - truth[2]) < np.radians(1)
-    zero_padded = dataclasses.replace(loop_map, pyramid=Pyramid.build(loop_map.view, 7))
-    assert _match_loop(zero_padded, pts, scan, guess, 4.0, params, np.radians(30)) is None
-
-
-def _hall_walk(drift: np.ndarray):
-    """Along the hall's middle and back 1 m beside it (truth), the front end's poses drifting by up
-    to ``drift`` on the way back, every scan 30 m, and submaps of the first 8 m of 4 m scans."""
-    out = np.column_stack([np.arange(1.0, 16.0, 0.25), np.full(60, 4.0), np.zeros(60)])
-    back = np.column_stack([np.arange(16.0, 1.0, -0.25), np.full(60, 3.0), np.full(60, np.pi)])
-    truth = np.vstack([out, back])
-    grow = np.r_[np.zeros(len(out)), np.linspace(0.0, 1.0, len(back))][:, None]
-    poses = truth + grow * drift
-    scans = [scan_at(HALL, p, max_range=30.0) for p in truth]
-    builder = SubmapBuilder(0.05, 10)
-    for k in range(32):  # x 1-9 m
-        builder.insert(k, poses[k], transform_points(poses[k], scan_at(HALL, truth[k], max_range=4.0)))
-    builder.finish_all()
-    return truth, poses, scans, builder.submaps
-
-
-def test_a_weak_match_in_the_usual_window_closes_a_revisit_with_a_partner_never_alone():
-    """The walk back sees the whole hall, its first submaps (10 scans each) only their 4 m strip: every right match
-    has less than ``loop_min_known`` of its scan on observed cells, within the usual window of a
-    front end 0.6 m and 2° off. As weak evidence (``weak_in_window``) such matches enter the graph
-    only with the scan further on agreeing and a partner; held to ``loop_min_known`` (and with no
-    drift wide enough for a wide search) the revisit stays open; without a partner (``wide_agree``
-    99) a weak match never enters alone."""
-    truth, poses, scans, subs = _hall_walk(np.array([0.5, -0.35, np.radians(2.0)]))
-    t = np.arange(len(poses)) * 0.5
-    end = len(poses) - 8  # the walk back at x = 3 m, beside the first submap's path
-
-    def error(result) -> float:
-        est = relative(result.poses[4], result.poses[end])
-        return float(np.hypot(*(est[:2] - relative(truth[4], truth[end])[:2])))
-
-    def run(**kw):
-        return close_loops_and_optimise(t, poses, scans, BackendParams(**kw), submaps=subs,
-                                        submap_params=SubmapParams(scans=10))
-
-    assert float(np.hypot(*(relative(poses[4], poses[end]) - relative(truth[4], truth[end]))[:2])) > 0.4
-    weak = run()
-    assert weak.stats["weak_loops"] >= 2 and weak.stats["loop_closures"] >= 2
-    assert error(weak) < 0.15
-    strict = run(weak_in_window=False)
-    assert strict.stats["weak_loops"] == 0 and strict.stats["loop_closures"] == 0 and error(strict) > 0.4
-    alone = run(wide_agree=99)
-    assert alone.stats["weak_loops"] >= 2 and alone.stats["loop_closures"] == 0 and error(alone) > 0.4
