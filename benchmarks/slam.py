@@ -13,7 +13,8 @@ run. Relations are compared on the robot's poses (the LiDAR's pose composed with
 its ``mount`` when the importer found one). Besides the mean over all relations, every run prints
 the mean of each time-gap class (< 5 s, 5–60 s, 60–600 s, > 600 s between the two poses): on
 Freiburg hospital the first two are its local relations (about 6 s apart) and the last two its
-revisits. Variant ``6m`` cuts ranges to 6 m and ignores odometry (the helmet's RPLIDAR view). A
+revisits; a session with odometry also gets the same figures of its odometry alone (interpolated at
+the scans' times: what the plugin adds over it). Variant ``6m`` cuts ranges to 6 m and ignores odometry (the helmet's RPLIDAR view). A
 ``ble-rss-robot`` folder adds calib3/calib4 (ATE against the authors' poses); ``--simulate-seeds``
 adds simulated two-minute helmet walks of those seeds (ATE against their truth; the tests use
 seeds 0–5). ``--simulate MINUTES`` adds the long survey (seed 16).
@@ -114,7 +115,7 @@ def _session(job: dict, tmp: Path, cache: Path | None):
 def run_job(job: dict) -> dict:
     """Import, run the plugin and measure (inside the child process)."""
     from h4lo.evaluate.slam import ate, read_relations, relation_errors
-    from h4lo.geometry import Trajectory, compose, inverse, read_tum
+    from h4lo.geometry import Trajectory, compose, interpolate_poses, inverse, read_tum
     from h4lo.params import make_params
     from h4lo.plugins import load_plugin
     from h4lo.slam.plugin import sensor_mount
@@ -151,6 +152,14 @@ def run_job(job: dict) -> dict:
                                               round(float(res["rot_deg"][m].mean()), 3)]
                            for lo, hi in GAPS if (m := (gap >= lo) & (gap < hi)).any()}
             out["error"] = out["trans_mean"]
+            if session.has_stream("odometry"):  # what the plugin adds over the robot's own odometry
+                odo = session.read_trajectory("odometry")
+                at_scans, valid = interpolate_poses(odo.t, odo.poses, traj.t, np.inf)
+                if valid.all():
+                    odo_res = relation_errors(Trajectory(traj.t, at_scans), relations, 1e-3, job["relations"])
+                    out["odometry_trans_mean"] = round(odo_res["trans_mean"], 4)
+                    out["odometry_gaps"] = {gap_name(lo, hi): round(float(odo_res["trans"][m].mean()), 4)
+                                            for lo, hi in GAPS if (m := (gap >= lo) & (gap < hi)).any()}
         else:
             simulated = job["importer"] == "simulate"
             res = ate(traj, session.read_trajectory("ground_truth") if simulated else session.poses())
@@ -263,6 +272,9 @@ def _print(res: dict) -> None:
         gaps = "  ".join(f"{name} {v[1]:.3f} (n={v[0]})" for name, v in res["gaps"].items())
         print(f"{head} trans {res['trans_mean']:.4f} ± {res['trans_std']:.4f} m  rot {res['rot_mean_deg']:.3f} deg  "
               f"[{gaps}]  {speed}{sets}", flush=True)
+        if "odometry_gaps" in res:
+            odo = "  ".join(f"{name} {v:.3f}" for name, v in res["odometry_gaps"].items())
+            print(f"{'':30} {'odometry':9} {'':5} trans {res['odometry_trans_mean']:.4f} m  [{odo}]", flush=True)
     else:
         print(f"{head} ATE rmse {res['ate_rmse']:.3f} m (median {res['ate_median']:.3f}, {res['ate_n']} poses)  "
               f"{speed}{sets}", flush=True)
