@@ -15,9 +15,9 @@ the mean of each time-gap class (< 5 s, 5–60 s, 60–600 s, > 600 s between th
 Freiburg hospital the first two are its local relations (about 6 s apart) and the last two its
 revisits; a session with odometry also gets the same figures of its odometry alone (interpolated at
 the scans' times: what the plugin adds over it). Variant ``6m`` cuts ranges to 6 m and ignores
-odometry (the helmet's RPLIDAR view). A ``ble-rss-robot`` folder adds calib3/calib4 (ATE against the authors' poses); ``--simulate-seeds``
-adds simulated two-minute helmet walks of those seeds (ATE against their truth; the tests use
-seeds 0–5). ``--simulate MINUTES`` adds the long survey (seed 16).
+odometry (the helmet's RPLIDAR view). A ``ble-rss-robot`` folder adds calib3/calib4 (ATE against
+the authors' poses); ``--simulate-seeds`` adds simulated two-minute helmet walks of those seeds
+(ATE against their truth; the tests use seeds 0–5). ``--simulate MINUTES`` adds the long survey (seed 16).
 
 ``--loo FILE`` holds candidate parameter sets per plugin (``{"grid": [{}, {"local.unknown": 0.1},
 ...]}``, ``{}`` = the defaults). Every candidate runs on every dataset; for each dataset the
