@@ -226,14 +226,8 @@ class ProbabilityGrid:
         """Mean cell probability at world points (p_min outside), the match score."""
         if len(xy) == 0:
             return 0.0
-        return float(self.lookup(xy)[0].mean())
-
-    def lookup(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Each world point's cell probability (p_min outside the grid) and whether its cell
-        was observed."""
         h, w = self.shape
         c = self.cells(xy) - self.cell0
         inside = (c[:, 0] >= 0) & (c[:, 1] >= 0) & (c[:, 0] < w) & (c[:, 1] < h)
-        flat = np.where(inside, c[:, 1] * w + c[:, 0], 0)
-        return (np.where(inside, self.prob.reshape(-1)[flat], self.p_min),
-                inside & (self.stamp.reshape(-1)[flat] > 0))
+        vals = self.prob.reshape(-1)[np.where(inside, c[:, 1] * w + c[:, 0], 0)]
+        return float(np.where(inside, vals, self.p_min).mean())

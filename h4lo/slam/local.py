@@ -32,8 +32,7 @@ import numpy as np
 
 from h4lo.geometry import compose, relative, transform_points, wrap_angle
 from h4lo.params import Params, param
-from h4lo.slam.evidence import match_evidence
-from h4lo.slam.grid import ProbabilityGrid, voxel_filter
+from h4lo.slam.grid import voxel_filter
 from h4lo.slam.matcher import Pyramid, refine, search
 from h4lo.slam.submaps import Submap, SubmapBuilder, SubmapParams
 
@@ -57,8 +56,6 @@ class LocalParams(Params):
     search_turn_deg: float = param(10.0, "the search also runs when that angular window exceeds this (deg)", gt=0)
     slip_sigmas: float = param(4.0, "a match this many prior standard deviations off the odometry / IMU "
                                     "starts a new segment (0: never)", ge=0)
-    slip_commanded: bool = param(False, "with commanded odometry (which cannot stall) a match that far off is a slip "
-                                       "even when it scores as well as the recent ones")
     prior_sigma_xy: float = param(0.03, "noise of the odometry's step (m) ...", gt=0)
     prior_sigma_step: float = param(0.1, "... plus this fraction of the step length", ge=0)
     prior_sigma_yaw_deg: float = param(1.0, "noise of the odometry's / IMU's turn (deg) ...", gt=0)
@@ -70,9 +67,6 @@ class LocalParams(Params):
     slip_score_drop: float = param(0.15, "a score this far below the median of the segment's last scans "
                                          "starts a new segment", gt=0)
     slip_window: int = param(30, "scans in that median", ge=2)
-    posterior: bool = param(False, "a correlative search's match far from the odometry's / IMU's motion replaces the "
-                                  "match near it only when the scan's evidence outweighs the prior's odds against it "
-                                  "(else: when it scores fallback_margin better)")
     recompensate: bool = param(True, "motion-compensate each scan again by its matched motion and refine it "
                                      "once more (scans with point delays)")
     unknown: float = param(0.5, "probability of never observed cells in matching (0.5: neither hit nor free)",
@@ -217,14 +211,14 @@ def run_local_slam(
             pose, score = guesses[0], 1.0
         else:
             levels = sub.matching_levels(params.levels, params.smoothing, params.refresh_every)
-            pose, score, chosen = guesses[0], -1.0, 0
+            pose, score = guesses[0], -1.0
             for i, guess in enumerate(guesses):
                 cand, _ = refine(levels, pts, guess, guess, params.translation_weight, params.rotation_weight,
                                  params.iterations, coarse_iterations=params.coarse_iterations)
                 cand_score = sub.grid.score(transform_points(cand, pts))
                 # the constant-velocity guess against the odometry's must score clearly better
                 if cand_score > score + (params.guess_margin if i else 0.0):
-                    pose, score, chosen = cand, cand_score, i
+                    pose, score = cand, cand_score
             lin, yaw_win = _search_window(sigma, params)
             if score < params.fallback_score or yaw_win > np.radians(params.search_turn_deg):
                 searches += 1
@@ -234,11 +228,7 @@ def run_local_slam(
                     p2, _ = refine(levels[-1:], pts, found[0], found[0], params.translation_weight,
                                    params.rotation_weight)
                     s2 = sub.grid.score(transform_points(p2, pts))
-                    # a prior that the match trusted (its guess won) weighs a match far from it
-                    weigh = params.posterior and sigma is not None and chosen == 0 and (odometry is not None
-                                                                                      or imu_yaw is not None)
-                    if (_posterior_gain(k, prev, sub.grid, pts, pose, p2, poses, odometry, imu_yaw, sigma) > 0
-                            if weigh else s2 > score + params.fallback_margin):
+                    if s2 > score + params.fallback_margin:
                         pose, score = p2, s2
             if recompensate:  # the shape the matched motion saw
                 pts = voxel_filter(_compensated_by(k, prev, t, scans_xy[k], poses[prev], pose, point_dt),
@@ -247,7 +237,7 @@ def run_local_slam(
                                  params.iterations, coarse_iterations=params.coarse_iterations)
                 score = sub.grid.score(transform_points(pose, pts))
         slip = _slip(k, prev, breaks[-1] if breaks else 0, pose, score, scores, poses, odometry, imu_yaw, sigma,
-                     params, commanded) if sub is not None else None
+                     params) if sub is not None else None
         if slip is not None:  # the better fit is kept; loop closure decides between the two
             breaks.append(k)
             sigmas.append(slip)
@@ -299,30 +289,9 @@ def _search_window(sigma: tuple[float, float] | None, params: LocalParams) -> tu
     return min(params.search_sigmas * sigma[0], 2.0), min(params.search_sigmas * sigma[1], np.pi)
 
 
-def _misfit(k: int, prev: int, pose: np.ndarray, poses: np.ndarray, odometry: np.ndarray | None,
-            imu_yaw: np.ndarray | None, sigma: tuple[float, float]) -> tuple[float, float]:
-    """How far (in standard deviations ``sigma`` = :func:`_prior_sigma`) the motion from scan
-    ``prev`` to ``pose`` is from the odometry's (position, yaw; the IMU's: yaw only)."""
-    if odometry is not None:
-        err = relative(relative(odometry[prev], odometry[k]), relative(poses[prev], pose))
-        return float(np.hypot(err[0], err[1]) / sigma[0]), float(abs(wrap_angle(err[2])) / sigma[1])
-    turn = wrap_angle(imu_yaw[k] - imu_yaw[prev])
-    return 0.0, float(abs(wrap_angle(pose[2] - poses[prev][2] - turn)) / sigma[1])
-
-
-def _posterior_gain(k: int, prev: int, grid: ProbabilityGrid, pts: np.ndarray, near: np.ndarray, far: np.ndarray,
-                    poses: np.ndarray, odometry: np.ndarray | None, imu_yaw: np.ndarray | None,
-                    sigma: tuple[float, float]) -> float:
-    """Log posterior odds of scan k at ``far`` (the correlative search's) over ``near`` (refined
-    from the odometry's / IMU's guess): the scan's evidence (:func:`match_evidence`) less the
-    Gaussian prior's penalty for the farther motion (Mahalanobis distances from the odometry's)."""
-    prior = [np.hypot(*_misfit(k, prev, p, poses, odometry, imu_yaw, sigma)) for p in (near, far)]
-    return match_evidence(grid, pts, near, far) - 0.5 * (prior[1] ** 2 - prior[0] ** 2)
-
-
 def _slip(k: int, prev: int, start: int, pose: np.ndarray, score: float, scores: np.ndarray, poses: np.ndarray,
           odometry: np.ndarray | None, imu_yaw: np.ndarray | None, sigma: tuple[float, float] | None,
-          params: LocalParams, commanded: bool = False) -> np.ndarray | None:
+          params: LocalParams) -> np.ndarray | None:
     """The standard deviation (m, m, rad) of the link to a new segment when scan k's match slipped
     (disagrees with odometry / IMU beyond their noise, ``sigma`` = :func:`_prior_sigma`, or its score
     collapsed), else None."""
@@ -335,12 +304,17 @@ def _slip(k: int, prev: int, start: int, pose: np.ndarray, score: float, scores:
     enough = len(recent) >= params.slip_window // 2
     typical = float(np.median(recent)) if enough else 0.0
     collapsed = enough and score < min(typical - params.slip_score_drop, params.unknown - params.slip_score_drop / 3)
-    off_xy, off_yaw = (_misfit(k, prev, pose, poses, odometry, imu_yaw, sigma)
-                       if odometry is not None or imu_yaw is not None else (0.0, 0.0))
+    off_xy = off_yaw = 0.0
+    if odometry is not None:
+        err = relative(relative(odometry[prev], odometry[k]), relative(poses[prev], pose))
+        off_xy = np.hypot(err[0], err[1]) / sigma[0]
+        off_yaw = abs(wrap_angle(err[2])) / sigma[1]
+    elif imu_yaw is not None:
+        off_yaw = abs(wrap_angle(pose[2] - poses[prev][2] - wrap_angle(imu_yaw[k] - imu_yaw[prev]))) / sigma[1]
     # a prior that disagrees with a match as good as the recent ones has itself slipped (wheel
     # odometry stalls, then jumps): only a disagreement with a weaker match is the front end's
     weaker = enough and score < typical - params.slip_score_drop / 3
-    if not collapsed and not ((weaker or (commanded and params.slip_commanded)) and max(off_xy, off_yaw) > params.slip_sigmas):
+    if not collapsed and not (weaker and max(off_xy, off_yaw) > params.slip_sigmas):
         return None
     # the link is as uncertain as the disagreement (at least the prior's noise, a few times over)
     worst = max(off_xy, off_yaw, params.slip_sigmas)
