@@ -12,7 +12,8 @@
   0.15 motor setting (fitted to the authors' poses of calib1 and calib2, the runs without scans,
   by the turn and the distance over every 2 s; the median speeds during the commands, 0.285 m/s
   and 0.96 rad/s, under-count the turns by a fifth);
-- ``lidar`` from ``*_scan.txt`` where present (calib3, calib4; angles counter-clockwise, one
+- ``lidar`` (device ``sweep``, ``mount`` = :data:`LIDAR_MOUNT`: 3.8 cm ahead of the point the robot
+  turns about, so a turn on the spot moves it) from ``*_scan.txt`` where present (calib3, calib4; angles counter-clockwise, one
   revolution per record, stamped at its end: ``t`` = the stamp, ``point_dt`` <= 0 along the turn;
   points repeating a neighbour's angle and the bursts of records whose points all lie at one angle
   are dropped and counted in the notes);
@@ -47,6 +48,7 @@ LAYOUT_T = np.array([0.4608, 6.3429])
 TAG_LEVER = (-0.14, 0.01)
 SPEED_PER_SETTING = 0.31 / 0.15      # m/s per motor setting unit (fitted on calib1 + calib2)
 TURN_PER_SETTING = 1.25 / 0.15       # rad/s per motor setting unit (fitted on calib1 + calib2)
+LIDAR_MOUNT = (0.038, 0.0, 0.0)      # the Sweep on the robot (m, m, rad), fitted on calib1 + calib2 (see lidar_mount)
 
 
 @dataclass
@@ -147,6 +149,20 @@ def packet_times(t_report: np.ndarray, seq: np.ndarray) -> tuple[np.ndarray, flo
 def parse_motion(path: Path) -> Trajectory:
     """Integrate the motion commands (``epoch,command,setting``) into an odometry trajectory
     (one pose per command, in the robot's starting frame)."""
+    t, cmd, setting = read_commands(path)
+    v = np.select([cmd == "forward", cmd == "reverse"], [1.0, -1.0], 0.0) * setting * SPEED_PER_SETTING
+    w = np.select([cmd == "left", cmd == "right"], [1.0, -1.0], 0.0) * setting * TURN_PER_SETTING
+    dt = np.diff(t, append=t[-1]) if len(t) else np.zeros(0)
+    yaw = np.r_[0.0, np.cumsum(w * dt)[:-1]] if len(t) else np.zeros(0)
+    # Forward motion happens with constant heading (turns are on the spot), so position is exact.
+    x = np.r_[0.0, np.cumsum(v * dt * np.cos(yaw))[:-1]] if len(t) else np.zeros(0)
+    y = np.r_[0.0, np.cumsum(v * dt * np.sin(yaw))[:-1]] if len(t) else np.zeros(0)
+    keep = np.r_[True, np.diff(t) > 0] if len(t) else np.zeros(0, bool)
+    return Trajectory(t[keep], np.column_stack([x, y, np.angle(np.exp(1j * yaw))])[keep])
+
+
+def read_commands(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The motion commands of a ``*_motion.txt`` file: times (s), commands, settings."""
     t, cmd, setting = [], [], []
     for number, line in enumerate(Path(path).read_text().splitlines(), start=1):
         parts = line.strip().split(",")
@@ -160,16 +176,39 @@ def parse_motion(path: Path) -> Trajectory:
         except ValueError:
             raise H4loError(f"{path}:{number}: expected numbers for time and setting") from None
         cmd.append(parts[1])
-    t, setting, cmd = np.asarray(t), np.asarray(setting), np.asarray(cmd)
-    v = np.select([cmd == "forward", cmd == "reverse"], [1.0, -1.0], 0.0) * setting * SPEED_PER_SETTING
-    w = np.select([cmd == "left", cmd == "right"], [1.0, -1.0], 0.0) * setting * TURN_PER_SETTING
-    dt = np.diff(t, append=t[-1]) if len(t) else np.zeros(0)
-    yaw = np.r_[0.0, np.cumsum(w * dt)[:-1]] if len(t) else np.zeros(0)
-    # Forward motion happens with constant heading (turns are on the spot), so position is exact.
-    x = np.r_[0.0, np.cumsum(v * dt * np.cos(yaw))[:-1]] if len(t) else np.zeros(0)
-    y = np.r_[0.0, np.cumsum(v * dt * np.sin(yaw))[:-1]] if len(t) else np.zeros(0)
-    keep = np.r_[True, np.diff(t) > 0] if len(t) else np.zeros(0, bool)
-    return Trajectory(t[keep], np.column_stack([x, y, np.angle(np.exp(1j * yaw))])[keep])
+    return np.asarray(t), np.asarray(cmd), np.asarray(setting)
+
+
+def lidar_mount(runs: list[tuple[Trajectory, Path]], settle: float = 0.7, min_turn: float = np.radians(15.0)
+                ) -> np.ndarray:
+    """The LiDAR's position (m, robot frame) from the authors' LiDAR poses and the motion commands
+    of ``runs`` ((poses, ``*_motion.txt``) pairs) over the robot's turns on the spot (from a
+    ``left``/``right`` command to ``settle`` s after the ``stop`` that follows it, or the next
+    command if sooner, turning at least ``min_turn``): a turn from heading h0 to h1 about the
+    robot's centre moves a LiDAR mounted at m by (R(h1) - R(h0)) m; least squares over every
+    turn. calib1 + calib2 (169 turns): (0.0376, 0.0037) ± 0.0034 m, hence :data:`LIDAR_MOUNT`."""
+    rows, rhs = [], []
+    for poses, motion in runs:
+        heading = np.unwrap(poses.poses[:, 2])
+        t, cmd, _ = read_commands(motion)
+        for i in np.flatnonzero(np.isin(cmd[:-1], ("left", "right")) & (cmd[1:] == "stop")):
+            t0, t1 = t[i], min(t[i + 1] + settle, t[i + 2] if i + 2 < len(t) else np.inf)
+            if t0 < poses.t[0] or t1 > poses.t[-1]:
+                continue
+            h0, h1 = np.interp([t0, t1], poses.t, heading)
+            if abs(h1 - h0) < min_turn:
+                continue
+            rows.append(_rotation(h1) - _rotation(h0))
+            rhs.append([np.interp(t1, poses.t, poses.poses[:, k]) - np.interp(t0, poses.t, poses.poses[:, k])
+                        for k in (0, 1)])
+    if not rows:
+        raise H4loError("no turn on the spot within the poses' time span")
+    return np.linalg.lstsq(np.vstack(rows), np.concatenate(rhs), rcond=None)[0]
+
+
+def _rotation(yaw: float) -> np.ndarray:
+    c, s = np.cos(yaw), np.sin(yaw)
+    return np.array([[c, -s], [s, c]])
 
 
 def parse_scans(path: Path) -> tuple[Scans, int, int]:
@@ -280,7 +319,8 @@ class BleRobotImporter(SessionImporter, name="ble-robot", source_kind="folder", 
         session = Session.create(out, f"ble-robot-{params.run}", notes=notes, clock="epoch", devices=[
             {"id": "anchors", "type": "ble-gateway", "model": "6 anchors x 2 receivers"},
             {"id": "tag", "type": "ble-tag", "lever_arm": list(TAG_LEVER)},
-            {"id": "robot", "type": "robot", "model": "wheeled robot with Scanse Sweep LiDAR"}])
+            {"id": "robot", "type": "robot", "model": "wheeled robot with Scanse Sweep LiDAR"},
+            {"id": "sweep", "type": "lidar", "model": "Scanse Sweep", "mount": list(LIDAR_MOUNT)}])
         extra = [source / "anchors.csv", source / "layout.csv", source / "LICENSE.md"]
         if not params.run.startswith("calib"):
             extra.append(source / "tests" / "path_reference.csv")
@@ -299,7 +339,7 @@ class BleRobotImporter(SessionImporter, name="ble-robot", source_kind="folder", 
             session.write_trajectory("odometry", parse_motion(files["motion"]), device="robot", motion="commanded",
                                      clock="session", raw=[f"raw/{files['motion'].name}"], decoder="ble-robot")
         if scans is not None:
-            session.write_scans("lidar", scans, device="robot", rate_hz=2.0,
+            session.write_scans("lidar", scans, device="sweep", rate_hz=2.0,
                                 clock="session", raw=[f"raw/{files['scan'].name}"], decoder="ble-robot")
         if "df" in files and params.run.startswith("calib"):
             traj = parse_authors_poses(files["df"])
