@@ -125,3 +125,18 @@ def test_scan_points_and_records_that_are_not_a_revolution_are_dropped(ble_datas
         assert np.all(np.diff(angle) != 0)  # no two neighbouring points at one angle
         assert np.ptp(np.unwrap(angle)) > np.pi  # every kept record turns through at least half a revolution
     assert f"and {len(records) - len(scans)} scan records that are not a revolution dropped" in s.manifest["notes"]
+
+
+def test_the_sweep_s_mount_is_where_the_authors_poses_put_it(ble_dataset, imported):
+    from h4lo.importers.ble_robot import LIDAR_MOUNT, lidar_mount, parse_authors_poses
+    from h4lo.slam.plugin import sensor_mount
+
+    folder = ble_dataset / "calibration"
+    runs = {r: (parse_authors_poses(folder / f"{r}_df.csv"), folder / f"{r}_motion.txt") for r in
+            ("calib1", "calib2", "calib3", "calib4")}
+    fitted = lidar_mount([runs["calib1"], runs["calib2"]])  # the runs without scans chose it
+    np.testing.assert_allclose(fitted, LIDAR_MOUNT[:2], atol=0.005)
+    for run in ("calib3", "calib4"):  # ahead of the centre the robot turns about on the runs with scans too
+        assert 0.02 < lidar_mount([runs[run]])[0] < 0.08
+    s = Session.open(imported("calib3"))
+    np.testing.assert_allclose(sensor_mount(s, "lidar"), LIDAR_MOUNT)
