@@ -12,11 +12,11 @@
   0.15 motor setting (fitted to the authors' poses of calib1 and calib2, the runs without scans,
   by the turn and the distance over every 2 s; the median speeds during the commands, 0.285 m/s
   and 0.96 rad/s, under-count the turns by a fifth);
-- ``lidar`` (device ``sweep``, ``mount`` = :data:`LIDAR_MOUNT`: 3.8 cm ahead of the point the robot
-  turns about, so a turn on the spot moves it) from ``*_scan.txt`` where present (calib3, calib4; angles counter-clockwise, one
+- ``lidar`` from ``*_scan.txt`` where present (calib3, calib4; angles counter-clockwise, one
   revolution per record, stamped at its end: ``t`` = the stamp, ``point_dt`` <= 0 along the turn;
   points repeating a neighbour's angle and the bursts of records whose points all lie at one angle
-  are dropped and counted in the notes);
+  are dropped and counted in the notes), device ``sweep`` with ``mount`` = :data:`LIDAR_MOUNT`
+  (3.8 cm ahead of the point the robot turns about: a turn on the spot moves it);
 - the authors' LiDAR SLAM poses as the poses stage (``derived/poses/trajectory.tum``) and the
   tag's trajectory as ``ground_truth``, both in the layout frame
   ``p = R(179°)·p_slam + (0.4608, 6.3429)``; the tag sits at (-0.14, 0.01) m in the robot frame
@@ -189,26 +189,23 @@ def lidar_mount(runs: list[tuple[Trajectory, Path]], settle: float = 0.7, min_tu
     turn. calib1 + calib2 (169 turns): (0.0376, 0.0037) ± 0.0034 m, hence :data:`LIDAR_MOUNT`."""
     rows, rhs = [], []
     for poses, motion in runs:
-        heading = np.unwrap(poses.poses[:, 2])
         t, cmd, _ = read_commands(motion)
-        for i in np.flatnonzero(np.isin(cmd[:-1], ("left", "right")) & (cmd[1:] == "stop")):
-            t0, t1 = t[i], min(t[i + 1] + settle, t[i + 2] if i + 2 < len(t) else np.inf)
-            if t0 < poses.t[0] or t1 > poses.t[-1]:
-                continue
-            h0, h1 = np.interp([t0, t1], poses.t, heading)
-            if abs(h1 - h0) < min_turn:
-                continue
-            rows.append(_rotation(h1) - _rotation(h0))
-            rhs.append([np.interp(t1, poses.t, poses.poses[:, k]) - np.interp(t0, poses.t, poses.poses[:, k])
-                        for k in (0, 1)])
-    if not rows:
+        turn = np.flatnonzero(np.isin(cmd[:-1], ("left", "right")) & (cmd[1:] == "stop"))
+        start = t[turn]
+        end = np.minimum(t[turn + 1] + settle, np.append(t, np.inf)[turn + 2])
+        inside = (start >= poses.t[0]) & (end <= poses.t[-1])
+        start, end = start[inside], end[inside]
+        heading = np.unwrap(poses.poses[:, 2])
+        h0, h1 = np.interp(start, poses.t, heading), np.interp(end, poses.t, heading)
+        big = np.abs(h1 - h0) >= min_turn
+        dc, ds = (np.cos(h1) - np.cos(h0))[big], (np.sin(h1) - np.sin(h0))[big]
+        rows.append(np.stack([np.column_stack([dc, -ds]), np.column_stack([ds, dc])], axis=1).reshape(-1, 2))
+        moved = [np.interp(end, poses.t, poses.poses[:, k]) - np.interp(start, poses.t, poses.poses[:, k])
+                 for k in (0, 1)]
+        rhs.append(np.column_stack(moved)[big].reshape(-1))
+    if not sum(len(r) for r in rows):
         raise H4loError("no turn on the spot within the poses' time span")
     return np.linalg.lstsq(np.vstack(rows), np.concatenate(rhs), rcond=None)[0]
-
-
-def _rotation(yaw: float) -> np.ndarray:
-    c, s = np.cos(yaw), np.sin(yaw)
-    return np.array([[c, -s], [s, c]])
 
 
 def parse_scans(path: Path) -> tuple[Scans, int, int]:
@@ -316,11 +313,12 @@ class BleRobotImporter(SessionImporter, name="ble-robot", source_kind="folder", 
         if dropped or repeated:
             notes += (f"; {repeated} scan points repeating a neighbour's angle and {dropped} scan records "
                       "that are not a revolution dropped")
-        session = Session.create(out, f"ble-robot-{params.run}", notes=notes, clock="epoch", devices=[
-            {"id": "anchors", "type": "ble-gateway", "model": "6 anchors x 2 receivers"},
-            {"id": "tag", "type": "ble-tag", "lever_arm": list(TAG_LEVER)},
-            {"id": "robot", "type": "robot", "model": "wheeled robot with Scanse Sweep LiDAR"},
-            {"id": "sweep", "type": "lidar", "model": "Scanse Sweep", "mount": list(LIDAR_MOUNT)}])
+        devices = [{"id": "anchors", "type": "ble-gateway", "model": "6 anchors x 2 receivers"},
+                   {"id": "tag", "type": "ble-tag", "lever_arm": list(TAG_LEVER)},
+                   {"id": "robot", "type": "robot", "model": "wheeled robot with Scanse Sweep LiDAR"}]
+        if scans is not None:
+            devices.append({"id": "sweep", "type": "lidar", "model": "Scanse Sweep", "mount": list(LIDAR_MOUNT)})
+        session = Session.create(out, f"ble-robot-{params.run}", notes=notes, clock="epoch", devices=devices)
         extra = [source / "anchors.csv", source / "layout.csv", source / "LICENSE.md"]
         if not params.run.startswith("calib"):
             extra.append(source / "tests" / "path_reference.csv")
