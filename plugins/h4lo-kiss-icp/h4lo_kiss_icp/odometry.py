@@ -32,6 +32,7 @@ class Odometry:
 
     poses: np.ndarray
     registered: np.ndarray   # (N,) bool: the scan was matched against the local map
+    frames: list[np.ndarray]  # (M_i, 2) each scan's valid points, deskewed, in the sensor frame at t[i]
     seconds: float           # wall-clock time of the registration loop
     cpu_seconds: float       # processor time of this process during the loop (fair on a busy machine)
     deskewed: bool           # whether the scans were deskewed (per-point times known)
@@ -148,6 +149,11 @@ def run_odometry(
     its change between scans replaces the constant-velocity rotation of the initial guess.
     ``prior`` (N, 3), when given, is another odometry (wheels) at the scan times (NaN where unknown):
     its motion between scans replaces the constant-velocity guess altogether.
+
+    A scan measured before its time stamp (``point_dt`` <= 0: stamped at the revolution's end) is
+    deskewed by the motion from the scan before, first the predicted one, then, after registration,
+    the matched one, and registered again from there (a 2 Hz LiDAR on a turning robot sees 15-30
+    degrees of turn within one revolution).
     """
     k = kiss.load()
     config = _config(k, params)
@@ -170,6 +176,7 @@ def run_odometry(
 
     second_guess = params.second_guess_deg > 0 and (yaw is not None or prior is not None)
     poses = np.zeros((n, 3))
+    frames = []
     registered = np.zeros(n, dtype=bool)
     pose = np.zeros(3)
     last_delta, last_gap = np.zeros(3), 0.0
@@ -179,37 +186,51 @@ def run_odometry(
         velocity = (last_delta, last_gap)
         delta = _predict(i - 1, i, t, velocity, yaw, prior) if i else np.zeros(3)
         guess = se2_to_matrix(pose) @ se2_to_matrix(delta)
-        if i + 1 < n:   # the motion during this scan, for deskewing
-            during, span = _predict(i, i + 1, t, velocity, yaw, prior), t[i + 1] - t[i]
-        else:
-            during, span = delta, gap
         frame, stamps = xyz[kept[i] : kept[i + 1]], dts[kept[i] : kept[i + 1]]
+        before = i > 0 and len(stamps) > 0 and float(np.median(stamps)) < 0   # measured before t[i]
+        if before or i + 1 == n:   # the motion during this scan, for deskewing
+            during, span = delta, gap
+        else:
+            during, span = _predict(i, i + 1, t, velocity, yaw, prior), t[i + 1] - t[i]
         if len(frame) >= MIN_POINTS:
-            frame = _deskew(preprocessor, frame, stamps, during, span, deskew)
-            frame_map = downsample(frame, params.voxel_size * 0.5)
-            source = downsample(frame_map, params.source_voxel or params.voxel_size * 1.5)
+            points = _deskew(preprocessor, frame, stamps, during, span, deskew)
+            frame_map, source = _samples(downsample, points, params)
             sigma = threshold.get_threshold()
-            align = partial(registration.align_points_to_map, points=source, voxel_map=local_map,
+            align = partial(registration.align_points_to_map, voxel_map=local_map,
                             max_correspondance_distance=3 * sigma, kernel=sigma)
-            new = align(initial_guess=guess)
+            new = align(points=source, initial_guess=guess)
             if second_guess and i > 1:
                 plain = se2_to_matrix(pose) @ se2_to_matrix(_predict(i - 1, i, t, velocity, None, None))
-                new, guess = _second_guess(new, guess, plain, align, source, local_map, params.second_guess_deg)
+                new, guess = _second_guess(new, guess, plain, partial(align, points=source), source, local_map,
+                                           params.second_guess_deg)
+            if before and deskew and params.recompensate:   # the shape the matched motion saw
+                matched = matrix_to_se2(np.linalg.inv(se2_to_matrix(pose)) @ new)
+                points = _deskew(preprocessor, frame, stamps, matched, gap, deskew)
+                frame_map, source = _samples(downsample, points, params)
+                new = align(points=source, initial_guess=new)
             new = se2_to_matrix(matrix_to_se2(new))                  # stay in the plane
             threshold.update_model_deviation(np.linalg.inv(guess) @ new)
             local_map.update(frame_map, new)
             registered[i] = True
             new_pose = matrix_to_se2(new)
+            frames.append(points[:, :2])
         else:
             new_pose = matrix_to_se2(guess)
+            frames.append(frame[:, :2])
         if i:
             last_delta = matrix_to_se2(np.linalg.inv(se2_to_matrix(pose)) @ se2_to_matrix(new_pose))
             last_gap = gap
         pose = poses[i] = new_pose
         if progress is not None and (i % 200 == 0 or i == n - 1):
             progress(i + 1, n)
-    return Odometry(poses=poses, registered=registered, seconds=time.perf_counter() - started,
+    return Odometry(poses=poses, registered=registered, frames=frames, seconds=time.perf_counter() - started,
                     cpu_seconds=time.process_time() - started_cpu, deskewed=deskew)
+
+
+def _samples(downsample: Callable, points: np.ndarray, params: Params) -> tuple[np.ndarray, np.ndarray]:
+    """A scan's points sampled for the map (0.5 x voxel) and, from those, for ICP (``source_voxel``)."""
+    frame_map = downsample(points, params.voxel_size * 0.5)
+    return frame_map, downsample(frame_map, params.source_voxel or params.voxel_size * 1.5)
 
 
 def _predict(i: int, j: int, t: np.ndarray, velocity: tuple[np.ndarray, float], yaw: np.ndarray | None,

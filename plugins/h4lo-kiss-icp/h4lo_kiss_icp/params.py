@@ -64,6 +64,8 @@ class Params:
     max_iterations: int = param(500, "ICP iterations per scan at most")
     convergence: float = param(5e-4, "ICP stops when the update is smaller than this")
     deskew: bool = param(True, "undo the motion during each revolution")
+    recompensate: bool = param(True, "a scan measured before its stamp is deskewed again by its matched motion")
+                                        # and registered again (2 Hz Sweep on a turning robot)
     scan_duration: float = param(0.0, "s: time one scan takes when point_dt is absent; 0 = the")
                                         # interval to the next scan for full-turn scans (a spinning
                                         # LiDAR), no deskew for partial scans (a 180-degree SICK)

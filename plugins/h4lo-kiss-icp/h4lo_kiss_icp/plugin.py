@@ -48,7 +48,7 @@ class KissIcpPoses:
             scans.t, scans.offsets, scans.angle, scans.range, scans.point_dt, params,
             yaw=yaw, prior=prior, progress=lambda done, total: progress(done, stages * n),
         )
-        scans_xy = [_points(scans, i, params) for i in range(n)]
+        scans_xy = odo.frames  # deskewed: the loop search and the maps see the shapes the odometry matched
         track, _ = floors_by_scans(session_floor_tracker(session, params.floors), scans.t, odo.poses, scans_xy,
                                    params.submaps.resolution)  # the scans decide ambiguous climbs
         floor = track.floor_at(scans.t)
@@ -108,14 +108,6 @@ def _read_scans(session: Session, name: str) -> Scans:
     if len(scans) < 2:
         raise H4loError(f"{session.path}: stream {name!r} has {len(scans)} scan(s), expected at least 2")
     return scans
-
-
-def _points(scans: Scans, i: int, params: Params) -> np.ndarray:
-    """Sensor-frame points of scan i within [min_range, max_range] for the map and loop search."""
-    lo, hi = scans.offsets[i], scans.offsets[i + 1]
-    a, r = scans.angle[lo:hi].astype(float), scans.range[lo:hi].astype(float)
-    keep = (r >= params.min_range) & (r <= params.max_range) & (r > 0)
-    return np.column_stack([r[keep] * np.cos(a[keep]), r[keep] * np.sin(a[keep])])
 
 
 def _imu_yaw(session: Session, params: Params, t: np.ndarray) -> np.ndarray | None:
