@@ -202,7 +202,7 @@ def run_odometry(
             if second_guess and i > 1:
                 plain = se2_to_matrix(pose) @ se2_to_matrix(_predict(i - 1, i, t, velocity, None, None))
                 new, guess = _second_guess(new, guess, plain, partial(align, points=source), source, local_map,
-                                           params.second_guess_deg, params.second_guess_sigmas)
+                                           params.second_guess_deg)
             if before and deskew and params.recompensate:   # the shape the matched motion saw
                 matched = matrix_to_se2(np.linalg.inv(se2_to_matrix(pose)) @ new)
                 points = _deskew(preprocessor, frame, stamps, matched, gap, deskew)
@@ -260,13 +260,10 @@ def _fit(pose: np.ndarray, points: np.ndarray, map_tree: cKDTree) -> int:
 
 
 def _second_guess(new: np.ndarray, guess: np.ndarray, plain: np.ndarray, align: Callable, source: np.ndarray,
-                  local_map, degrees: float, sigmas: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+                  local_map, degrees: float) -> tuple[np.ndarray, np.ndarray]:
     """KISS-ICP converges to the minimum next to its guess. When that guess came from a prior (wheel
     odometry, IMU yaw) and the result ends far from the constant-velocity guess ``plain``, register
-    from ``plain`` too and keep the result (with its guess) that puts more scan points on the map,
-    by more than ``sigmas`` standard deviations of the two counts (the square root of their sum:
-    where few points fit either result, as where a scan turns into unmapped space, a few more
-    points on the map are chance, and the prior's result is kept).
+    from ``plain`` too and keep the result (with its guess) that puts more scan points on the map.
 
     A wheel odometry that slips in turns (MIT CSAIL: 15-40 degrees off in a scan) otherwise drags
     KISS-ICP into the wrong minimum. A good prior costs little: its result mostly lies near the
@@ -277,9 +274,7 @@ def _second_guess(new: np.ndarray, guess: np.ndarray, plain: np.ndarray, align: 
     if not _differ(new, other, AGREE_DEG, AGREE_M):
         return new, guess
     map_tree = cKDTree(local_map.point_cloud()[:, :2], balanced_tree=False, compact_nodes=False)
-    fit_new, fit_other = _fit(new, source, map_tree), _fit(other, source, map_tree)
-    better = fit_other > fit_new + sigmas * np.sqrt(fit_new + fit_other)
-    return (other, plain) if better else (new, guess)
+    return (other, plain) if _fit(other, source, map_tree) > _fit(new, source, map_tree) else (new, guess)
 
 
 def _deskew(preprocessor, frame: np.ndarray, stamps: np.ndarray, delta: np.ndarray, gap: float, enabled: bool):

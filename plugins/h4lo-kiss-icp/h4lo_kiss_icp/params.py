@@ -58,9 +58,6 @@ class Params:
     second_guess_deg: float = param(3.0, "deg: a result this far (or 0.1 m) from the constant-velocity")
                                         # guess is registered from that guess too, the better fit kept
                                         # (only with a prior: odometry, IMU yaw); 0 = off
-    second_guess_sigmas: float = param(0.0, "the constant-velocity result is kept only when it puts more")
-                                        # points on the map by this many standard deviations of the
-                                        # two counts (sqrt of their sum); 0 = any more
     initial_threshold: float = param(0.5, "m: ICP correspondence scale before any motion is seen")
     min_motion: float = param(0.02, "m: smaller model deviations do not update the threshold")
     fixed_threshold: float = param(0.0, "m: > 0 replaces the adaptive threshold by this value")
@@ -91,7 +88,7 @@ class Params:
             if not float(getattr(self, name)) > 0:
                 raise ValueError(f"expected {name} > 0, got {getattr(self, name)!r}")
         for name in ("min_range", "min_motion", "fixed_threshold", "scan_duration", "source_voxel",
-                     "second_guess_deg", "second_guess_sigmas"):
+                     "second_guess_deg"):
             if not float(getattr(self, name)) >= 0:
                 raise ValueError(f"expected {name} >= 0, got {getattr(self, name)!r}")
         if self.min_range >= self.max_range:

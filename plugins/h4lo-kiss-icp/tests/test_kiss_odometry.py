@@ -9,7 +9,7 @@ from h4lo.geometry import compose, relative
 from h4lo.simulate import simulate_walk
 
 from h4lo_kiss_icp import priors
-from h4lo_kiss_icp.odometry import _second_guess, matrix_to_se2, point_times, run_odometry, scale_motion, se2_to_matrix
+from h4lo_kiss_icp.odometry import matrix_to_se2, point_times, run_odometry, scale_motion, se2_to_matrix
 from h4lo_kiss_icp.params import Params
 
 
@@ -121,29 +121,3 @@ def test_partial_scans_without_timing_are_not_deskewed():
     assert point_times(t, offsets, angle, None, 0.0) is None
     times = point_times(t, offsets, angle, None, 0.013)
     assert times[0] == 0 and np.isclose(times[180], 180 / 181 * 0.013) and times[181] == 0
-
-
-class _PointMap:
-    """Stands in for KISS-ICP's voxel map: only its points are read."""
-
-    def __init__(self, xy: np.ndarray) -> None:
-        self.xy = xy
-
-    def point_cloud(self) -> np.ndarray:
-        return np.column_stack([self.xy, np.zeros(len(self.xy))])
-
-
-@pytest.mark.parametrize("fits, sigmas, other_kept", [
-    ((13, 25), 0.0, True),    # a few more points on the map: taken without the significance rule
-    ((13, 25), 2.0, False),   # ... but chance at 2 sigmas (12 < 2 sqrt(38)): the prior's result stays
-    ((30, 120), 2.0, True),   # a prior that slipped: many more points fit the other result
-])
-def test_second_guess_replaces_the_prior_s_result_only_on_significantly_more_points(fits, sigmas, other_kept):
-    """Freiburg hospital: where a scan turns into unmapped space both results fit poorly (13 and 25
-    of 120 points) and the constant-velocity one, 0.75 m sideways, was taken over the right one."""
-    source = np.column_stack([np.arange(150) * 0.2, np.zeros(150), np.zeros(150)])
-    new, other = se2_to_matrix(np.array([0.0, 5.0, 0.0])), se2_to_matrix(np.array([0.0, -5.0, 0.0]))
-    # map points under the first fits[0] source points at `new`, the first fits[1] at `other`
-    local_map = _PointMap(np.vstack([source[: fits[0], :2] + [0, 5], source[: fits[1], :2] + [0, -5]]))
-    kept, _ = _second_guess(new, new, other, lambda initial_guess: other, source, local_map, 3.0, sigmas)
-    assert (kept is other) == other_kept
