@@ -4,7 +4,8 @@ Researchers use it to separate fingerprinting error from pose error: train on pe
 labels perturbed by a known amount of pose noise. Its floors are the reference's own: the
 manifest's floors and the heights where the reference dwells that the manifest lacks, and a change
 of floor wherever its height moves from one floor to another (``floor_changes.csv``,
-``floors.json``, as every poses plugin writes them).
+``floors.json``, as every poses plugin writes them). A session with LiDAR scans also gets each
+floor's occupancy map, the scans laid at the reference poses (``map.pgm``, ``map_floor<k>.pgm``).
 """
 
 from __future__ import annotations
@@ -43,6 +44,32 @@ def resample(traj: Trajectory, rate_hz: float) -> Trajectory:
     return Trajectory(t, poses, np.interp(t, traj.t, traj.z))
 
 
+SCAN_STREAM = "lidar"   # the scans the maps are made of (the grid plugin's default stream)
+
+
+def reference_maps(session: Session, traj: Trajectory, track) -> dict[str, bytes | str]:
+    """The map files of every floor: the session's scans (``SCAN_STREAM``, through the LiDAR's
+    mount) inserted at the trajectory's poses, each on the floor ``track`` gives at its time;
+    none without scans."""
+    if not session.has_stream(SCAN_STREAM) or len(traj) < 2:
+        return {}
+    from h4lo.geometry import compose
+    from h4lo.slam.mapping import build_map, floor_map_files
+    from h4lo.slam.plugin import scan_points, sensor_mount
+
+    scans = session.read_scans(SCAN_STREAM)
+    poses, valid = interpolate_poses(traj.t, traj.poses, scans.t, max_gap=np.inf)
+    if not valid.any():
+        return {}
+    poses = compose(poses, np.broadcast_to(sensor_mount(session, SCAN_STREAM), poses.shape))
+    points = scan_points(scans, 0.1, 30.0)
+    floor = track.floor_at(scans.t)
+    maps = {int(f): build_map(poses[valid & (floor == f)],
+                              [p for p, on in zip(points, valid & (floor == f)) if on])
+            for f in np.unique(floor[valid])}
+    return floor_map_files(maps)
+
+
 class ReferencePoses:
     """Use a reference trajectory stream of the session as its poses."""
 
@@ -67,6 +94,7 @@ class ReferencePoses:
         known = {int(f.get("index", i)): float(f.get("height", 0.0)) for i, f in enumerate(floors)}
         heights = levels_from_heights(traj.t, traj.z, known)
         track = track_from_heights(traj.t, traj.z, traj.poses[:, :2], heights)
-        return StageResult({"trajectory.tum": format_tum(out), **session_floor_files(session, track)},
+        return StageResult({"trajectory.tum": format_tum(out), **session_floor_files(session, track),
+                            **reference_maps(session, out, track)},
                            {"poses": len(out), "distance_m": round(out.distance(), 1),
                             "floor_changes": len(track.transitions)})

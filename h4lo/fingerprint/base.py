@@ -18,6 +18,7 @@ from h4lo.fingerprint.data import (RX_SEP, ap_positions, bin_states, ground_trut
 from h4lo.fingerprint.folds import covered_stats, floor_blocks, observation_floors, piece_starts, trained_state
 from h4lo.fingerprint.model import (LabelledSums, Observations, RadioMap, load_model, model_columns, model_files,
                                     radio_map_from_sums, speed_quantile, walking_speed, window_speeds)
+from h4lo.fingerprint.walls import wall_counts
 from h4lo.frame import frame_id
 from h4lo.params import params_dict
 from h4lo.rss import read_rss
@@ -90,16 +91,18 @@ class FingerprintPlugin(PluginBase):
         return labels, obs, state, aps
 
     def fit(self, rss: np.ndarray, state: np.ndarray, states: States, aps: list[str], params,
-            ap_pos: np.ndarray | None = None) -> RadioMap:
+            ap_pos: np.ndarray | None = None, walls: np.ndarray | None = None) -> RadioMap:
         """The radio map from labelled observations (``ap_pos``: access point positions, for the
-        path-loss prior of states nobody measured near)."""
-        return self.fit_sums(LabelledSums.of(rss, state, len(states), aps), states, params, ap_pos)
+        path-loss prior of states nobody measured near; ``walls``: walls crossed between each
+        state and access point, :func:`h4lo.fingerprint.walls.wall_counts`)."""
+        return self.fit_sums(LabelledSums.of(rss, state, len(states), aps), states, params, ap_pos, walls)
 
-    def fit_sums(self, sums: LabelledSums, states: States, params, ap_pos: np.ndarray | None = None) -> RadioMap:
+    def fit_sums(self, sums: LabelledSums, states: States, params, ap_pos: np.ndarray | None = None,
+                 walls: np.ndarray | None = None) -> RadioMap:
         """The radio map from the sums of labelled observations (what :meth:`fit` and
         :meth:`train` share; a plugin with its own prior overrides this)."""
         return radio_map_from_sums(sums, states.centres, states.floor, states.adjacency,
-                                   params.std_floor, params.shrinkage, ap_pos)
+                                   params.std_floor, params.shrinkage, ap_pos, walls=walls)
 
     def _meta(self, params, states: States, sessions: list, n_obs: int) -> dict:
         return {"plugin": self.name, "params": params_dict(params), "frame": states.frame,
@@ -127,7 +130,9 @@ class FingerprintPlugin(PluginBase):
         if not sums.occupancy.any():
             raise H4loError(f"{sessions[0].path}: no labelled RSS samples to train on")
         aps = sorted(labelled_aps)
-        rm = self.fit_sums(sums.select(aps), states, params, ap_positions(sessions[0], aps))
+        ap_pos = ap_positions(sessions[0], aps)
+        rm = self.fit_sums(sums.select(aps), states, params, ap_pos,
+                           wall_counts(sessions[0], states.centres, states.floor, ap_pos))
         rm.speed = speed_quantile(speeds)
         progress(len(sessions) + 1, len(sessions) + 1)
         return StageResult(files=model_files(rm, self._meta(params, states, sessions, sums.observations)),
@@ -200,6 +205,7 @@ class FingerprintPlugin(PluginBase):
         states = read_states(session)
         labels, obs, state, aps = self.labelled_observations(session, params)
         ap_pos = ap_positions(session, aps)
+        walls = wall_counts(session, states.centres, states.floor, ap_pos)
         if not np.any(state >= 0):
             raise H4loError(f"{session.path}: no labelled RSS samples to train on")
         speed = walking_speed(labels["t"], np.column_stack([labels["x"], labels["y"]]), labels["tag"])
@@ -217,7 +223,7 @@ class FingerprintPlugin(PluginBase):
             train = ~test & (state >= 0)
             if not train.any():
                 continue
-            rm = self.fit(obs.rss[train], state[train], states, aps, params, ap_pos)
+            rm = self.fit(obs.rss[train], state[train], states, aps, params, ap_pos, walls)
             rm.speed = speed
             dropped |= set(rm.dropped_aps)
             new_f = new[test] | piece_starts(test)
@@ -236,7 +242,7 @@ class FingerprintPlugin(PluginBase):
                                "folds": int(k), "unexplained_fraction": round(float(1 - ok.mean()), 4),
                                "aps_dropped_in_folds": sorted(dropped),
                                "covered": covered_stats(cols["error"], covered, obs.row_bin)})
-        rm = self.fit(obs.rss, state, states, aps, params, ap_pos)
+        rm = self.fit(obs.rss, state, states, aps, params, ap_pos, walls)
         rm.speed = speed
         progress(k + 1, k + 1)
         files = model_files(rm, self._meta(params, states, [session], len(obs)))
@@ -246,6 +252,7 @@ class FingerprintPlugin(PluginBase):
                                                  **_dropped_note(rm, dropped),
                                                  "mean": ev["mean"], "median": ev["median"],
                                                  "p90": ev["p90"], "floor_hit_rate": ev.get("floor_hit_rate"),
+                                                 **({"wall_db": round(rm.wall_db, 2)} if rm.wall_db else {}),
                                                  "truth": truth_name, "folds": int(k),
                                                  "covered_p90": ev["covered"]["p90"],
                                                  "covered_share": ev["covered"]["share"]})

@@ -51,6 +51,9 @@ class HmmParams(Params):
     kriging: bool = param(True, "with AP positions: the prior of states without a measured neighbour is the "
                           "path-loss trend plus the residual kriged from the measured states (length scale by "
                           "marginal likelihood)")
+    walls: bool = param(True, "with AP positions and the floors' occupancy maps: the path-loss trend also "
+                        "takes the walls crossed between the AP and the state, times a per-wall loss fitted "
+                        "per building (none when it fits <= 0)")
     trend_var: float = param(1.0, "scale of the path-loss residual (or kriging) variance in the prior of states "
                              "without a measured neighbour", ge=0)
     estimate: str = param("mean", "estimates.csv position: mean (posterior mean), map or viterbi",
@@ -262,13 +265,13 @@ class HmmFingerprints(FingerprintPlugin, name="hmm"):
     Params = HmmParams
 
     def fit_sums(self, sums: LabelledSums, states: States, params: HmmParams,
-                 ap_pos: np.ndarray | None = None) -> RadioMap:
+                 ap_pos: np.ndarray | None = None, walls: np.ndarray | None = None) -> RadioMap:
         """The radio map, with the kriging prior (``params.kriging``) or the spatial kernel prior
         (``params.smooth_m > 0``), the prior variance of states far from data scaled by
-        ``params.trend_var``."""
+        ``params.trend_var``, the walls crossed in the path-loss trend (``params.walls``)."""
         return radio_map_from_sums(sums, states.centres, states.floor, states.adjacency, params.std_floor,
                                    params.shrinkage, ap_pos, params.smooth_m, params.trend_var, params.pool_m,
-                                   params.kriging)
+                                   params.kriging, walls if params.walls else None)
 
     def infer(self, rss: np.ndarray, dt: np.ndarray, new_seq: np.ndarray, rm: RadioMap,
               params: HmmParams) -> dict[str, np.ndarray]:

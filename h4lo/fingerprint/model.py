@@ -86,6 +86,7 @@ class RadioMap:
     p_heard: np.ndarray | None = None   # (S, A) probability that an observation at the state hears the AP
     speed: float = float("nan")         # m/s: how fast the surveyor moved (see walking_speed)
     dropped_aps: tuple[str, ...] = ()   # access points of the training data never heard in a labelled sample
+    wall_db: float = 0.0                # the path-loss trend's attenuation per wall crossed (dB; 0 = no wall term)
 
     @property
     def n_states(self) -> int:
@@ -139,32 +140,55 @@ TAG_HEIGHT = 1.3   # m above the floor where a wearable or surveyed tag is carri
 
 
 def path_loss_prior(centres: np.ndarray, floor: np.ndarray, ap_pos: np.ndarray, mean: np.ndarray,
-                    n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+                    n: np.ndarray, walls: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, float]:
     """Log-distance model per access point, ``rss = p0 - 10·k·log10(d) - f·|floors apart|``
     (``ap_pos (A, 4)``: x, y, height above its floor, floor; d from a tag ``TAG_HEIGHT`` above
     the state's floor to the access point as if on one floor, at least 0.5 m; ``f`` takes the
     floors' attenuation and the extra distance), fitted to the states' sample means weighted by
     their counts. An access point heard from one floor only gets the median ``f`` of the others.
-    Returns the predicted means ``(S, A)`` and each access point's residual variance."""
+    With ``walls (S, A)`` (walls crossed, :mod:`h4lo.fingerprint.walls`) also ``- w·walls``
+    (Motley–Keenan), one attenuation ``w`` per building fitted jointly with every access point's
+    coefficients; ``w`` ≤ 0 drops the term. Returns the predicted means ``(S, A)``, each access
+    point's residual variance and ``w`` (0 without walls)."""
     ap_pos = np.asarray(ap_pos, float)
     d = np.hypot(np.linalg.norm(centres[:, None, :] - ap_pos[None, :, :2], axis=2),
                  ap_pos[None, :, 2] - TAG_HEIGHT)
     x = -10.0 * np.log10(np.maximum(d, 0.5))
     apart = np.abs(np.asarray(floor, float)[:, None] - ap_pos[None, :, 3])
-    coef = np.zeros((x.shape[1], 3))
-    spans = np.zeros(x.shape[1], bool)
+    designs = []
     for a in range(x.shape[1]):
         ok = n[:, a] > 0
-        spans[a] = np.ptp(apart[ok, a]) > 0 if ok.any() else False
-        X = np.column_stack([np.ones(ok.sum()), x[ok, a]] + ([-apart[ok, a]] if spans[a] else []))
-        sw = np.sqrt(n[ok, a])
-        coef[a, :X.shape[1]] = np.linalg.lstsq(X * sw[:, None], mean[ok, a] * sw, rcond=None)[0]
+        spans = np.ptp(apart[ok, a]) > 0 if ok.any() else False
+        designs.append((ok, np.column_stack([np.ones(ok.sum()), x[ok, a]] + ([-apart[ok, a]] if spans else [])),
+                        np.sqrt(n[ok, a])))
+    w_wall = 0.0 if walls is None else max(wall_attenuation(designs, mean, -np.asarray(walls, float)), 0.0)
+    wall_loss = w_wall * np.asarray(walls, float) if w_wall > 0 else 0.0
+    y = mean + wall_loss
+    coef = np.zeros((x.shape[1], 3))
+    for a, (ok, X, sw) in enumerate(designs):
+        coef[a, :X.shape[1]] = np.linalg.lstsq(X * sw[:, None], y[ok, a] * sw, rcond=None)[0]
+    spans = np.array([X.shape[1] == 3 for _, X, _ in designs])
     if spans.any():
         coef[~spans, 2] = np.median(coef[spans, 2])
-    pred = coef[None, :, 0] + coef[None, :, 1] * x - coef[None, :, 2] * apart
+    pred = coef[None, :, 0] + coef[None, :, 1] * x - coef[None, :, 2] * apart - wall_loss
     w = np.where(n > 0, n, 0.0)
     resid = np.sum(w * np.where(n > 0, mean - pred, 0.0) ** 2, axis=0) / np.maximum(w.sum(axis=0), 1.0)
-    return pred, resid
+    return pred, resid, w_wall
+
+
+def wall_attenuation(designs: list, mean: np.ndarray, z: np.ndarray) -> float:
+    """The coefficient of the regressor ``z (S, A)`` shared by every access point's weighted
+    least squares (``designs``: per access point its measured states, design matrix and weights),
+    the others' own coefficients profiled out (Frisch–Waugh: the residuals of ``z`` and of the
+    means on each design, regressed on each other over all access points)."""
+    num = den = 0.0
+    for a, (ok, X, sw) in enumerate(designs):
+        Xw = X * sw[:, None]
+        zy = np.column_stack([z[ok, a], mean[ok, a]]) * sw[:, None]
+        r = zy - Xw @ np.linalg.lstsq(Xw, zy, rcond=None)[0]
+        num += float(r[:, 0] @ r[:, 1])
+        den += float(r[:, 0] @ r[:, 0])
+    return num / den if den > 1e-9 else 0.0
 
 
 @dataclass
@@ -230,17 +254,17 @@ def train_radio_map(rss: np.ndarray, state: np.ndarray, centres: np.ndarray, flo
                     adjacency: np.ndarray, aps: list[str], std_floor: float,
                     shrinkage: float, ap_pos: np.ndarray | None = None,
                     smooth_m: float = 0.0, trend_var: float = 1.0, pool_m: float = 0.0,
-                    kriging: bool = False) -> RadioMap:
+                    kriging: bool = False, walls: np.ndarray | None = None) -> RadioMap:
     """Gaussian per state and access point from observations ``rss (B, A)`` labelled ``state``
     (see :func:`radio_map_from_sums`)."""
     return radio_map_from_sums(LabelledSums.of(rss, state, len(centres), aps), centres, floor, adjacency,
-                               std_floor, shrinkage, ap_pos, smooth_m, trend_var, pool_m, kriging)
+                               std_floor, shrinkage, ap_pos, smooth_m, trend_var, pool_m, kriging, walls)
 
 
 def radio_map_from_sums(sums: LabelledSums, centres: np.ndarray, floor: np.ndarray, adjacency: np.ndarray,
                         std_floor: float, shrinkage: float, ap_pos: np.ndarray | None = None,
                         smooth_m: float = 0.0, trend_var: float = 1.0, pool_m: float = 0.0,
-                        kriging: bool = False) -> RadioMap:
+                        kriging: bool = False, walls: np.ndarray | None = None) -> RadioMap:
     """Gaussian per state and access point from the sums of labelled observations.
 
     Each state's mean and variance are shrunk towards a prior with the weight of ``shrinkage``
@@ -262,6 +286,10 @@ def radio_map_from_sums(sums: LabelledSums, centres: np.ndarray, floor: np.ndarr
     With ``kriging`` and ``ap_pos`` (instead of ``smooth_m``): a state without a measured
     neighbour takes the trend plus the kriged residual, with ``trend_var`` x the kriging variance
     (see :func:`kriging_prior`).
+
+    ``walls (S, A)`` (walls crossed between each state and access point, columns as the sums'):
+    the path-loss trend also takes ``- w·walls``, ``w`` fitted per building
+    (:func:`path_loss_prior`).
     """
     seen = sums.n.sum(axis=0) > 0
     dropped = tuple(a for a, h in zip(sums.aps, seen) if not h)
@@ -269,6 +297,7 @@ def radio_map_from_sums(sums: LabelledSums, centres: np.ndarray, floor: np.ndarr
     if dropped:
         aps, n, sx, sxx = [a for a, h in zip(aps, seen) if h], n[:, seen], sx[:, seen], sxx[:, seen]
         ap_pos = None if ap_pos is None else np.asarray(ap_pos)[seen]
+        walls = None if walls is None else np.asarray(walls)[:, seen]
     S, A = len(centres), len(aps)
     if A == 0:
         raise H4loError("training data: no access point heard in any labelled sample")
@@ -291,9 +320,10 @@ def radio_map_from_sums(sums: LabelledSums, centres: np.ndarray, floor: np.ndarr
     nb_n = W @ n
     nb_sx = W @ sx
     far_m, far_v = g_mean[None, :], np.zeros((1, A))
+    wall_db = 0.0
     if ap_pos is not None:
-        pred, resid = path_loss_prior(np.asarray(centres, float), np.asarray(floor), np.asarray(ap_pos, float),
-                                      m0, n)
+        pred, resid, wall_db = path_loss_prior(np.asarray(centres, float), np.asarray(floor),
+                                               np.asarray(ap_pos, float), m0, n, walls)
         far_m, far_v = pred, trend_var * resid[None, :]
     far_v = np.broadcast_to(far_v, (S, A))
     if smooth_m > 0 and not kriged:
@@ -316,7 +346,8 @@ def radio_map_from_sums(sums: LabelledSums, centres: np.ndarray, floor: np.ndarr
     std = np.maximum(np.sqrt(var), std_floor)
     return RadioMap(list(aps), np.asarray(centres, float), np.asarray(floor, np.int64),
                     np.asarray(adjacency, np.int64).reshape(-1, 2), mean, std, n, occ,
-                    detection_probability(n, occ, np.asarray(floor), W, k), dropped_aps=dropped)
+                    detection_probability(n, occ, np.asarray(floor), W, k), dropped_aps=dropped,
+                    wall_db=wall_db)
 
 
 def model_columns(rss: np.ndarray, aps: list[str], rm: RadioMap) -> np.ndarray:

@@ -129,7 +129,7 @@ def test_path_loss_prior_for_unmeasured_states():
     truth = np.array([-40.0, -45.0]) - 10 * np.array([2.0, 2.5]) * np.log10(d)
     n = np.full((10, 2), 5.0)
     n[6:] = 0.0                                    # states 6-9 never measured
-    pred, resid = path_loss_prior(centres, np.zeros(10, int), ap, np.where(n > 0, truth, 0.0), n)
+    pred, resid, _ = path_loss_prior(centres, np.zeros(10, int), ap, np.where(n > 0, truth, 0.0), n)
     np.testing.assert_allclose(pred, truth, atol=1e-9)
     assert np.all(resid < 1e-12)
     # In a radio map, unmeasured states far from measured neighbours get the path-loss mean.
@@ -158,7 +158,7 @@ def test_path_loss_prior_learns_the_floor_loss():
     n = np.full((20, 2), 5.0)
     n[15:, 0] = 0.0                                # floor 1 beyond state 4 never measured
     n[:10, 1] = 0.0                                # b never heard from floor 0
-    pred, resid = path_loss_prior(centres, floor, ap, np.where(n > 0, truth, 0.0), n)
+    pred, resid, _ = path_loss_prior(centres, floor, ap, np.where(n > 0, truth, 0.0), n)
     np.testing.assert_allclose(pred[n[:, 0] == 0, 0], truth[n[:, 0] == 0, 0], atol=1e-6)
     np.testing.assert_allclose(pred[:10, 1], truth[:10, 1], atol=1e-6)
     assert np.all(resid < 1e-9)
