@@ -146,49 +146,76 @@ def path_loss_prior(centres: np.ndarray, floor: np.ndarray, ap_pos: np.ndarray, 
     the state's floor to the access point as if on one floor, at least 0.5 m; ``f`` takes the
     floors' attenuation and the extra distance), fitted to the states' sample means weighted by
     their counts. An access point heard from one floor only gets the median ``f`` of the others.
-    With ``walls (S, A)`` (walls crossed, :mod:`h4lo.fingerprint.walls`) also ``- w·walls``
-    (Motley–Keenan), one attenuation ``w`` per building fitted jointly with every access point's
-    coefficients; ``w`` ≤ 0 drops the term. Returns the predicted means ``(S, A)``, each access
-    point's residual variance and ``w`` (0 without walls)."""
+
+    With ``walls (S, A)`` (walls crossed, :mod:`h4lo.fingerprint.walls`), the multi-wall model
+    (Motley–Keenan) ``rss = p0 - 10·k·log10(d) - f·|floors apart| - w·walls`` with ``p0`` and
+    ``f`` per access point and one exponent ``k`` and loss per wall ``w`` for the building (a
+    per-AP exponent is how the log-distance model absorbs the walls on its lines of sight; with
+    the walls explicit it would trade against ``w``); when ``w`` fits ≤ 0, the model without
+    walls. Returns the predicted means ``(S, A)``, each access point's residual variance and
+    ``w`` (0 without the wall term)."""
     ap_pos = np.asarray(ap_pos, float)
     d = np.hypot(np.linalg.norm(centres[:, None, :] - ap_pos[None, :, :2], axis=2),
                  ap_pos[None, :, 2] - TAG_HEIGHT)
     x = -10.0 * np.log10(np.maximum(d, 0.5))
     apart = np.abs(np.asarray(floor, float)[:, None] - ap_pos[None, :, 3])
-    designs = []
-    for a in range(x.shape[1]):
-        ok = n[:, a] > 0
-        spans = np.ptp(apart[ok, a]) > 0 if ok.any() else False
-        designs.append((ok, np.column_stack([np.ones(ok.sum()), x[ok, a]] + ([-apart[ok, a]] if spans else [])),
-                        np.sqrt(n[ok, a])))
-    w_wall = 0.0 if walls is None else max(wall_attenuation(designs, mean, -np.asarray(walls, float)), 0.0)
-    wall_loss = w_wall * np.asarray(walls, float) if w_wall > 0 else 0.0
-    y = mean + wall_loss
-    coef = np.zeros((x.shape[1], 3))
-    for a, (ok, X, sw) in enumerate(designs):
-        coef[a, :X.shape[1]] = np.linalg.lstsq(X * sw[:, None], y[ok, a] * sw, rcond=None)[0]
-    spans = np.array([X.shape[1] == 3 for _, X, _ in designs])
-    if spans.any():
-        coef[~spans, 2] = np.median(coef[spans, 2])
-    pred = coef[None, :, 0] + coef[None, :, 1] * x - coef[None, :, 2] * apart - wall_loss
+    shared = np.zeros(0)
+    if walls is not None:
+        Z = np.stack([x, -np.asarray(walls, float)], axis=2)
+        shared = shared_coefficients(ap_designs(n, apart), mean, Z)
+    if len(shared) and shared[1] > 0:
+        pred = fit_ap_coefficients(ap_designs(n, apart), mean - Z @ shared, apart) + Z @ shared
+        w_wall = float(shared[1])
+    else:
+        pred, w_wall = fit_ap_coefficients(ap_designs(n, apart, x), mean, apart, x), 0.0
     w = np.where(n > 0, n, 0.0)
     resid = np.sum(w * np.where(n > 0, mean - pred, 0.0) ** 2, axis=0) / np.maximum(w.sum(axis=0), 1.0)
     return pred, resid, w_wall
 
 
-def wall_attenuation(designs: list, mean: np.ndarray, z: np.ndarray) -> float:
-    """The coefficient of the regressor ``z (S, A)`` shared by every access point's weighted
-    least squares (``designs``: per access point its measured states, design matrix and weights),
-    the others' own coefficients profiled out (Frisch–Waugh: the residuals of ``z`` and of the
-    means on each design, regressed on each other over all access points)."""
-    num = den = 0.0
-    for a, (ok, X, sw) in enumerate(designs):
+def ap_designs(n: np.ndarray, apart: np.ndarray, x: np.ndarray | None = None) -> list[tuple]:
+    """Per access point: its measured states, the design of its own coefficients there (``p0``,
+    with ``x`` the exponent's ``-10 log10 d``, and the floor loss when it was heard from more
+    than one floor), the square roots of the counts (weights) and which of ``p0``, exponent and
+    floor loss (0, 1, 2) the design's columns are."""
+    out = []
+    for a in range(n.shape[1]):
+        ok = n[:, a] > 0
+        slots = [0] + ([1] if x is not None else []) + ([2] if ok.any() and np.ptp(apart[ok, a]) > 0 else [])
+        cols = {0: np.ones(ok.sum()), 1: x[ok, a] if x is not None else None, 2: -apart[ok, a]}
+        out.append((ok, np.column_stack([cols[k] for k in slots]), np.sqrt(n[ok, a]), slots))
+    return out
+
+
+def fit_ap_coefficients(designs: list[tuple], y: np.ndarray, apart: np.ndarray,
+                        x: np.ndarray | None = None) -> np.ndarray:
+    """Every access point's own coefficients fitted to ``y`` on its design (:func:`ap_designs`),
+    the median floor loss for those heard from one floor; returns the predictions ``(S, A)``."""
+    coef = np.zeros((len(designs), 3))     # p0, exponent, floor loss
+    for a, (ok, X, sw, slots) in enumerate(designs):
+        coef[a, slots] = np.linalg.lstsq(X * sw[:, None], y[ok, a] * sw, rcond=None)[0]
+    has_floor = np.array([2 in slots for *_, slots in designs])
+    if has_floor.any():
+        coef[~has_floor, 2] = np.median(coef[has_floor, 2])
+    return coef[None, :, 0] + (coef[None, :, 1] * x if x is not None else 0.0) - coef[None, :, 2] * apart
+
+
+def shared_coefficients(designs: list[tuple], y: np.ndarray, Z: np.ndarray) -> np.ndarray:
+    """The coefficients ``(q,)`` of the regressors ``Z (S, A, q)`` shared by every access point's
+    weighted least squares (:func:`ap_designs`), each access point's own coefficients profiled
+    out (Frisch–Waugh: the residuals of ``Z`` and ``y`` on each design, regressed on each other
+    over all access points)."""
+    q = Z.shape[2]
+    normal, rhs = np.zeros((q, q)), np.zeros(q)
+    for a, (ok, X, sw, _) in enumerate(designs):
         Xw = X * sw[:, None]
-        zy = np.column_stack([z[ok, a], mean[ok, a]]) * sw[:, None]
+        zy = np.column_stack([Z[ok, a], y[ok, a]]) * sw[:, None]
         r = zy - Xw @ np.linalg.lstsq(Xw, zy, rcond=None)[0]
-        num += float(r[:, 0] @ r[:, 1])
-        den += float(r[:, 0] @ r[:, 0])
-    return num / den if den > 1e-9 else 0.0
+        normal += r[:, :q].T @ r[:, :q]
+        rhs += r[:, :q].T @ r[:, q]
+    if np.linalg.matrix_rank(normal) < q:
+        return np.zeros(0)
+    return np.linalg.solve(normal, rhs)
 
 
 @dataclass
