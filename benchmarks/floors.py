@@ -48,7 +48,7 @@ TEST = [(1000 + i, floors, lift) for i, (floors, lift) in enumerate([(2, False),
 SPEEDS = (0.05, 0.07, 0.1, 0.14, 0.2, 0.28)
 MINUTES = {2: 4.0, 3: 6.0}
 MARGIN_S = 1.0  # a pose within this of a change of floor is on the stairs / in the lift
-MENU = {"defaults": {}, "kriging off": {"kriging": False}, "kriging off, smooth_m 4": {"kriging": False, "smooth_m": 4.0},
+MENU = {"defaults": {}, "walls off": {"walls": False}, "kriging off": {"kriging": False}, "kriging off, smooth_m 4": {"kriging": False, "smooth_m": 4.0},
         "shrinkage 10": {"shrinkage": 10.0}, "trend_var 2": {"trend_var": 2.0}, "motion speed": {"motion": "speed"},
         "missing detect": {"missing": "detect"}}
 

@@ -148,24 +148,25 @@ def path_loss_prior(centres: np.ndarray, floor: np.ndarray, ap_pos: np.ndarray, 
     their counts. An access point heard from one floor only gets the median ``f`` of the others.
 
     With ``walls (S, A)`` (walls crossed, :mod:`h4lo.fingerprint.walls`), the multi-wall model
-    (Motley–Keenan) ``rss = p0 - 10·k·log10(d) - f·|floors apart| - w·walls`` with ``p0`` and
-    ``f`` per access point and one exponent ``k`` and loss per wall ``w`` for the building (a
-    per-AP exponent is how the log-distance model absorbs the walls on its lines of sight; with
-    the walls explicit it would trade against ``w``); when ``w`` fits ≤ 0, the model without
-    walls. Returns the predicted means ``(S, A)``, each access point's residual variance and
-    ``w`` (0 without the wall term)."""
+    (Motley–Keenan) ``rss = p0 - 10·k·log10(d) - f·|floors apart| - w·walls`` with ``p0`` per
+    access point and one exponent ``k``, floor loss ``f`` and loss per wall ``w`` for the
+    building (a per-AP exponent and floor loss are how the log-distance model absorbs the walls
+    on each access point's lines of sight; with the walls explicit they would trade against
+    ``w``); when ``w`` fits ≤ 0, the model without walls. Returns the predicted means ``(S, A)``,
+    each access point's residual variance and ``w`` (0 without the wall term)."""
     ap_pos = np.asarray(ap_pos, float)
     d = np.hypot(np.linalg.norm(centres[:, None, :] - ap_pos[None, :, :2], axis=2),
                  ap_pos[None, :, 2] - TAG_HEIGHT)
     x = -10.0 * np.log10(np.maximum(d, 0.5))
     apart = np.abs(np.asarray(floor, float)[:, None] - ap_pos[None, :, 3])
-    shared = np.zeros(0)
+    shared = np.zeros(3)
     if walls is not None:
-        Z = np.stack([x, -np.asarray(walls, float)], axis=2)
-        shared = shared_coefficients(ap_designs(n, apart), mean, Z)
-    if len(shared) and shared[1] > 0:
-        pred = fit_ap_coefficients(ap_designs(n, apart), mean - Z @ shared, apart) + Z @ shared
-        w_wall = float(shared[1])
+        Z = np.stack([x, -apart, -np.asarray(walls, float)], axis=2)
+        p0_only = ap_designs(n, np.zeros_like(apart))
+        shared = shared_coefficients(p0_only, mean, Z)
+    if shared[2] > 0:
+        pred = fit_ap_coefficients(p0_only, mean - Z @ shared, apart) + Z @ shared
+        w_wall = float(shared[2])
     else:
         pred, w_wall = fit_ap_coefficients(ap_designs(n, apart, x), mean, apart, x), 0.0
     w = np.where(n > 0, n, 0.0)
@@ -204,7 +205,8 @@ def shared_coefficients(designs: list[tuple], y: np.ndarray, Z: np.ndarray) -> n
     """The coefficients ``(q,)`` of the regressors ``Z (S, A, q)`` shared by every access point's
     weighted least squares (:func:`ap_designs`), each access point's own coefficients profiled
     out (Frisch–Waugh: the residuals of ``Z`` and ``y`` on each design, regressed on each other
-    over all access points)."""
+    over all access points). A regressor the designs explain entirely (floors apart in a
+    building heard from one floor) gets 0."""
     q = Z.shape[2]
     normal, rhs = np.zeros((q, q)), np.zeros(q)
     for a, (ok, X, sw, _) in enumerate(designs):
@@ -213,9 +215,10 @@ def shared_coefficients(designs: list[tuple], y: np.ndarray, Z: np.ndarray) -> n
         r = zy - Xw @ np.linalg.lstsq(Xw, zy, rcond=None)[0]
         normal += r[:, :q].T @ r[:, :q]
         rhs += r[:, :q].T @ r[:, q]
-    if np.linalg.matrix_rank(normal) < q:
-        return np.zeros(0)
-    return np.linalg.solve(normal, rhs)
+    keep = np.diag(normal) > 1e-9 * max(float(np.diag(normal).max()), 1e-12)
+    out = np.zeros(q)
+    out[keep] = np.linalg.lstsq(normal[np.ix_(keep, keep)], rhs[keep], rcond=None)[0]
+    return out
 
 
 @dataclass
