@@ -141,84 +141,48 @@ TAG_HEIGHT = 1.3   # m above the floor where a wearable or surveyed tag is carri
 
 def path_loss_prior(centres: np.ndarray, floor: np.ndarray, ap_pos: np.ndarray, mean: np.ndarray,
                     n: np.ndarray, walls: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, float]:
-    """Log-distance model per access point, ``rss = p0 - 10·k·log10(d) - f·|floors apart|``
-    (``ap_pos (A, 4)``: x, y, height above its floor, floor; d from a tag ``TAG_HEIGHT`` above
-    the state's floor to the access point as if on one floor, at least 0.5 m; ``f`` takes the
-    floors' attenuation and the extra distance), fitted to the states' sample means weighted by
-    their counts. An access point heard from one floor only gets the median ``f`` of the others.
-
-    With ``walls (S, A)`` (walls crossed, :mod:`h4lo.fingerprint.walls`), the multi-wall model
-    (Motley–Keenan) ``rss = p0 - 10·k·log10(d) - f·|floors apart| - w·walls`` with ``p0`` per
-    access point and one exponent ``k``, floor loss ``f`` and loss per wall ``w`` for the
-    building (a per-AP exponent and floor loss are how the log-distance model absorbs the walls
-    on each access point's lines of sight; with the walls explicit they would trade against
-    ``w``); when ``w`` fits ≤ 0, the model without walls. Returns the predicted means ``(S, A)``,
-    each access point's residual variance and ``w`` (0 without the wall term)."""
+    """Multi-wall path-loss model (Motley–Keenan),
+    ``rss = p0 - 10·k·log10(d) - f·|floors apart| - w·walls``, fitted to the states' sample means
+    weighted by their counts: ``p0`` per access point, the exponent ``k``, the floor loss ``f``
+    and the loss per wall ``w`` one per building (``ap_pos (A, 4)``: x, y, height above its floor,
+    floor; d from a tag ``TAG_HEIGHT`` above the state's floor to the access point as if on one
+    floor, at least 0.5 m; ``f`` takes the floors' attenuation and the extra distance; ``walls
+    (S, A)``: walls crossed, :mod:`h4lo.fingerprint.walls`). Without walls, or when ``w`` fits
+    ≤ 0, the model has no wall term; without states heard from two floors, no floor term.
+    Returns the predicted means ``(S, A)``, each access point's residual variance and ``w``."""
     ap_pos = np.asarray(ap_pos, float)
     d = np.hypot(np.linalg.norm(centres[:, None, :] - ap_pos[None, :, :2], axis=2),
                  ap_pos[None, :, 2] - TAG_HEIGHT)
-    x = -10.0 * np.log10(np.maximum(d, 0.5))
     apart = np.abs(np.asarray(floor, float)[:, None] - ap_pos[None, :, 3])
-    shared = np.zeros(3)
-    if walls is not None:
-        Z = np.stack([x, -apart, -np.asarray(walls, float)], axis=2)
-        p0_only = ap_designs(n, np.zeros_like(apart))
-        shared = shared_coefficients(p0_only, mean, Z)
-    if shared[2] > 0:
-        pred = fit_ap_coefficients(p0_only, mean - Z @ shared, apart) + Z @ shared
-        w_wall = float(shared[2])
-    else:
-        pred, w_wall = fit_ap_coefficients(ap_designs(n, apart, x), mean, apart, x), 0.0
+    terms = [-10.0 * np.log10(np.maximum(d, 0.5)), -apart] + ([-np.asarray(walls, float)] if walls is not None else [])
+    Z = np.stack(terms, axis=2)
     w = np.where(n > 0, n, 0.0)
+    coef = building_coefficients(Z, mean, w)
+    if walls is not None and coef[2] <= 0:
+        Z, coef = Z[:, :, :2], building_coefficients(Z[:, :, :2], mean, w)
+    shared = Z @ coef
+    total = np.maximum(w.sum(axis=0), 1e-12)
+    p0 = np.sum(w * (mean - shared), axis=0) / total
+    pred = p0[None, :] + shared
     resid = np.sum(w * np.where(n > 0, mean - pred, 0.0) ** 2, axis=0) / np.maximum(w.sum(axis=0), 1.0)
-    return pred, resid, w_wall
+    return pred, resid, float(coef[2]) if len(coef) > 2 else 0.0
 
 
-def ap_designs(n: np.ndarray, apart: np.ndarray, x: np.ndarray | None = None) -> list[tuple]:
-    """Per access point: its measured states, the design of its own coefficients there (``p0``,
-    with ``x`` the exponent's ``-10 log10 d``, and the floor loss when it was heard from more
-    than one floor), the square roots of the counts (weights) and which of ``p0``, exponent and
-    floor loss (0, 1, 2) the design's columns are."""
-    out = []
-    for a in range(n.shape[1]):
-        ok = n[:, a] > 0
-        slots = [0] + ([1] if x is not None else []) + ([2] if ok.any() and np.ptp(apart[ok, a]) > 0 else [])
-        cols = {0: np.ones(ok.sum()), 1: x[ok, a] if x is not None else None, 2: -apart[ok, a]}
-        out.append((ok, np.column_stack([cols[k] for k in slots]), np.sqrt(n[ok, a]), slots))
-    return out
-
-
-def fit_ap_coefficients(designs: list[tuple], y: np.ndarray, apart: np.ndarray,
-                        x: np.ndarray | None = None) -> np.ndarray:
-    """Every access point's own coefficients fitted to ``y`` on its design (:func:`ap_designs`),
-    the median floor loss for those heard from one floor; returns the predictions ``(S, A)``."""
-    coef = np.zeros((len(designs), 3))     # p0, exponent, floor loss
-    for a, (ok, X, sw, slots) in enumerate(designs):
-        coef[a, slots] = np.linalg.lstsq(X * sw[:, None], y[ok, a] * sw, rcond=None)[0]
-    has_floor = np.array([2 in slots for *_, slots in designs])
-    if has_floor.any():
-        coef[~has_floor, 2] = np.median(coef[has_floor, 2])
-    return coef[None, :, 0] + (coef[None, :, 1] * x if x is not None else 0.0) - coef[None, :, 2] * apart
-
-
-def shared_coefficients(designs: list[tuple], y: np.ndarray, Z: np.ndarray) -> np.ndarray:
-    """The coefficients ``(q,)`` of the regressors ``Z (S, A, q)`` shared by every access point's
-    weighted least squares (:func:`ap_designs`), each access point's own coefficients profiled
-    out (Frisch–Waugh: the residuals of ``Z`` and ``y`` on each design, regressed on each other
-    over all access points). A regressor the designs explain entirely (floors apart in a
-    building heard from one floor) gets 0."""
-    q = Z.shape[2]
-    normal, rhs = np.zeros((q, q)), np.zeros(q)
-    for a, (ok, X, sw, _) in enumerate(designs):
-        Xw = X * sw[:, None]
-        zy = np.column_stack([Z[ok, a], y[ok, a]]) * sw[:, None]
-        r = zy - Xw @ np.linalg.lstsq(Xw, zy, rcond=None)[0]
-        normal += r[:, :q].T @ r[:, :q]
-        rhs += r[:, :q].T @ r[:, q]
+def building_coefficients(Z: np.ndarray, y: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """Weighted least squares of ``y (S, A)`` on the regressors ``Z (S, A, q)`` with an intercept
+    per access point (weights ``w (S, A)``, 0 where not measured): the coefficients ``(q,)``
+    shared by all access points, from each access point's weighted deviations from its own mean
+    (Frisch–Waugh). A regressor those deviations leave at zero (floors apart, when every access
+    point was heard from one floor only) gets 0."""
+    total = np.maximum(w.sum(axis=0), 1e-12)
+    Zc = Z - np.einsum("sa,saq->aq", w, Z)[None] / total[None, :, None]
+    yc = y - np.sum(w * y, axis=0)[None] / total[None]
+    normal = np.einsum("sa,saq,sar->qr", w, Zc, Zc)
+    rhs = np.einsum("sa,saq,sa->q", w, Zc, yc)
     keep = np.diag(normal) > 1e-9 * max(float(np.diag(normal).max()), 1e-12)
-    out = np.zeros(q)
-    out[keep] = np.linalg.lstsq(normal[np.ix_(keep, keep)], rhs[keep], rcond=None)[0]
-    return out
+    coef = np.zeros(Z.shape[2])
+    coef[keep] = np.linalg.lstsq(normal[np.ix_(keep, keep)], rhs[keep], rcond=None)[0]
+    return coef
 
 
 @dataclass

@@ -126,7 +126,7 @@ def test_path_loss_prior_for_unmeasured_states():
     centres = np.column_stack([np.arange(10.0), np.zeros(10)])
     ap = np.array([[0.0, 1.0, TAG_HEIGHT + 1.0, 0], [9.0, -1.0, TAG_HEIGHT + 1.5, 0]])
     d = np.hypot(np.linalg.norm(centres[:, None] - ap[None, :, :2], axis=2), ap[None, :, 2] - TAG_HEIGHT)
-    truth = np.array([-40.0, -45.0]) - 10 * np.array([2.0, 2.5]) * np.log10(d)
+    truth = np.array([-40.0, -45.0]) - 10 * 2.2 * np.log10(d)     # one exponent per building
     n = np.full((10, 2), 5.0)
     n[6:] = 0.0                                    # states 6-9 never measured
     pred, resid, _ = path_loss_prior(centres, np.zeros(10, int), ap, np.where(n > 0, truth, 0.0), n)
