@@ -143,6 +143,28 @@ def test_path_loss_prior_for_unmeasured_states():
     assert np.abs(no_prior.mean[9] - truth[9]).max() > 3.0   # the global mean is far off there
 
 
+def test_path_loss_exponent_is_the_buildings():
+    """Access point b is measured at two states near it only, its means 1 dB off the truth (body,
+    shadowing): its own exponent would extrapolate that slope across the floor; the building's
+    exponent, learned from a's states over the whole row, predicts b's far states."""
+    from h4lo.fingerprint.model import TAG_HEIGHT, path_loss_prior
+
+    centres = np.column_stack([np.arange(20.0), np.zeros(20)])
+    ap = np.array([[0.0, 1.0, TAG_HEIGHT + 1.0, 0], [19.0, 1.0, TAG_HEIGHT + 1.0, 0]])
+    d = np.hypot(np.linalg.norm(centres[:, None] - ap[None, :, :2], axis=2), 1.0)
+    truth = np.array([-40.0, -45.0]) - 20.0 * np.log10(d)
+    n = np.zeros((20, 2))
+    n[:, 0] = 5.0
+    n[[17, 18], 1] = 5.0
+    mean = np.where(n > 0, truth, 0.0)
+    mean[17, 1] += 1.0
+    mean[18, 1] -= 1.0
+    pred, _, _ = path_loss_prior(centres, np.zeros(20, int), ap, mean, n)
+    assert np.abs(pred[:10, 1] - truth[:10, 1]).max() < 1.0
+    slope = np.polyfit(-10 * np.log10(d[[17, 18], 1]), mean[[17, 18], 1], 1)      # b's own exponent
+    assert np.abs(np.polyval(slope, -10 * np.log10(d[:10, 1])) - truth[:10, 1]).max() > 5.0
+
+
 def test_path_loss_prior_learns_the_floor_loss():
     """Two floors of 10 states each; access point a on floor 0 heard on both (18 dB through the
     floor), b on floor 1 heard there only. Floor 1 is measured at states 0-4 only: the fit
