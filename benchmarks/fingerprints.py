@@ -50,7 +50,8 @@ STATE_GRID = [(0.6, 0.2, False), (0.6, 0.2, True), (0.4, 0.1, True)]   # buffer 
 HMM_GRID = [dict(std_floor=f, stay=s, bin_s=b, shrinkage=k, smooth_m=m, trend_var=v) for f in (5.0, 7.0)
             for s in (0.5, 0.8) for b in (0.5, 1.0) for k in (3.0, 10.0) for m in (0.0, 1.0) for v in (1.0, 4.0)]
 FIXED = {"defaults": {}, "kriging off": {"kriging": False}, "shrinkage 10, trend_var 4": {"shrinkage": 10.0, "trend_var": 4.0},
-         "shrinkage 10, trend_var 4, kriging off": {"shrinkage": 10.0, "trend_var": 4.0, "kriging": False}}
+         "shrinkage 10, trend_var 4, kriging off": {"shrinkage": 10.0, "trend_var": 4.0, "kriging": False},
+         "motion speed": {"motion": "speed"}}
 KNN_GRID = [dict(k=k, bin_s=b, split_rx=x) for k in (1, 3, 5) for b in (0.5, 1.0) for x in (True, False)]
 
 
