@@ -281,9 +281,9 @@ def radio_map_from_sums(sums: LabelledSums, centres: np.ndarray, floor: np.ndarr
     neighbour takes the trend plus the kriged residual, with ``trend_var`` x the kriging variance
     (see :func:`kriging_prior`).
 
-    ``walls (S, A)`` (walls crossed between each state and access point, columns as the sums'):
-    the path-loss trend also takes ``- w·walls``, ``w`` fitted per building
-    (:func:`path_loss_prior`).
+    The path-loss trend has one exponent and floor loss per building; with ``walls (S, A)``
+    (walls crossed between each state and access point, columns as the sums') also ``- w·walls``,
+    ``w`` fitted per building (:func:`path_loss_prior`).
     """
     seen = sums.n.sum(axis=0) > 0
     dropped = tuple(a for a, h in zip(sums.aps, seen) if not h)
