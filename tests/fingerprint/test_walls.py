@@ -90,3 +90,15 @@ def test_reference_poses_map_the_walls_the_simulated_building_has(h4lo_session_w
     assert np.mean(np.abs(counted - true) <= 1) > 0.8 and np.corrcoef(counted.ravel(), true.ravel())[0, 1] > 0.6
     assert wall_counts(s, states.centres, states.floor + 1, ap) is None     # no map of that floor
     assert wall_counts(s, states.centres, states.floor, None) is None
+
+
+def test_a_damaged_map_is_one_clear_error(h4lo_session_with_poses):
+    import pytest
+
+    from h4lo.errors import H4loError
+
+    s = h4lo_session_with_poses
+    (s.derived_dir("poses") / "map.pgm").write_bytes(b"P5\n10 10\n255\n")
+    ap = ap_positions(s, sorted(s.access_points()))
+    with pytest.raises(H4loError, match=r"map\.pgm: byte \d+: expected 100 pixels"):
+        wall_counts(s, np.zeros((3, 2)), np.zeros(3, int), ap)
