@@ -18,8 +18,8 @@ def test_run_writes_a_complete_report(simulated_session):
                   "Coverage", "Localisation error", "Streams and drops"):
         assert title in sections
     assert 'class="error"' not in page
-    # the reference poses plugin writes no occupancy map; the report says so and nothing else is missing
-    assert re.findall(r'class="missing">missing: <code>([^<]+)</code>', page) == ["derived/poses/map.yaml"]
+    # the reference poses plugin lays the scans into the occupancy map: nothing is missing
+    assert re.findall(r'class="missing">missing: <code>([^<]+)</code>', page) == []
     assert "self-evaluation" in page and re.search(r"<div class=\"value\">\d+\.\d\d m</div>", page)
     assert "stars are the known access point positions" not in page  # no [frame] registered
 
