@@ -126,10 +126,10 @@ def test_path_loss_prior_for_unmeasured_states():
     centres = np.column_stack([np.arange(10.0), np.zeros(10)])
     ap = np.array([[0.0, 1.0, TAG_HEIGHT + 1.0, 0], [9.0, -1.0, TAG_HEIGHT + 1.5, 0]])
     d = np.hypot(np.linalg.norm(centres[:, None] - ap[None, :, :2], axis=2), ap[None, :, 2] - TAG_HEIGHT)
-    truth = np.array([-40.0, -45.0]) - 10 * np.array([2.0, 2.5]) * np.log10(d)
+    truth = np.array([-40.0, -45.0]) - 10 * 2.2 * np.log10(d)     # one exponent per building
     n = np.full((10, 2), 5.0)
     n[6:] = 0.0                                    # states 6-9 never measured
-    pred, resid = path_loss_prior(centres, np.zeros(10, int), ap, np.where(n > 0, truth, 0.0), n)
+    pred, resid, _ = path_loss_prior(centres, np.zeros(10, int), ap, np.where(n > 0, truth, 0.0), n)
     np.testing.assert_allclose(pred, truth, atol=1e-9)
     assert np.all(resid < 1e-12)
     # In a radio map, unmeasured states far from measured neighbours get the path-loss mean.
@@ -141,6 +141,28 @@ def test_path_loss_prior_for_unmeasured_states():
     np.testing.assert_allclose(rm.mean[8:], truth[8:], atol=1.5)
     no_prior = train_radio_map(obs, state, centres, np.zeros(10, int), adj, ["a", "b"], 1.0, 3.0)
     assert np.abs(no_prior.mean[9] - truth[9]).max() > 3.0   # the global mean is far off there
+
+
+def test_path_loss_exponent_is_the_buildings():
+    """Access point b is measured at two states near it only, its means 1 dB off the truth (body,
+    shadowing): its own exponent would extrapolate that slope across the floor; the building's
+    exponent, learned from a's states over the whole row, predicts b's far states."""
+    from h4lo.fingerprint.model import TAG_HEIGHT, path_loss_prior
+
+    centres = np.column_stack([np.arange(20.0), np.zeros(20)])
+    ap = np.array([[0.0, 1.0, TAG_HEIGHT + 1.0, 0], [19.0, 1.0, TAG_HEIGHT + 1.0, 0]])
+    d = np.hypot(np.linalg.norm(centres[:, None] - ap[None, :, :2], axis=2), 1.0)
+    truth = np.array([-40.0, -45.0]) - 20.0 * np.log10(d)
+    n = np.zeros((20, 2))
+    n[:, 0] = 5.0
+    n[[17, 18], 1] = 5.0
+    mean = np.where(n > 0, truth, 0.0)
+    mean[17, 1] += 1.0
+    mean[18, 1] -= 1.0
+    pred, _, _ = path_loss_prior(centres, np.zeros(20, int), ap, mean, n)
+    assert np.abs(pred[:10, 1] - truth[:10, 1]).max() < 1.0
+    slope = np.polyfit(-10 * np.log10(d[[17, 18], 1]), mean[[17, 18], 1], 1)      # b's own exponent
+    assert np.abs(np.polyval(slope, -10 * np.log10(d[:10, 1])) - truth[:10, 1]).max() > 5.0
 
 
 def test_path_loss_prior_learns_the_floor_loss():
@@ -158,7 +180,7 @@ def test_path_loss_prior_learns_the_floor_loss():
     n = np.full((20, 2), 5.0)
     n[15:, 0] = 0.0                                # floor 1 beyond state 4 never measured
     n[:10, 1] = 0.0                                # b never heard from floor 0
-    pred, resid = path_loss_prior(centres, floor, ap, np.where(n > 0, truth, 0.0), n)
+    pred, resid, _ = path_loss_prior(centres, floor, ap, np.where(n > 0, truth, 0.0), n)
     np.testing.assert_allclose(pred[n[:, 0] == 0, 0], truth[n[:, 0] == 0, 0], atol=1e-6)
     np.testing.assert_allclose(pred[:10, 1], truth[:10, 1], atol=1e-6)
     assert np.all(resid < 1e-9)
