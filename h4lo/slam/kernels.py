@@ -7,8 +7,6 @@ between runs (``__pycache__``), so only the first run pays the compile (a few se
 
 from __future__ import annotations
 
-from concurrent.futures import ThreadPoolExecutor
-
 import numba
 import numpy as np
 
@@ -150,10 +148,14 @@ def _bnb_score(levels: np.ndarray, flat: np.ndarray, level: int, cx: np.ndarray,
 
 
 @numba.njit(cache=True)
-def _bnb_tops(levels: np.ndarray, cx: np.ndarray, cy: np.ndarray, win: int, depth: int):
-    """The branch-and-bound's top candidates (every angle, offsets ``2^depth`` cells apart) with
-    their bounds, the points' flat cells and boxes per angle (see ``_bnb_score``), and the
-    candidates' order, best bound first."""
+def branch_and_bound(levels: np.ndarray, cx: np.ndarray, cy: np.ndarray, win: int, depth: int, min_total: int,
+                     max_nodes: int):
+    """Exact branch-and-bound (Cartographer's) over angles and cell offsets within ±win: level k of
+    ``levels`` (K, H, W, C-contiguous) holds at cell i the maximum over cells [i, i + 2^k), so a
+    candidate's score there bounds every offset it covers. Depth first, best child first (ties in
+    the order the children are made); a branch is cut once its bound is no better than the best
+    leaf so far. Returns (angle, ox, oy, total) of the best leaf whose total reaches ``min_total``
+    (total -1 when none), after at most ``max_nodes`` scores."""
     n_ang = cx.shape[0]
     w = levels.shape[2]
     flat = levels.reshape(-1)
@@ -164,56 +166,41 @@ def _bnb_tops(levels: np.ndarray, cx: np.ndarray, cy: np.ndarray, win: int, dept
     step = 1 << depth
     n_off = (2 * win) // step + 1
     n_top = n_ang * n_off * n_off
-    top = np.empty((4, n_top), np.int64)  # angle, ox, oy, bound
+    top_a = np.empty(n_top, np.int64)
+    top_x = np.empty(n_top, np.int64)
+    top_y = np.empty(n_top, np.int64)
+    top_s = np.empty(n_top, np.int64)
     k = 0
     for a in range(n_ang):
         for i in range(n_off):
             for j in range(n_off):
-                top[0, k], top[1, k], top[2, k] = a, -win + i * step, -win + j * step
-                top[3, k] = _bnb_score(levels, flat, depth, cx, cy, cells, box, a, top[1, k], top[2, k])
+                top_a[k], top_x[k], top_y[k] = a, -win + i * step, -win + j * step
+                top_s[k] = _bnb_score(levels, flat, depth, cx, cy, cells, box, a, top_x[k], top_y[k])
                 k += 1
-    return cells, box, top, np.argsort(-top[3])
-
-
-TIE_BITS = 32  # low bits of a branch-and-bound key: the top candidate's rank, so that ties go to the earlier
-
-
-@numba.njit(cache=True, nogil=True)
-def _bnb_key(score: int, rank: int) -> int:
-    """A leaf's or branch's key: higher score first, then the earlier top candidate."""
-    return (score << TIE_BITS) + ((1 << TIE_BITS) - 1 - rank)
-
-
-@numba.njit(cache=True, nogil=True)
-def _bnb_descend(levels: np.ndarray, cx: np.ndarray, cy: np.ndarray, cells: np.ndarray, box: np.ndarray,
-                 top: np.ndarray, order: np.ndarray, win: int, depth: int, first: int, stride: int,
-                 keys: np.ndarray, slot: int, max_nodes: int):
-    """Depth-first descent from the top candidates ``order[first::stride]``, best child first;
-    a branch is cut once its key is no better than the best leaf's of any descent
-    (``keys.max()``, read again at every node: the other descents may raise it meanwhile). This
-    descent's best leaf key goes to ``keys[slot]``; returns its (angle, ox, oy), or angle -1."""
-    flat = levels.reshape(-1)
-    best_a, best_x, best_y = -1, 0, 0
-    nodes = top.shape[1] // stride
+    order = np.argsort(-top_s)
+    best, best_a, best_x, best_y = min_total - 1, -1, 0, 0
+    nodes = n_top
     cap = 4 * (depth + 1) + 1
-    st = np.empty((5, cap), np.int64)  # angle, ox, oy, level, score
+    st_a = np.empty(cap, np.int64)
+    st_x = np.empty(cap, np.int64)
+    st_y = np.empty(cap, np.int64)
+    st_l = np.empty(cap, np.int64)
+    st_s = np.empty(cap, np.int64)
     kid_x = np.empty(4, np.int64)
     kid_y = np.empty(4, np.int64)
     kid_s = np.empty(4, np.int64)
-    for rank in range(first, order.shape[0], stride):
-        t = order[rank]
-        if _bnb_key(top[3, t], rank) <= keys.max() or nodes >= max_nodes:
+    for t in order:
+        if top_s[t] <= best or nodes >= max_nodes:
             break
-        st[0, 0], st[1, 0], st[2, 0], st[3, 0], st[4, 0] = top[0, t], top[1, t], top[2, t], depth, top[3, t]
+        st_a[0], st_x[0], st_y[0], st_l[0], st_s[0] = top_a[t], top_x[t], top_y[t], depth, top_s[t]
         sp = 1
         while sp > 0:
             sp -= 1
-            a, x, y, lvl, s = st[0, sp], st[1, sp], st[2, sp], st[3, sp], st[4, sp]
-            if _bnb_key(s, rank) <= keys.max():
+            a, x, y, lvl, s = st_a[sp], st_x[sp], st_y[sp], st_l[sp], st_s[sp]
+            if s <= best:
                 continue
             if lvl == 0:
-                keys[slot] = _bnb_key(s, rank)
-                best_a, best_x, best_y = a, x, y
+                best, best_a, best_x, best_y = s, a, x, y
                 continue
             half = 1 << (lvl - 1)
             n_kids = 0
@@ -230,39 +217,10 @@ def _bnb_descend(levels: np.ndarray, cx: np.ndarray, cy: np.ndarray, cells: np.n
                         n_kids += 1
             nodes += n_kids
             for i in range(n_kids):
-                if _bnb_key(kid_s[i], rank) > keys.max():
-                    st[0, sp], st[1, sp], st[2, sp], st[3, sp], st[4, sp] = a, kid_x[i], kid_y[i], lvl - 1, kid_s[i]
+                if kid_s[i] > best:
+                    st_a[sp], st_x[sp], st_y[sp], st_l[sp], st_s[sp] = a, kid_x[i], kid_y[i], lvl - 1, kid_s[i]
                     sp += 1
-    return best_a, best_x, best_y
-
-
-def branch_and_bound(levels: np.ndarray, cx: np.ndarray, cy: np.ndarray, win: int, depth: int, min_total: int,
-                     max_nodes: int, threads: int = 1) -> tuple[int, int, int, int]:
-    """Exact branch-and-bound (Cartographer's) over angles and cell offsets within ±win: level k of
-    ``levels`` (K, H, W, C-contiguous) holds at cell i the maximum over cells [i, i + 2^k), so a
-    candidate's score there bounds every offset it covers. Depth first, best child first; a branch
-    is cut once its bound is no better than the best leaf so far. ``threads`` descents share the
-    top candidates in turn and cut by each other's best leaf; ties go to the earlier top candidate,
-    then to the first leaf of its descent, so the answer does not depend on ``threads``. Returns
-    (angle, ox, oy, total) of the best leaf whose total reaches ``min_total`` (total -1 when none),
-    after at most about ``max_nodes`` scores."""
-    cells, box, top, order = _bnb_tops(levels, cx, cy, win, depth)
-    keys = np.full(threads, min_total << TIE_BITS, np.int64)  # below the key of every total >= min_total
-
-    def descend(slot: int) -> tuple[int, int, int]:
-        return _bnb_descend(levels, cx, cy, cells, box, top, order, win, depth, slot, threads, keys, slot,
-                            max_nodes // threads)
-
-    if threads == 1:
-        found = [descend(0)]
-    else:
-        with ThreadPoolExecutor(threads) as pool:
-            found = list(pool.map(descend, range(threads)))
-    slot = int(np.argmax(keys))
-    a, x, y = found[slot]
-    if a < 0:
-        return -1, 0, 0, -1
-    return int(a), int(x), int(y), int(keys[slot] >> TIE_BITS)
+    return best_a, best_x, best_y, best if best_a >= 0 else -1
 
 
 MEMO_SIZE = 4096  # entries of a grid's table of miss updates (a power of two)

@@ -10,16 +10,12 @@ the search is exact (depth first, compiled), so a wide window finds what a narro
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass
 
 import numpy as np
 
 from h4lo.slam.grid import GridView, ProbabilityGrid
 from h4lo.slam.kernels import branch_and_bound, refine_level
-
-SEARCH_THREADS = min(os.cpu_count() or 1, 4)  # descents of one wide search in parallel
-PARALLEL_MIN_WINDOW = 32  # cells: a narrower search (about a millisecond) is not worth the threads
 
 
 def refine(
@@ -114,8 +110,7 @@ def search(
     """Best pose within ``±linear_window`` m and ``±angular_window`` rad of ``center`` whose score
     (mean probability of the points' cells) reaches ``min_score``; None when there is none. Angles
     are tried in Cartographer's step (one cell at the far points) or ``min_angular_step`` if larger.
-    Exact branch-and-bound (``kernels.branch_and_bound``; a window of at least ``PARALLEL_MIN_WINDOW``
-    cells in ``SEARCH_THREADS`` threads, the same answer), cut after ``max_nodes`` scored candidates."""
+    Exact branch-and-bound (``kernels.branch_and_bound``), cut after ``max_nodes`` scored candidates."""
     if len(points) == 0:
         return None
     res = pyramid.resolution
@@ -131,8 +126,7 @@ def search(
     win = int(np.ceil(linear_window / res))
     depth = min(pyramid.depth, max(int(np.ceil(np.log2(2 * win + 1))) - 1, 0))
     min_total = int(np.ceil(min_score * 255 * len(points) - 1e-9))
-    threads = SEARCH_THREADS if win >= PARALLEL_MIN_WINDOW else 1
-    a, ox, oy, total = branch_and_bound(pyramid.levels, cx, cy, win, depth, min_total, max_nodes, threads)
+    a, ox, oy, total = branch_and_bound(pyramid.levels, cx, cy, win, depth, min_total, max_nodes)
     if total < 0:
         return None
     pose = np.array([center[0] + ox * res, center[1] + oy * res, yaws[a]])

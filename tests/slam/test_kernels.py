@@ -50,21 +50,6 @@ def test_branch_and_bound_scores_every_shift_with_the_borders_clipped():
         assert total == scores.max() == scores[a, ox + win, oy + win], trial
 
 
-def test_branch_and_bound_in_threads_gives_the_answer_of_one_descent():
-    # few levels of value and few points: many tied candidates, which must go the same way
-    rng = np.random.default_rng(17)
-    for trial in range(60):
-        h, w = rng.integers(8, 40, 2)
-        depth, win = int(rng.integers(0, 4)), int(rng.integers(0, 12))
-        levels = Pyramid.build(GridView(0.05, np.zeros(2), rng.integers(0, 3, (h, w)) / 2.0, 0.1), depth).levels
-        n_ang, n_pts = int(rng.integers(1, 8)), int(rng.integers(1, 6))
-        cx = rng.integers(0, levels.shape[2], (n_ang, n_pts))
-        cy = rng.integers(0, levels.shape[1], (n_ang, n_pts))
-        one = branch_and_bound(levels, cx, cy, win, depth, 0, 10**9)
-        for threads in (2, 3):
-            assert branch_and_bound(levels, cx, cy, win, depth, 0, 10**9, threads) == one, (trial, threads)
-
-
 def _smoothed(prob: np.ndarray, weights: np.ndarray, fill: float, axis: int) -> np.ndarray:
     """The symmetric kernel ``weights`` (centre first) along ``axis``, ``fill`` beyond the ends,
     summed in float64 centre first and then pair by pair, stored as float32."""
