@@ -10,7 +10,8 @@ Installed with h4lo (entry point ``pytest11``), so in a plugin's tests::
 Fixtures: ``datasets_dir`` (the shared real datasets), ``h4lo_session`` (a fresh copy of a 30-second simulated session with LiDAR, IMU, RSS,
 wrist accelerometer and ground truth) and ``h4lo_session_with_poses`` (the same with the ground
 truth as its poses stage), ``h4lo_short_climb_session`` (a two-floor walk whose IMU under-measures
-a climb, for :func:`check_climb_decided_by_scans`).
+a climb, for :func:`check_climb_decided_by_scans`). :func:`revolving_scans` simulates a slow
+LiDAR on a moving robot (points seen during the motion, for deskewing tests).
 """
 
 from __future__ import annotations
@@ -276,3 +277,22 @@ def check_climb_decided_by_scans(plugin: Any, session: Session, tmp_path: Path) 
     assert np.mean(np.abs(imu_z - true_z) < 1.0) < 0.9, "the IMU alone should miss the climb down"
     assert np.mean(np.abs(trajectory.z - true_z) < 1.0) > 0.99
     return result
+
+
+def revolving_scans(walls: np.ndarray, pose_at: Any, stamps: np.ndarray, period: float = 0.5, beams: int = 360,
+                    max_range: float = 15.0) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """A slow LiDAR (one revolution per ``period`` s, ``beams`` per turn) among the wall segments
+    ``walls (K, 4)``, carried along ``pose_at(t) -> (N, 3)``: each revolution stamped at its end,
+    each point seen from where the LiDAR was when it was measured. Per stamp: the returns' angles,
+    ranges and times relative to the stamp (in [-period, 0))."""
+    from h4lo.simulate.building import raycast
+
+    out = []
+    dt = (np.arange(beams) / beams - 1.0) * period
+    angle = 2 * np.pi * np.arange(beams) / beams
+    for stamp in np.asarray(stamps, float):
+        pose = pose_at(stamp + dt)
+        dist, _ = raycast(walls, pose[:, :2], angle + pose[:, 2], max_range)
+        ok = np.isfinite(dist)
+        out.append((angle[ok], dist[ok], dt[ok]))
+    return out

@@ -7,11 +7,11 @@ import numpy as np
 from h4lo.evaluate.slam import ate
 from h4lo.geometry import read_tum, wrap_angle
 from h4lo.session import Session
-from h4lo.simulate.building import raycast
 from h4lo.slam.local import LocalParams, run_local_slam
 from h4lo.slam.plugin import GridSlam, GridSlamParams
 from h4lo.slam.submaps import SubmapParams
 from h4lo.stage import no_progress
+from h4lo.testing import revolving_scans
 
 
 def test_the_ble_robot_s_calib4_run_follows_the_authors_poses(imported, tmp_path):
@@ -32,15 +32,9 @@ def _turning_in_a_room(room, period=0.5, beams=360):
     def pose(tt):
         return np.column_stack([3.0 + 0.05 * tt, np.full(len(tt), 4.0), np.clip(tt - 5.0, 0.0, 7.0)])
 
-    scans, delays = [], []
-    for stamp in t:
-        dt = (np.arange(beams) / beams - 1.0) * period
-        a = 2 * np.pi * np.arange(beams) / beams
-        p = pose(stamp + dt)
-        dist, _ = raycast(room, p[:, :2], a + p[:, 2], 15.0)
-        ok = np.isfinite(dist)
-        scans.append(np.column_stack([dist[ok] * np.cos(a[ok]), dist[ok] * np.sin(a[ok])]))
-        delays.append(dt[ok])
+    revolutions = revolving_scans(room, pose, t, period, beams)
+    scans = [np.column_stack([r * np.cos(a), r * np.sin(a)]) for a, r, _ in revolutions]
+    delays = [dt for _, _, dt in revolutions]
     truth = pose(t)
     odometry = truth.copy()
     odometry[:, 2] *= 0.75

@@ -6,7 +6,7 @@ import numpy as np
 from h4lo.evaluate.slam import ate
 from h4lo.geometry import Trajectory, relative, wrap_angle
 from h4lo.importers.ble_robot import BleRobotImporter, BleRobotParams
-from h4lo.simulate.building import raycast
+from h4lo.testing import revolving_scans
 
 from h4lo_kiss_icp.odometry import run_odometry
 from h4lo_kiss_icp.params import Params
@@ -34,19 +34,13 @@ def _turning_robot(period: float = 0.5, beams: int = 360):
     robot was when it was measured (stamped at the revolution's end: point_dt in [-period, 0)),
     the truth at the stamps, and an odometry whose turns are a quarter short (commanded motion)."""
     t = period * (1 + np.arange(44))
-    angle, rng, point_dt, offsets = [], [], [], [0]
-    for stamp in t:
-        dt = (np.arange(beams) / beams - 1.0) * period
-        a = 2 * np.pi * np.arange(beams) / beams
-        p = _true_pose(stamp + dt)
-        dist, _ = raycast(ROOM, p[:, :2], a + p[:, 2], 15.0)
-        ok = np.isfinite(dist)
-        angle.append(a[ok]), rng.append(dist[ok]), point_dt.append(dt[ok])
-        offsets.append(offsets[-1] + int(ok.sum()))
+    scans = revolving_scans(ROOM, _true_pose, t, period, beams)
+    angle, rng, point_dt = (np.concatenate([scan[k] for scan in scans]) for k in range(3))
+    offsets = np.r_[0, np.cumsum([len(scan[0]) for scan in scans])]
     truth = _true_pose(t)
     odometry = truth.copy()
     odometry[:, 2] *= 0.75
-    return t, np.array(offsets), np.concatenate(angle), np.concatenate(rng), np.concatenate(point_dt), truth, odometry
+    return t, offsets, angle, rng, point_dt, truth, odometry
 
 
 def _errors(poses: np.ndarray, truth: np.ndarray) -> tuple[float, float]:
