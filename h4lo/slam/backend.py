@@ -101,7 +101,7 @@ class BackendParams(Params):
     optimise_every: int = param(90, "optimise after this many scans when there are new loops ...", ge=1)
     correction_distance: float = param(0.3, "... or at once when a loop moves its scan this far (m) ...", ge=0)
     correction_angle_deg: float = param(3.0, "... or turns it this much (deg)", ge=0)
-    odometry_sigma_xy: float = param(0.02, "std of the front end's motion between scans (m)", gt=0)
+    odometry_sigma_xy: float = param(0.005, "std of the front end's motion between scans (m)", gt=0)
     odometry_sigma_yaw_deg: float = param(0.5, "the same for yaw (deg)", gt=0)
     loop_sigma_xy: float = param(0.05, "std of loop edges (m)", gt=0)
     loop_sigma_yaw_deg: float = param(1.0, "the same for yaw (deg)", gt=0)
