@@ -50,6 +50,11 @@ def gap_name(lo: float, hi: float) -> str:
     return f"{lo:g}-{hi:g}s" if np.isfinite(hi) else f">{lo:g}s"
 
 
+def gap_classes(gap: np.ndarray) -> dict[str, np.ndarray]:
+    """The relations (masks) of each non-empty time-gap class, by the classes' names."""
+    return {gap_name(lo, hi): m for lo, hi in GAPS if (m := (gap >= lo) & (gap < hi)).any()}
+
+
 def find_jobs(dirs: list[Path], plugins: list[str], variants: list[str]) -> list[dict]:
     """One job per (source file, plugin, variant)."""
     jobs = []
@@ -147,10 +152,9 @@ def run_job(job: dict) -> dict:
             res = relation_errors(robot, relations, 1e-3, job["relations"])
             out.update({k: round(res[k], 4) for k in ("trans_mean", "trans_std", "rot_mean_deg", "rot_std_deg",
                                                       "trans_median")})
-            gap = relations[:, 1] - relations[:, 0]
-            out["gaps"] = {gap_name(lo, hi): [int(m.sum()), round(float(res["trans"][m].mean()), 4),
-                                              round(float(res["rot_deg"][m].mean()), 3)]
-                           for lo, hi in GAPS if (m := (gap >= lo) & (gap < hi)).any()}
+            classes = gap_classes(relations[:, 1] - relations[:, 0])
+            out["gaps"] = {name: [int(m.sum()), round(float(res["trans"][m].mean()), 4),
+                                  round(float(res["rot_deg"][m].mean()), 3)] for name, m in classes.items()}
             out["error"] = out["trans_mean"]
             if session.has_stream("odometry"):  # what the plugin adds over the robot's own odometry
                 odo = session.read_trajectory("odometry")
@@ -158,8 +162,8 @@ def run_job(job: dict) -> dict:
                 if valid.all():
                     odo_res = relation_errors(Trajectory(traj.t, at_scans), relations, 1e-3, job["relations"])
                     out["odometry_trans_mean"] = round(odo_res["trans_mean"], 4)
-                    out["odometry_gaps"] = {gap_name(lo, hi): round(float(odo_res["trans"][m].mean()), 4)
-                                            for lo, hi in GAPS if (m := (gap >= lo) & (gap < hi)).any()}
+                    out["odometry_gaps"] = {name: round(float(odo_res["trans"][m].mean()), 4)
+                                            for name, m in classes.items()}
         else:
             simulated = job["importer"] == "simulate"
             res = ate(traj, session.read_trajectory("ground_truth") if simulated else session.poses())

@@ -352,28 +352,19 @@ def close_loops_and_optimise(
         scan on observed cells to stand alone) needs all three: the scan further on agreeing,
         the correction within the uncertainty, and such a partner."""
         lm = loop_map(cand.sub)
-        if _isotropy(lm, scans_xy[loop.k], pose) < params.wide_min_isotropy:
+        # a weak match must lie within the reach before the search further on: that could not help
+        refused = (_isotropy(lm, scans_xy[loop.k], pose) < params.wide_min_isotropy
+                   or (weak and not _plausible(pose, cand)))
+        follow = None if refused else _follow_up(loop, pose, lm, poses, scans_xy, path, chain.breaks, params,
+                                                 params.wide_min_known if weak else None)
+        if refused or (follow is not None and not consistent(loop, follow, est, poses, unc, params)) \
+                or (weak and follow is None):
             stats["wide_refused"] += 1
             return []
-        if weak and not _plausible(pose, cand):  # before the search further on: it could not help
-            stats["wide_refused"] += 1
-            return []
-        follow = _follow_up(loop, pose, lm, poses, scans_xy, path, chain.breaks, params,
-                            params.wide_min_known if weak else None)
-        if follow is not None and not consistent(loop, follow, est, poses, unc, params):
-            stats["wide_refused"] += 1
-            return []
-        if weak:  # the correction within the reach, the scan further on agreeing, and a partner
-            if follow is None:
-                stats["wide_refused"] += 1
-                return []
-            stats["weak_loops"] += 1
-            group = _verify(loop, tentative, est, poses, path, unc, params)
-            stats["verified_loops"] += len(group)
-            return group
-        if follow is not None and _plausible(pose, cand):
+        if not weak and follow is not None and _plausible(pose, cand):
             stats["confirmed_loops"] += 1
             return [loop, follow]
+        stats["weak_loops"] += int(weak)  # a weak one still needs a pairwise-consistent partner
         group = _verify(loop, tentative, est, poses, path, unc, params)
         stats["verified_loops"] += len(group)
         return group

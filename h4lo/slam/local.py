@@ -115,9 +115,9 @@ def rebuild(arrays: dict[str, np.ndarray], t: np.ndarray, scans_xy: list[np.ndar
     out_scans = list(scans_xy)
     prev = -1
     for k in range(len(scans_xy)):
-        out_scans[k] = (_compensated_by(k, prev, t, scans_xy[k], poses[prev], poses[k], point_dt)
-                        if inserted[k] and params.recompensate else
-                        _compensated(k, prev, t, scans_xy[k], poses, odometry, imu_yaw, point_dt))
+        if point_dt is not None and prev >= 0:
+            end = poses[k] if inserted[k] and params.recompensate else _predict(k, prev, t, poses, odometry, imu_yaw)[0]
+            out_scans[k] = _compensated(k, prev, t, scans_xy[k], poses[prev], end, point_dt)
         if not inserted[k]:
             continue
         if k in starts:
@@ -129,20 +129,10 @@ def rebuild(arrays: dict[str, np.ndarray], t: np.ndarray, scans_xy: list[np.ndar
                        inserted, breaks, np.asarray(arrays["break_sigma"], float).reshape(-1, 3), out_scans)
 
 
-def _compensated(k: int, prev: int, t: np.ndarray, scan: np.ndarray, poses: np.ndarray, odometry: np.ndarray | None,
-                 imu_yaw: np.ndarray | None, point_dt: list[np.ndarray] | None) -> np.ndarray:
-    """Scan k motion-compensated by the motion predicted from the last matched scan ``prev``
-    (unchanged without point delays)."""
-    if point_dt is None or prev < 0 or not len(scan) or t[k] <= t[prev]:
-        return scan
-    guess = _predict(k, prev, t, poses, odometry, imu_yaw)[0]
-    return deskew(scan, point_dt[k], relative(poses[prev], guess) / (t[k] - t[prev]))
-
-
-def _compensated_by(k: int, prev: int, t: np.ndarray, scan: np.ndarray, start: np.ndarray, end: np.ndarray,
-                    point_dt: list[np.ndarray] | None) -> np.ndarray:
+def _compensated(k: int, prev: int, t: np.ndarray, scan: np.ndarray, start: np.ndarray, end: np.ndarray,
+                 point_dt: list[np.ndarray] | None) -> np.ndarray:
     """Scan k motion-compensated by the steady motion from pose ``start`` (of scan ``prev``) to
-    ``end`` (unchanged without point delays)."""
+    ``end``, the predicted or the matched pose (unchanged without point delays)."""
     if point_dt is None or prev < 0 or not len(scan) or t[k] <= t[prev]:
         return scan
     return deskew(scan, point_dt[k], relative(start, end) / (t[k] - t[prev]))
@@ -197,7 +187,7 @@ def run_local_slam(
     for k in range(n):
         scan = scans_xy[k]
         guesses = _predict(k, prev, t, poses, odometry, imu_yaw, commanded)
-        scan = out_scans[k] = _compensated(k, prev, t, scan, poses, odometry, imu_yaw, point_dt)
+        scan = out_scans[k] = _compensated(k, prev, t, scan, poses[prev], guesses[0], point_dt)
         floor = 0 if floors is None else int(floors[k])
         if len(scan) == 0:
             poses[k] = guesses[0]
@@ -231,7 +221,7 @@ def run_local_slam(
                     if s2 > score + params.fallback_margin:
                         pose, score = p2, s2
             if recompensate:  # the shape the matched motion saw
-                pts = voxel_filter(_compensated_by(k, prev, t, scans_xy[k], poses[prev], pose, point_dt),
+                pts = voxel_filter(_compensated(k, prev, t, scans_xy[k], poses[prev], pose, point_dt),
                                    params.match_voxel)
                 pose, _ = refine(levels, pts, pose, pose, params.translation_weight, params.rotation_weight,
                                  params.iterations, coarse_iterations=params.coarse_iterations)
@@ -243,7 +233,7 @@ def run_local_slam(
             sigmas.append(slip)
             builder.restart()
         if recompensate:
-            scan = out_scans[k] = _compensated_by(k, prev, t, scans_xy[k], poses[prev], pose, point_dt)
+            scan = out_scans[k] = _compensated(k, prev, t, scans_xy[k], poses[prev], pose, point_dt)
         poses[k], scores[k] = pose, score
         prev = k
         _insert(builder, k, pose, scan, params, floor, pts if same_voxels else None)
