@@ -4,6 +4,9 @@ A relation ``t1 t2 x y z roll pitch yaw`` is the pose at ``t2`` in the frame of 
 Its error is ``ε = ⊖δ_ref ⊕ δ_est``; the translational error is ``|ε_xy|`` (m) and the rotational
 error ``|ε_yaw|`` (deg). Every relation time must have a pose within ``tolerance`` seconds: one that
 has none is an error, never skipped.
+
+:class:`ScanFit` asks the scans themselves about a relation: how well one scan lies on another
+at a relative pose, and where it lies best (independent of any SLAM's grids and submaps).
 """
 
 from __future__ import annotations
@@ -11,9 +14,11 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+from scipy.ndimage import distance_transform_edt
+from scipy.optimize import minimize
 
 from h4lo.errors import H4loError
-from h4lo.geometry import Trajectory, fit_se2, relative, wrap_angle
+from h4lo.geometry import Trajectory, fit_se2, relative, transform_points, wrap_angle
 
 
 def read_relations(path: Path) -> np.ndarray:
@@ -97,3 +102,42 @@ def ate(traj: Trajectory, reference: Trajectory, max_gap: float = 1.0) -> dict:
     return {"n": int(use.sum()), "rmse": float(np.sqrt(np.mean(err**2))), "mean": float(err.mean()),
             "median": float(np.median(err)), "max": float(err.max()),
             "alignment": {"x": float(T[0]), "y": float(T[1]), "yaw_deg": float(np.degrees(T[2]))}}
+
+
+class ScanFit:
+    """How well sensor-frame points lie on a reference scan: the mean squared distance (m²) to the
+    reference's nearest point, each distance cut at ``cut`` m (a point on nothing the reference saw
+    counts ``cut``), on a distance field of ``cell`` m."""
+
+    def __init__(self, reference: np.ndarray, cell: float = 0.03, cut: float = 0.3) -> None:
+        reference = np.asarray(reference, float).reshape(-1, 2)
+        if len(reference) == 0:
+            raise H4loError("scan fit: the reference scan has no points")
+        self.cell, self.cut = cell, cut
+        self.origin = reference.min(axis=0) - cut
+        cols, rows = (np.ceil((reference.max(axis=0) + cut - self.origin) / cell).astype(int) + 1)
+        free = np.ones((rows, cols), bool)
+        c = ((reference - self.origin) / cell).astype(int)
+        free[c[:, 1], c[:, 0]] = False
+        self.distance = np.minimum(distance_transform_edt(free) * cell, cut)
+
+    def fit(self, points: np.ndarray, pose: np.ndarray) -> float:
+        """Mean squared cut distance of ``points`` placed at ``pose`` (x, y, yaw) in the reference's frame."""
+        c = np.floor((transform_points(np.asarray(pose, float), points) - self.origin) / self.cell).astype(int)
+        rows, cols = self.distance.shape
+        inside = (c[:, 0] >= 0) & (c[:, 1] >= 0) & (c[:, 0] < cols) & (c[:, 1] < rows)
+        d = np.full(len(c), self.cut)
+        d[inside] = self.distance[c[inside, 1], c[inside, 0]]
+        return float(np.mean(d**2))
+
+    def best(self, points: np.ndarray, starts: list[np.ndarray]) -> tuple[np.ndarray, float]:
+        """The pose of best fit found by Nelder-Mead from each of ``starts`` (simplex 5 cm, 1°), and its fit."""
+        step = np.diag([0.05, 0.05, np.radians(1.0)])
+        found = []
+        for start in starts:
+            x0 = np.asarray(start, float)
+            res = minimize(lambda x: self.fit(points, x), x0, method="Nelder-Mead",
+                           options={"initial_simplex": np.vstack([x0, x0 + step]), "xatol": 1e-4, "fatol": 1e-7})
+            found.append((res.x, float(res.fun)))
+        pose, value = min(found, key=lambda f: f[1])
+        return np.array([pose[0], pose[1], wrap_angle(pose[2])]), value

@@ -54,3 +54,34 @@ def test_ate_is_zero_for_a_moved_copy_and_exact_for_a_known_offset():
     res = ate(Trajectory(t, np.column_stack([offset, t])), ref)
     assert res["rmse"] == pytest.approx(0.1, abs=2e-3)
     assert res["n"] == 50
+
+
+def _scan(segments: np.ndarray, pose: np.ndarray) -> np.ndarray:
+    """A 1° laser scan (180°, 30 m) of the simulated building from ``pose``, in the sensor's frame."""
+    from h4lo.simulate.building import raycast
+
+    angles = np.radians(np.arange(-90.0, 91.0))
+    r, _ = raycast(segments, np.repeat(pose[None, :2], len(angles), axis=0), pose[2] + angles, 30.0)
+    ok = np.isfinite(r)
+    return np.column_stack([r[ok] * np.cos(angles[ok]), r[ok] * np.sin(angles[ok])])
+
+
+def test_scan_fit_prefers_the_true_relation_and_finds_it_from_a_wrong_one():
+    from h4lo.evaluate.slam import ScanFit
+    from h4lo.geometry import relative
+    from h4lo.simulate.building import make_building
+
+    building = make_building(np.random.default_rng(3))
+    corridor = building.rooms[building.room_kind.index("corridor")]
+    start = np.array([corridor[0] + 2.0, (corridor[1] + corridor[3]) / 2, 0.0])
+    end = start + np.array([1.1, 0.05, np.radians(4.0)])  # 1.1 m along the corridor, turning 4°
+    a, b = _scan(building.segments(), start), _scan(building.segments(), end)
+    truth = relative(start, end)
+    wrong = truth + np.array([-0.1, 0.0, np.radians(-5.0)])  # short by 0.1 m, turned the other way
+    fit = ScanFit(a)
+    assert fit.fit(b, truth) < 0.5 * fit.fit(b, wrong)
+    pose, value = fit.best(b, [wrong])
+    assert value <= fit.fit(b, truth) + 1e-4
+    assert abs(np.degrees(pose[2] - truth[2])) < 0.3  # the walls give the turn
+    with pytest.raises(H4loError, match="reference scan has no points"):
+        ScanFit(np.zeros((0, 2)))
