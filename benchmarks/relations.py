@@ -88,7 +88,7 @@ def main() -> None:
     results = []
     for job in jobs:
         with tempfile.TemporaryDirectory(prefix="h4lo-relations-") as tmp:
-            session, _ = _session({**job, "cache": ""}, Path(tmp), args.cache)
+            session, _ = _session(job, Path(tmp), args.cache)
             if not session.has_stream("odometry"):
                 print(f"{job['dataset']:30} no odometry: skipped", flush=True)
                 continue

@@ -122,7 +122,10 @@ class ScanFit:
         self.distance = np.minimum(distance_transform_edt(free) * cell, cut)
 
     def fit(self, points: np.ndarray, pose: np.ndarray) -> float:
-        """Mean squared cut distance of ``points`` placed at ``pose`` (x, y, yaw) in the reference's frame."""
+        """Mean squared cut distance of ``points`` placed at ``pose`` (x, y, yaw) in the reference's
+        frame (``cut`` squared when there are none: nothing lies on the reference)."""
+        if len(points) == 0:
+            return self.cut**2
         c = np.floor((transform_points(np.asarray(pose, float), points) - self.origin) / self.cell).astype(int)
         rows, cols = self.distance.shape
         inside = (c[:, 0] >= 0) & (c[:, 1] >= 0) & (c[:, 0] < cols) & (c[:, 1] < rows)

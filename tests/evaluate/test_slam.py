@@ -83,5 +83,6 @@ def test_scan_fit_prefers_the_true_relation_and_finds_it_from_a_wrong_one():
     pose, value = fit.best(b, [wrong])
     assert value <= fit.fit(b, truth) + 1e-4
     assert abs(np.degrees(pose[2] - truth[2])) < 0.3  # the walls give the turn
+    assert fit.fit(b[:0], truth) == pytest.approx(0.3**2)  # no points: none lies on the reference
     with pytest.raises(H4loError, match="reference scan has no points"):
         ScanFit(np.zeros((0, 2)))
