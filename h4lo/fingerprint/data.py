@@ -7,7 +7,7 @@ import numpy as np
 
 from h4lo.errors import H4loError
 from h4lo.fingerprint.model import TAG_HEIGHT, Observations, bin_observations
-from h4lo.frame import building_pose, frame_id, to_building
+from h4lo.frame import frame_id, to_building
 from h4lo.geometry import interpolate_poses
 from h4lo.states.files import States
 from h4lo.states.files import read_labels as read_labels_file
@@ -118,15 +118,14 @@ def ground_truth_floor_at(session, t: np.ndarray) -> np.ndarray:
 
 def ap_positions(session, aps: list[str]) -> np.ndarray | None:
     """``(A, 4)`` positions of the access points (or receiver channels ``<ap>/rx<n>``) from
-    ``[access_points]``: x, y (building frame), height above its floor and floor index (its
-    ``floor``, else the highest floor at or below its ``z``), or None when any is not known."""
-    from h4lo.geometry import transform_points
-
+    ``[access_points]``: x, y (building frame, where the states and maps are laid: taken as
+    they are), height above its floor and floor index (its ``floor``, else the highest floor at or
+    below its ``z``), or None when any is not known."""
     aps = [a.split(RX_SEP)[0] for a in aps]
     known = session.access_points()
     if not aps or any(a not in known for a in aps):
         return None
-    xy = transform_points(building_pose(session), np.array([[known[a]["x"], known[a]["y"]] for a in aps], float))
+    xy = np.array([[known[a]["x"], known[a]["y"]] for a in aps], float)
     floors = session.floors()
     height = {int(f.get("index", i)): float(f.get("height", 0.0)) for i, f in enumerate(floors)}
     z = np.array([float(known[a].get("z", TAG_HEIGHT)) for a in aps])

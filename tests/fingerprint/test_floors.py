@@ -162,3 +162,16 @@ def test_access_points_know_their_floor_and_height_above_it(tmp_path):
                                      "c": {"x": 0.0, "y": 0.0, "z": 2.9, "floor": 1}})
     np.testing.assert_allclose(ap_positions(s, ["a", "b", "c"]),
                                [[1.0, 2.0, 2.2, 0], [0.0, 0.0, 2.2, 1], [0.0, 0.0, -0.1, 1]])
+
+
+def test_access_points_stay_in_the_building_frame_of_a_registered_session(tmp_path):
+    """``[access_points]`` are building-frame positions, where the states and maps are laid
+    (``[frame]`` maps the session's poses there): registering the session moves its poses, not
+    the access points."""
+    from h4lo.fingerprint.data import ap_positions
+
+    s = Session.create(tmp_path / "s", "s")
+    s.update_manifest(floors=[{"index": 0, "name": "ground", "height": 0.0}],
+                      access_points={"a": {"x": 4.0, "y": -1.0, "z": 2.2, "floor": 0}},
+                      frame={"x": 10.0, "y": 5.0, "yaw_deg": 90.0, "reference": "plan", "method": "transform"})
+    np.testing.assert_allclose(ap_positions(s, ["a"]), [[4.0, -1.0, 2.2, 0]])
