@@ -14,7 +14,8 @@
    p90 ratio, and the p90 of the held-out samples whose state the fold's training part covers
    (see :mod:`h4lo.fingerprint.folds`); with the true poses also the HMM with ``missing = detect``
    (an option, not the default). The sessions start with only the ground floor in their manifest, so every other
-   floor is found.
+   floor is found. After the poses stage each session is registered to the simulated building's frame, where its
+   access points are (:func:`register_by_truth`), as a surveyor registers a session with ``h4lo frame``.
 
 3. Choosing the fingerprint model (``--choose``): on the CHOOSE walks labelled with the true
    poses, the fingerprint stage's self-evaluated p90 for each parameter set of ``MENU``, and the
@@ -179,6 +180,17 @@ def lidar_figures(walk: tuple[int, int, bool]) -> dict:
     return out
 
 
+def register_by_truth(session) -> dict:
+    """Put the session's poses into the simulated building's frame, where its access points are
+    (``h4lo frame`` by control points: the true position at every pose, as a surveyor's marked
+    points on the plan would); the grid's poses start at its own origin, the true poses' are in it."""
+    from h4lo.frame import register
+
+    traj, truth = session.poses(), session.read_trajectory("ground_truth")
+    true_xy = np.column_stack([np.interp(traj.t, truth.t, truth.poses[:, i]) for i in (0, 1)])
+    return register(session, points=(traj.xy, true_xy), reference=session.streams()["ground_truth"]["frame"])
+
+
 def pipeline_figures(walk: tuple[int, int, bool], root: Path) -> dict:
     """``h4lo run`` with grid poses and with the true poses on one simulated session."""
     from h4lo.pipeline import run_pipeline
@@ -192,7 +204,10 @@ def pipeline_figures(walk: tuple[int, int, bool], root: Path) -> dict:
         session = simulate_session(path, seed=seed, floors=floors, minutes=MINUTES[floors], lift=lift)
         session.update_manifest(floors=[{"index": 0, "name": "ground", "height": 0.0}])  # the rest is found
         started = time.perf_counter()
-        outcomes = run_pipeline(session, {"poses": poses}, {}, {}, None, stages=("poses", "states", "fingerprints"))
+        run_pipeline(session, {"poses": poses}, {}, {}, None, stages=("poses",))
+        register_by_truth(Session.open(path))
+        outcomes = run_pipeline(Session.open(path), {"poses": poses}, {}, {}, None,
+                                stages=("poses", "states", "fingerprints"))
         out[f"{poses}_seconds"] = round(time.perf_counter() - started, 1)
         fp = next(o for o in outcomes if o.stage == "fingerprints").summary
         out[f"{poses}_p90"] = fp.get("p90")
