@@ -50,7 +50,9 @@ MINUTES = {2: 4.0, 3: 6.0}
 MARGIN_S = 1.0  # a pose within this of a change of floor is on the stairs / in the lift
 MENU = {"defaults": {}, "walls off": {"walls": False}, "kriging off": {"kriging": False}, "kriging off, smooth_m 4": {"kriging": False, "smooth_m": 4.0},
         "shrinkage 10": {"shrinkage": 10.0}, "trend_var 2": {"trend_var": 2.0}, "motion speed": {"motion": "speed"},
-        "missing detect": {"missing": "detect"}}
+        "missing detect": {"missing": "detect"}, "still_move 1": {"still_move": 1.0}, "still_move 0.3": {"still_move": 0.3},
+        "still_move 0.1": {"still_move": 0.1}, "still_move 0": {"still_move": 0.0},
+        "motion speed, still_move 0.1": {"motion": "speed", "still_move": 0.1}}
 
 
 def changes(truth) -> list[tuple[float, float, str, int]]:

@@ -128,7 +128,8 @@ def stream_clock(session, stream: str, min_confidence: float = 0.2,
     """The clock of ``stream`` on the session clock, and a report of how it was found.
 
     A clock marked ``known = false`` in the manifest is estimated, when the session has the
-    helmet ``imu`` and an accelerometer table (``ax ay az``) on the same clock, by
+    helmet ``imu`` and an accelerometer table (``ax ay az``; another stream or ``stream`` itself)
+    on the same clock, by
     :func:`estimate_clock_offset`; the estimate replaces the manifest's offset when its confidence
     reaches ``min_confidence``, else the manifest's offset is kept and the report says so."""
     entry = session.streams()[stream]
@@ -137,20 +138,24 @@ def stream_clock(session, stream: str, min_confidence: float = 0.2,
     report = {"clock": name, "offset_s": model.offset_s, "drift_ppm": model.drift_ppm, "method": "manifest"}
     if model.known:
         return model, report
-    acc = [n for n, e in session.streams().items()
-           if n != stream and e.get("clock") == name and e.get("kind") == "table"]
+    # the other tables on this clock first, then the stream itself (it may be the accelerometer)
+    acc = sorted((n for n, e in session.streams().items()
+                  if n != "imu" and e.get("clock") == name and e.get("kind") == "table"), key=lambda n: n == stream)
     if not session.has_stream("imu") or not acc:
         report["method"] = "manifest (unknown clock, no accelerometer pair to estimate it)"
         return model, report
-    imu, dev = session.read_table("imu"), session.read_table(acc[0])
-    if not all(k in imu and k in dev for k in ("ax", "ay", "az")):
+    imu = session.read_table("imu")
+    tables = {n: session.read_table(n) for n in acc}
+    found = [n for n in acc if all(k in tables[n] for k in ("ax", "ay", "az"))]
+    if not found or not all(k in imu for k in ("ax", "ay", "az")):
         report["method"] = "manifest (accelerometer columns ax ay az missing)"
         return model, report
+    dev = tables[found[0]]
     scale = 1.0 + model.drift_ppm * 1e-6
     est = estimate_clock_offset(imu["t"], np.column_stack([imu["ax"], imu["ay"], imu["az"]]),
                                 dev["t"] * scale, np.column_stack([dev["ax"], dev["ay"], dev["az"]]),
                                 max_offset_s=max_offset_s)
-    report.update(estimated_offset_s=est.offset_s, confidence=est.confidence, from_stream=acc[0])
+    report.update(estimated_offset_s=est.offset_s, confidence=est.confidence, from_stream=found[0])
     if est.confidence >= min_confidence:
         model = ClockModel(est.offset_s, model.drift_ppm, known=False)
         report.update(offset_s=est.offset_s, method="motion-energy cross-correlation")

@@ -14,10 +14,11 @@ from h4lo.errors import H4loError
 from h4lo.evaluate.localisation import error_stats, position_errors
 from h4lo.fingerprint.data import (RX_SEP, ap_positions, bin_states, ground_truth_at, ground_truth_floor_at,
                                    labels_with_stream_columns, observations, read_labels, read_states, receiver_channels,
-                                   steps)
+                                   steps, wearer_acceleration)
 from h4lo.fingerprint.folds import covered_stats, floor_blocks, observation_floors, piece_starts, trained_state
 from h4lo.fingerprint.model import (LabelledSums, Observations, RadioMap, load_model, model_columns, model_files,
                                     radio_map_from_sums, speed_quantile, walking_speed, window_speeds)
+from h4lo.fingerprint.stillness import still_probability, still_samples
 from h4lo.fingerprint.walls import wall_counts
 from h4lo.frame import frame_id
 from h4lo.params import params_dict
@@ -74,8 +75,17 @@ class FingerprintPlugin(PluginBase):
 
     name: ClassVar[str]
 
-    def infer(self, rss, dt, new_seq, rm: RadioMap, params) -> dict:  # pragma: no cover
+    def infer(self, rss, dt, new_seq, rm: RadioMap, params, still=None) -> dict:  # pragma: no cover
         raise NotImplementedError
+
+    @staticmethod
+    def stillness(session, t: np.ndarray) -> np.ndarray | None:
+        """Per observation time ``t`` (session clock) the probability that the wearer was still over
+        the step before it, from the wearable's accelerometer; None when the session has none."""
+        acc = wearer_acceleration(session)
+        if acc is None:
+            return None
+        return still_probability(acc[0], still_samples(*acc), t)
 
     @staticmethod
     def _split_rx(params) -> bool:
@@ -140,9 +150,11 @@ class FingerprintPlugin(PluginBase):
                                     "observations": int(sums.occupancy.sum())})
 
     # -- localisation --------------------------------------------------------------------
-    def localise_rows(self, rss_rows: dict, rm: RadioMap, params, source: str) -> tuple[Observations, dict, np.ndarray, list[str]]:
+    def localise_rows(self, rss_rows: dict, rm: RadioMap, params, source: str,
+                      session=None) -> tuple[Observations, dict, np.ndarray, list[str]]:
         """Estimates for RSS rows: the observations, the estimates per observation, which
-        observations the model explains, and the unknown access points seen."""
+        observations the model explains, and the unknown access points seen (``session``: where
+        the wearer's accelerometer is read, :meth:`stillness`)."""
         if "rx" not in rss_rows and any(RX_SEP in a for a in rm.aps):
             raise H4loError(f"{source}: no 'rx' column, but the model tells the receivers of each access "
                             f"point apart ({rm.aps[0]}, ...); train it with fingerprints.split_rx=false")
@@ -157,7 +169,7 @@ class FingerprintPlugin(PluginBase):
         if len(obs) == 0:
             raise H4loError(f"{source}: no RSS rows to localise")
         dt, new = steps(obs)
-        est = self.infer(obs.rss, dt, new, rm, params)
+        est = self.infer(obs.rss, dt, new, rm, params, self.stillness(session, obs.t) if session is not None else None)
         ok = est["explained"]
         if not ok.any():
             raise H4loError(f"{source}: the model explains none of the {len(obs)} observations (every "
@@ -174,7 +186,7 @@ class FingerprintPlugin(PluginBase):
             raise H4loError(f"{session.path}: in frame {fid!r}, the model {model_dir} in {meta.get('frame')!r}; "
                             f"put the session into the model's frame with 'h4lo frame'")
         rows, _ = read_rss(session)
-        obs, est, ok, unknown = self.localise_rows(rows, rm, params, str(session.stream_path("rss")))
+        obs, est, ok, unknown = self.localise_rows(rows, rm, params, str(session.stream_path("rss")), session)
         truth = ground_truth_at(session, rows["t"])
         cols = estimates_table(rows["t"], obs.row_bin, est, ok, truth,
                                ground_truth_floor_at(session, rows["t"]) if truth is not None else None)
@@ -217,6 +229,7 @@ class FingerprintPlugin(PluginBase):
         ok = np.zeros(len(obs), bool)
         covered = np.zeros(len(obs), bool)   # held out in a state the fold's training part has data in
         dt, new = steps(obs)
+        still = self.stillness(session, obs.t)
         dropped: set[str] = set()     # access points a fold's training part never heard
         for f in range(k):
             test = fold == f
@@ -227,7 +240,8 @@ class FingerprintPlugin(PluginBase):
             rm.speed = speed
             dropped |= set(rm.dropped_aps)
             new_f = new[test] | piece_starts(test)
-            e = self.infer(model_columns(obs.rss[test], aps, rm), dt[test], new_f, rm, params)
+            e = self.infer(model_columns(obs.rss[test], aps, rm), dt[test], new_f, rm, params,
+                           None if still is None else still[test])
             x[test], y[test], p[test] = e["x"], e["y"], e["p"]
             st[test], fl[test], ok[test] = e["state"], e["floor"], e["explained"]
             covered[test] = trained_state(state, train, len(states))[test]

@@ -160,3 +160,21 @@ def bin_states(row_bin: np.ndarray, row_state: np.ndarray, n_bins: int) -> np.nd
     best = pairs[order][last]
     out[best[:, 0]] = best[:, 1]
     return out
+
+
+def wearer_acceleration(session) -> tuple[np.ndarray, np.ndarray] | None:
+    """The wearable's accelerometer ``(t, acc (N, 3))`` on the session clock: a table stream with
+    ``ax ay az`` from the RSS stream's device, other than the helmet's ``imu``, its clock aligned
+    as the RSS's is (:func:`h4lo.clocks.stream_clock`); None when the session has none."""
+    from h4lo.clocks import stream_clock
+
+    streams = session.streams()
+    device = streams.get("rss", {}).get("device")
+    for name, entry in streams.items():
+        if name in ("rss", "imu") or entry.get("kind") != "table" or device is None or entry.get("device") != device:
+            continue
+        table = session.read_table(name)
+        if all(k in table for k in ("ax", "ay", "az")) and len(table["t"]):
+            clock, _ = stream_clock(session, name)
+            return clock.to_session(table["t"]), np.column_stack([table["ax"], table["ay"], table["az"]])
+    return None

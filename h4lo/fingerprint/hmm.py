@@ -41,6 +41,9 @@ class HmmParams(Params):
     speed: float = param(0.0, "motion=speed: walking speed (m/s; 0 = the training positions' 90th percentile); "
                          "the reach after dt s has std sqrt((speed x dt)^2 + spacing^2)", ge=0)
     stay: float = param(0.5, "motion=adjacent: probability of staying in a state over one bin", ge=0, lt=1)
+    still_move: float = param(1.0, "with the wearer's accelerometer: a step's move weight is multiplied by "
+                              "1 - p_still x (1 - still_move), p_still the step's still share (1 = as without)",
+                              ge=0, le=1)
     missing: str = param("ignore", "a missing AP: ignore (marginalised out) or detect (scored by each state's "
                          "probability of hearing it)", choices=("ignore", "detect"))
     jump: float = param(0.002, "probability of a jump anywhere (occupancy prior) over one bin", gt=0, lt=1)
@@ -212,6 +215,14 @@ def speed_transitions(rm: RadioMap, dt: np.ndarray, new_sequence: np.ndarray, sp
                        Jumps(prior, rm.floor, new_sequence))
 
 
+def still_weights(tr: Transitions, p_still: np.ndarray, still_move: float) -> Transitions:
+    """``tr`` with each step's move weight multiplied by ``1 - p_still x (1 - still_move)`` and the
+    mass taken added to its self weight: a still wearer stays in the state (jumps unchanged)."""
+    moved = tr.move_w * (1.0 - np.asarray(p_still, float) * (1.0 - still_move))
+    tr.self_w, tr.move_w = tr.self_w + (tr.move_w - moved), moved
+    return tr
+
+
 def forward_backward(ll: np.ndarray, tr: Transitions) -> tuple[np.ndarray, float]:
     """Posterior state probabilities ``(T, S)`` and the total log-likelihood (scaled recursions,
     compiled; ``ll`` float32 or float64, read as it is)."""
@@ -274,8 +285,10 @@ class HmmFingerprints(FingerprintPlugin, name="hmm"):
                                    params.kriging, walls if params.walls else None)
 
     def infer(self, rss: np.ndarray, dt: np.ndarray, new_seq: np.ndarray, rm: RadioMap,
-              params: HmmParams) -> dict[str, np.ndarray]:
-        """Estimates for observations ``rss (B, A)``: posterior mean/MAP/Viterbi states, ``p``."""
+              params: HmmParams, still: np.ndarray | None = None) -> dict[str, np.ndarray]:
+        """Estimates for observations ``rss (B, A)``: posterior mean/MAP/Viterbi states, ``p``
+        (``still``: each step's probability that the wearer is still, or None without an
+        accelerometer: :mod:`h4lo.fingerprint.stillness`)."""
         ll, best, n_heard = emission_loglik(rss, rm, params.missing)
         ok = explained(best, n_heard, params.z_max)
         # An observation without any known access point carries no information.
@@ -285,6 +298,8 @@ class HmmFingerprints(FingerprintPlugin, name="hmm"):
             tr = speed_transitions(rm, dt, new_seq, speed, params.jump, params.bin_s)
         else:
             tr = transitions(rm, dt, new_seq, params.stay, params.jump, params.bin_s)
+        if still is not None and params.still_move < 1.0:
+            tr = still_weights(tr, still, params.still_move)
         if params.engine == "hmmlearn":
             starts = np.flatnonzero(new_seq)
             starts = np.r_[0, starts[starts > 0]]

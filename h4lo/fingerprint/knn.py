@@ -63,8 +63,9 @@ class KnnFingerprints(FingerprintPlugin, name="knn"):
 
     Params = KnnParams
 
-    def infer(self, rss: np.ndarray, dt, new_seq, rm: RadioMap, params: KnnParams) -> dict:
-        """Weighted k-nearest-state estimates for observations ``rss (B, A)`` (no time model)."""
+    def infer(self, rss: np.ndarray, dt, new_seq, rm: RadioMap, params: KnnParams, still=None) -> dict:
+        """Weighted k-nearest-state estimates for observations ``rss (B, A)`` (no time model:
+        ``dt``, ``new_seq`` and ``still`` unused)."""
         d = knn_distances(rss, rm, params.missing, params.not_heard_dbm)
         k = min(params.k, rm.n_states)
         nn = np.argpartition(d, k - 1, axis=1)[:, :k]
