@@ -79,9 +79,12 @@ class FingerprintPlugin(PluginBase):
         raise NotImplementedError
 
     @staticmethod
-    def stillness(session, t: np.ndarray) -> np.ndarray | None:
+    def stillness(session, t: np.ndarray, params) -> np.ndarray | None:
         """Per observation time ``t`` (session clock) the probability that the wearer was still over
-        the step before it, from the wearable's accelerometer; None when the session has none."""
+        the step before it, from the wearable's accelerometer; None when the session has none or
+        the model does not use it (``params.still_move`` 1 or absent)."""
+        if getattr(params, "still_move", 1.0) >= 1.0:
+            return None
         acc = wearer_acceleration(session)
         if acc is None:
             return None
@@ -169,7 +172,7 @@ class FingerprintPlugin(PluginBase):
         if len(obs) == 0:
             raise H4loError(f"{source}: no RSS rows to localise")
         dt, new = steps(obs)
-        est = self.infer(obs.rss, dt, new, rm, params, self.stillness(session, obs.t) if session is not None else None)
+        est = self.infer(obs.rss, dt, new, rm, params, self.stillness(session, obs.t, params) if session is not None else None)
         ok = est["explained"]
         if not ok.any():
             raise H4loError(f"{source}: the model explains none of the {len(obs)} observations (every "
@@ -229,7 +232,7 @@ class FingerprintPlugin(PluginBase):
         ok = np.zeros(len(obs), bool)
         covered = np.zeros(len(obs), bool)   # held out in a state the fold's training part has data in
         dt, new = steps(obs)
-        still = self.stillness(session, obs.t)
+        still = self.stillness(session, obs.t, params)
         dropped: set[str] = set()     # access points a fold's training part never heard
         for f in range(k):
             test = fold == f
