@@ -41,7 +41,7 @@ class HmmParams(Params):
     speed: float = param(0.0, "motion=speed: walking speed (m/s; 0 = the training positions' 90th percentile); "
                          "the reach after dt s has std sqrt((speed x dt)^2 + spacing^2)", ge=0)
     stay: float = param(0.5, "motion=adjacent: probability of staying in a state over one bin", ge=0, lt=1)
-    still_move: float = param(1.0, "with the wearer's accelerometer: a step's move weight is multiplied by "
+    still_move: float = param(0.1, "with the wearer's accelerometer: a step's move weight is multiplied by "
                               "1 - p_still x (1 - still_move), p_still the step's still share (1 = as without)",
                               ge=0, le=1)
     missing: str = param("ignore", "a missing AP: ignore (marginalised out) or detect (scored by each state's "
