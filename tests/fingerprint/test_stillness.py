@@ -68,7 +68,7 @@ def test_a_still_wearer_stays_in_the_state():
         assert err(still) < 0.7 * err(free)
         # a moving wearer (p_still 0) or still_move 1 is the model without the accelerometer
         for e in (hmm.infer(obs, dt, new, rm, params, np.zeros(30)),
-                  hmm.infer(obs, dt, new, rm, HmmParams(motion=motion, speed=1.0), np.ones(30))):
+                  hmm.infer(obs, dt, new, rm, HmmParams(motion=motion, speed=1.0, still_move=1.0), np.ones(30))):
             np.testing.assert_array_equal(e["x"], free["x"])
 
 
