@@ -4,7 +4,9 @@ Emissions: per state and access point Gaussians (:mod:`h4lo.fingerprint.model`),
 access point marginalised out. Transitions: from a state, stay with probability
 ``stay ** (dt / bin_s)``, otherwise move to one of its adjacent states (uniformly); on top, with
 probability ``1 - (1 - jump) ** (dt / bin_s)``, jump anywhere according to the occupancy prior
-(this makes long gaps forget the past and stops a wrong track from locking in). Initial
+(this makes long gaps forget the past and stops a wrong track from locking in). With the
+wearable's accelerometer, a step the wearer stood still for moves less (``still_move``,
+:mod:`h4lo.fingerprint.stillness`). Initial
 distribution: training occupancy. Inference: scaled forward-backward posteriors (posterior-mean
 and MAP estimates) and Viterbi, over the sparse adjacency (cost per step ~ number of edges).
 
