@@ -129,8 +129,7 @@ def stream_clock(session, stream: str, min_confidence: float = 0.2,
 
     A clock marked ``known = false`` in the manifest is estimated, when the session has the
     helmet ``imu`` and an accelerometer table (``ax ay az``; another stream or ``stream`` itself)
-    on the same clock, by
-    :func:`estimate_clock_offset`; the estimate replaces the manifest's offset when its confidence
+    on the same clock, by :func:`estimate_clock_offset`; the estimate replaces the manifest's offset when its confidence
     reaches ``min_confidence``, else the manifest's offset is kept and the report says so."""
     entry = session.streams()[stream]
     name = entry.get("clock", "session")
