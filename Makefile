@@ -30,6 +30,8 @@ demo: setup
 	@mkdir -p out
 	@test -d out/sample || cp -r recordings/sample out/sample
 	$(BIN)/h4lo check out/sample
+	$(BIN)/h4lo poses out/sample
+	$(BIN)/h4lo frame out/sample --checkpoints --reference "simulated building"
 	$(BIN)/h4lo run out/sample --report out/report.html
 	@echo "The report of the sample recording is at $(abspath out/report.html)"
 

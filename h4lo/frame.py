@@ -98,6 +98,25 @@ def read_control_points(path: Path) -> tuple[np.ndarray, np.ndarray]:
     return src, dst
 
 
+def checkpoint_control_points(session) -> tuple[np.ndarray, np.ndarray]:
+    """Control points from the surveyor's checkpoints (``checkpoints.csv``: where they were, in
+    building metres, at session times): the poses there (session coordinates, interpolated) and the
+    checkpoints' positions."""
+    from h4lo.evaluate.checkpoints import read_checkpoints
+    from h4lo.geometry import interpolate_poses
+
+    path = session.path / "checkpoints.csv"
+    marks = read_checkpoints(path)
+    if len(marks["t"]) < 2:
+        raise H4loError(f"{path}: expected at least two checkpoints (t,x,y,floor), got {len(marks['t'])}")
+    traj = session.poses()
+    at, ok = interpolate_poses(traj.t, traj.poses, marks["t"], 2.0)
+    if not ok.all():
+        bad = marks["t"][~ok][0]
+        raise H4loError(f"{path}: checkpoint at t={bad:g} s has no pose within 2 s")
+    return at[:, :2], np.column_stack([marks["x"], marks["y"]])
+
+
 def fit_points(src: np.ndarray, dst: np.ndarray) -> tuple[np.ndarray, float]:
     """Rigid 2D transform ``(x, y, yaw)`` mapping ``src`` onto ``dst`` in least squares (Kabsch),
     and the RMS residual (m)."""
@@ -205,7 +224,7 @@ def register(session, *, to=None, points: tuple[np.ndarray, np.ndarray] | None =
     map matching ``to`` a reference session, by control ``points`` ``(session xy, building xy)``
     or by a known ``transform`` ``(x, y, yaw)``. Returns the written frame as a dict."""
     if sum(v is not None for v in (to, points, transform)) != 1:
-        raise H4loError("h4lo frame: give exactly one of --to REF_SESSION, --points FILE, --transform x,y,deg")
+        raise H4loError("h4lo frame: give exactly one of --to REF_SESSION, --points FILE, --checkpoints, --transform x,y,deg")
     name = reference or f"building:{session.manifest.get('name')}"
     detail: dict = {}
     if transform is not None:

@@ -13,8 +13,8 @@ import numpy as np
 from h4lo.errors import H4loError
 from h4lo.evaluate.localisation import error_stats, position_errors
 from h4lo.fingerprint.data import (RX_SEP, ap_positions, bin_states, ground_truth_at, ground_truth_floor_at,
-                                   labels_with_stream_columns, observations, read_labels, read_states, receiver_channels,
-                                   steps)
+                                   labels_with_stream_columns, observations, poses_in_building_frame, read_labels,
+                                   read_states, receiver_channels, steps)
 from h4lo.fingerprint.folds import covered_stats, floor_blocks, observation_floors, piece_starts, trained_state
 from h4lo.fingerprint.model import (LabelledSums, Observations, RadioMap, load_model, model_columns, model_files,
                                     radio_map_from_sums, speed_quantile, walking_speed, window_speeds)
@@ -137,6 +137,7 @@ class FingerprintPlugin(PluginBase):
         progress(len(sessions) + 1, len(sessions) + 1)
         return StageResult(files=model_files(rm, self._meta(params, states, sessions, sums.observations)),
                            summary={"states": rm.n_states, "aps": len(rm.aps), **_dropped_note(rm),
+                                    **_frame_note(sessions[0]),
                                     "observations": int(sums.occupancy.sum())})
 
     # -- localisation --------------------------------------------------------------------
@@ -249,13 +250,21 @@ class FingerprintPlugin(PluginBase):
         files["estimates.csv"] = format_csv_table(cols)
         files["evaluation.json"] = json.dumps(ev, indent=1)
         return StageResult(files=files, summary={"states": rm.n_states, "aps": len(rm.aps),
-                                                 **_dropped_note(rm, dropped),
+                                                 **_dropped_note(rm, dropped), **_frame_note(session),
                                                  "mean": ev["mean"], "median": ev["median"],
                                                  "p90": ev["p90"], "floor_hit_rate": ev.get("floor_hit_rate"),
                                                  **({"wall_db": round(rm.wall_db, 2)} if rm.wall_db else {}),
                                                  "truth": truth_name, "folds": int(k),
                                                  "covered_p90": ev["covered"]["p90"],
                                                  "covered_share": ev["covered"]["share"]})
+
+
+def _frame_note(session) -> dict[str, str]:
+    """A note when the session knows its access points' positions but its poses are not in their
+    (the building's) frame, so the radio map's prior does without them."""
+    if session.access_points() and not poses_in_building_frame(session):
+        return {"access_points": "not used: the poses are not in the building frame (h4lo frame)"}
+    return {}
 
 
 def _dropped_note(rm: RadioMap, in_folds: set[str] = frozenset()) -> dict:

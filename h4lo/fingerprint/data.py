@@ -9,6 +9,7 @@ from h4lo.errors import H4loError
 from h4lo.fingerprint.model import TAG_HEIGHT, Observations, bin_observations
 from h4lo.frame import frame_id, to_building
 from h4lo.geometry import interpolate_poses
+from h4lo.jsonfiles import read_json
 from h4lo.states.files import States
 from h4lo.states.files import read_labels as read_labels_file
 from h4lo.states.files import read_states as read_states_file
@@ -120,10 +121,11 @@ def ap_positions(session, aps: list[str]) -> np.ndarray | None:
     """``(A, 4)`` positions of the access points (or receiver channels ``<ap>/rx<n>``) from
     ``[access_points]``: x, y (building frame, where the states and maps are laid: taken as
     they are), height above its floor and floor index (its ``floor``, else the highest floor at or
-    below its ``z``), or None when any is not known."""
+    below its ``z``), or None when any is not known or the poses are not in the building frame
+    (:func:`poses_in_building_frame`)."""
     aps = [a.split(RX_SEP)[0] for a in aps]
     known = session.access_points()
-    if not aps or any(a not in known for a in aps):
+    if not aps or any(a not in known for a in aps) or not poses_in_building_frame(session):
         return None
     xy = np.array([[known[a]["x"], known[a]["y"]] for a in aps], float)
     floors = session.floors()
@@ -132,6 +134,16 @@ def ap_positions(session, aps: list[str]) -> np.ndarray | None:
     floor = np.array([int(known[a]["floor"]) if "floor" in known[a] else floor_below(z_a, height)
                       for a, z_a in zip(aps, z)])
     return np.column_stack([xy, z - np.array([height.get(f, 0.0) for f in floor]), floor])
+
+
+def poses_in_building_frame(session) -> bool:
+    """Whether the states lie in the frame of ``[access_points]``: the session is registered
+    (``h4lo frame``), or its poses are a reference trajectory's (the ``reference`` poses plugin),
+    which is given in the building's frame. A SLAM's poses start at its own origin."""
+    if not frame_id(session).startswith("own:"):
+        return True
+    provenance = session.derived_dir("poses") / "provenance.json"
+    return provenance.is_file() and read_json(provenance).get("plugin") == "reference"
 
 
 def floor_below(z: float, height: dict[int, float]) -> int:

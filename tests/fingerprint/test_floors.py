@@ -5,6 +5,7 @@ import json
 import shutil
 
 import numpy as np
+import pytest
 from click.testing import CliRunner
 
 from h4lo.cli import main
@@ -159,7 +160,8 @@ def test_access_points_know_their_floor_and_height_above_it(tmp_path):
     s = Session.create(tmp_path / "s", "s")
     s.update_manifest(floors=[{"index": 0, "name": "ground", "height": 0.0}, {"index": 1, "name": "1", "height": 3.0}],
                       access_points={"a": {"x": 1.0, "y": 2.0, "z": 2.2}, "b": {"x": 0.0, "y": 0.0, "z": 5.2},
-                                     "c": {"x": 0.0, "y": 0.0, "z": 2.9, "floor": 1}})
+                                     "c": {"x": 0.0, "y": 0.0, "z": 2.9, "floor": 1}},
+                      frame={"x": 0.0, "y": 0.0, "yaw_deg": 0.0, "reference": "plan", "method": "transform"})
     np.testing.assert_allclose(ap_positions(s, ["a", "b", "c"]),
                                [[1.0, 2.0, 2.2, 0], [0.0, 0.0, 2.2, 1], [0.0, 0.0, -0.1, 1]])
 
@@ -175,3 +177,39 @@ def test_access_points_stay_in_the_building_frame_of_a_registered_session(tmp_pa
                       access_points={"a": {"x": 4.0, "y": -1.0, "z": 2.2, "floor": 0}},
                       frame={"x": 10.0, "y": 5.0, "yaw_deg": 90.0, "reference": "plan", "method": "transform"})
     np.testing.assert_allclose(ap_positions(s, ["a"]), [[4.0, -1.0, 2.2, 0]])
+
+
+def test_access_points_are_used_only_with_poses_in_the_building_frame(tmp_path):
+    """A SLAM's poses start at its own origin: until the session is registered (here by the
+    surveyor's checkpoints) its states are not where the access points are, so the fingerprint
+    stage does without their positions; a reference trajectory is in the building frame."""
+    from h4lo.fingerprint.data import ap_positions
+    from h4lo.frame import checkpoint_control_points, register
+
+    s = Session.create(tmp_path / "s", "s")
+    s.update_manifest(floors=[{"index": 0, "name": "ground", "height": 0.0}],
+                      access_points={"a": {"x": 4.0, "y": -1.0, "z": 2.2, "floor": 0}})
+    poses = s.derived_dir("poses")
+    poses.mkdir(parents=True)
+    t = np.arange(0.0, 20.0, 0.5)
+    (poses / "trajectory.tum").write_text("".join(f"{v} {v / 4} 0 0 0 0 0 1\n" for v in t))  # along x from 0
+    (poses / "provenance.json").write_text(json.dumps({"plugin": "grid"}))
+    assert ap_positions(s, ["a"]) is None
+    (poses / "provenance.json").write_text(json.dumps({"plugin": "reference"}))
+    np.testing.assert_allclose(ap_positions(s, ["a"]), [[4.0, -1.0, 2.2, 0]])
+    (poses / "provenance.json").write_text(json.dumps({"plugin": "grid"}))
+    # the surveyor was at (10, 5) at t = 0 and at (10, 9) at t = 16: the walk goes along the plan's +y
+    (s.path / "checkpoints.csv").write_text("t,x,y,floor\n0,10,5,0\n16,10,9,0\n")
+    out = register(s, points=checkpoint_control_points(s), reference="plan")
+    assert out["x"] == pytest.approx(10.0) and out["y"] == pytest.approx(5.0)
+    assert out["yaw_deg"] == pytest.approx(90.0)
+    np.testing.assert_allclose(ap_positions(Session.open(s.path), ["a"]), [[4.0, -1.0, 2.2, 0]])
+
+
+def test_frame_by_checkpoints_names_what_is_missing(tmp_path):
+    s = Session.create(tmp_path / "s", "s")
+    (s.path / "checkpoints.csv").write_text("t,x,y,floor\n0,10,5,0\n")
+    res = CliRunner().invoke(main, ["frame", str(s.path), "--checkpoints"])
+    assert res.exit_code != 0 and "expected at least two checkpoints" in res.output
+    res = CliRunner().invoke(main, ["frame", str(s.path), "--checkpoints", "--points", str(s.path / "checkpoints.csv")])
+    assert res.exit_code != 0 and "exactly one of" in res.output
