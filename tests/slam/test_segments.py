@@ -196,3 +196,38 @@ def test_a_loop_into_a_bent_stretch_is_refused_by_the_loops_before_it(excerpt):
         if params.loop_gate == "uncertainty":  # within the uncertainty: the kept loops refuse it
             assert _gate(wrong, cand, wrong_pose, gate, [], est, poses, unc, params) == "verify"
             assert _gate(right, cand, poses[k], gate, [], est, poses, unc, params) == "verify"
+
+
+def test_a_revisit_beside_the_first_visits_path_is_searched_by_what_the_scan_sees(excerpt):
+    """Excerpt scans 300–325 see the first submap's corridor (scans 0–119) from 2.4–6 m beside the
+    path it was built along, after a yaw drift of 0.015° a scan from scan 120 on. With a small
+    propagated uncertainty the old rule (path within ``loop_max_distance`` plus the reach) never
+    searches that submap; choosing candidates by the overlap of the scan at its guess with what
+    the submap observed, the revisit closes and its drift goes."""
+    t, poses, points, _ = excerpt
+    end = 326
+    steps = relative(poses[:end - 1], poses[1:end])
+    steps[120:, 2] += np.radians(0.015)
+    drifted = [poses[0]]
+    for d in steps:
+        drifted.append(compose(drifted[-1], d))
+    drifted = np.array(drifted)
+    builder = SubmapBuilder(0.05, 60)
+    for k in range(120):
+        builder.insert(k, drifted[k], transform_points(drifted[k], points[k]))
+    builder.finish_all()
+
+    def error(est: np.ndarray) -> float:  # the revisit's scans relative to the first visit's scan 60
+        ks = np.arange(300, end)
+        d = relative(est[60], est[ks]) - relative(poses[60], poses[ks])
+        return float(np.hypot(d[:, 0], d[:, 1]).mean())
+
+    def run(rule: str):
+        params = BackendParams(drift_xy=0.005, drift_yaw_deg=0.05, loop_candidates=rule)
+        return close_loops_and_optimise(t[:end], drifted, points[:end], params, submaps=builder.submaps[:1])
+
+    assert error(drifted) > 0.4
+    by_path = run("path")
+    assert by_path.stats["loop_queries"] == 0 and error(by_path.poses) > 0.4
+    by_view = run("view")
+    assert by_view.graph["loop_closures"] >= 1 and error(by_view.poses) < 0.15
