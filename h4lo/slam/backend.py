@@ -396,7 +396,8 @@ def close_loops_and_optimise(
         if wide and params.wide_confirm:
             group = confirm(cand, loop, pose, not _enough_known(known, len(scans_xy[k]), params.loop_min_known, params))
         else:
-            verdict = _gate(loop, cand, pose, gate, _kept_loops(loops, k, path, by_anchor), est, poses, unc, params)
+            kept = _kept_loops(loops, k, path, by_anchor) if params.loop_gate == "uncertainty" else []
+            verdict = _gate(loop, cand, pose, gate, kept, est, poses, unc, params)
             if verdict == "refuse":
                 stats["loops_rejected_by_drift"] += 1  # more than the front end can have drifted
                 return 0
