@@ -69,7 +69,7 @@ class BackendParams(Params):
     loop_candidates: str = param("path", "which submaps a scan searches: 'path' (built along a path within "
                                          "loop_max_distance plus the reach of its guess) or 'view' (at least "
                                          "loop_min_overlap of its points, at the guess, within the reach (at most "
-                                         "the usual window) of cells the submap observed)", choices=("path", "view"))
+                                         "the usual window) of the surfaces the submap observed)", choices=("path", "view"))
     loop_min_overlap: float = param(0.5, "... that fraction of the scan's points", ge=0, le=1)
     loop_min_known_points: int = param(0, "a match also counts as on observed cells with at least this many of the "
                                           "scan's points there, whatever their fraction (0: the fraction alone)", ge=0)
@@ -399,7 +399,7 @@ def close_loops_and_optimise(
             kept = _kept_loops(loops, k, path, by_anchor) if params.loop_gate == "uncertainty" else []
             verdict = _gate(loop, cand, pose, gate, kept, est, poses, unc, params)
             if verdict == "refuse":
-                stats["loops_rejected_by_drift"] += 1  # more than the front end can have drifted
+                stats["loops_rejected_by_drift"] += 1  # beyond the drift or the uncertainty, or against the kept loops
                 return 0
             if verdict == "accept":
                 group = [loop]
@@ -668,7 +668,7 @@ def _drift_path(k: int, sub: Submap, loops: _Edges, path: np.ndarray) -> float:
 class _Views:
     """What every available submap observed, for choosing candidates by what a scan can see: per
     submap the distance (in coarse cells of ``VIEW_CELLS`` submap cells, capped at 255) from each
-    cell to its nearest observed cell, on a grid padded by ``pad`` m, all packed into one buffer so
+    cell to the nearest one it observed as occupied (a surface), on a grid padded by ``pad`` m, all packed into one buffer so
     that a scan's overlap with every candidate is one gather."""
 
     def __init__(self, pad: float) -> None:
@@ -682,7 +682,7 @@ class _Views:
         self.cell: list[float] = []
 
     def add(self, sub: Submap) -> None:
-        """Take in a finished submap's observed cells."""
+        """Take in a finished submap's observed surfaces."""
         f, res = VIEW_CELLS, sub.grid.resolution
         h, w = sub.known.shape
         blocks = np.zeros((-(-h // f), -(-w // f)), bool)
@@ -733,7 +733,7 @@ def _loop_candidates(k: int, available: list[Submap], poses: np.ndarray, est: np
     along): a submap is a candidate when its path passes within ``loop_max_distance`` of the guess
     plus that reach (at most ``wide_window``). With 'view' (``views`` and the scan's ``points``
     given), most overlap first: a candidate when ``loop_min_overlap`` of the points at the guess
-    lie within the reach (at most the usual window) of cells the submap observed. The most recent
+    lie within the reach (at most the usual window) of the surfaces the submap observed. The most recent
     submaps are skipped unless the scan may be far from them (a new segment re-attaches there)."""
     subs = [s for s in available if not (params.loop_skip_recent > 0 and
                                          s.nodes[-1] > k - params.loop_skip_recent * submap_scans)]
