@@ -30,7 +30,6 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
-from scipy.ndimage import distance_transform_edt
 
 from h4lo.geometry import compose, inverse, relative, transform_points, wrap_angle
 from h4lo.params import Params, param
@@ -66,24 +65,11 @@ class BackendParams(Params):
     loop_merge: int = param(1, "search a submap merged with its finished neighbours of the same segment, this "
                                "many on either side (0: the submap alone)", ge=0)
     loop_max_distance: float = param(3.0, "only submaps built along a path this close to the scan's estimate (m)", gt=0)
-    loop_candidates: str = param("path", "which submaps a scan searches: 'path' (built along a path within "
-                                         "loop_max_distance plus the reach of its guess) or 'view' (at least "
-                                         "loop_min_overlap of its points, at the guess, within the reach (at most "
-                                         "the usual window) of the surfaces the submap observed)", choices=("path", "view"))
-    loop_min_overlap: float = param(0.5, "... that fraction of the scan's points", ge=0, le=1)
-    loop_min_known_points: int = param(0, "a match also counts as on observed cells with at least this many of the "
-                                          "scan's points there, whatever their fraction (0: the fraction alone)", ge=0)
     loop_skip_recent: int = param(2, "skip the submaps holding the last n x submap_scans scans", ge=0)
     loop_recheck_distance: float = param(2.5, "after a loop to a submap, search it again only this much path later (m)", ge=0)
     loop_max_correction: float = param(0.5, "a loop may move its scan at most this far (m) ...", gt=0)
     loop_drift: float = param(0.08, "... plus this fraction of the path since the submap (front-end drift)", ge=0)
     drift_through_loops: bool = param(False, "that path may run through a kept loop tying the submap to an earlier scan")
-    loop_gate: str = param("drift", "how a usual-window match enters: 'drift' (at once within loop_max_correction "
-                                    "+ loop_drift x path, with a pairwise partner beyond that but within the "
-                                    "propagated uncertainty) or 'uncertainty' (only within the propagated uncertainty, "
-                                    "search_sigmas, position and yaw together; at once when most of the kept loops "
-                                    "of the last 50 m of path agree with it pairwise, refused when most disagree, "
-                                    "with a pairwise partner when there are none)", choices=("drift", "uncertainty"))
     window_from_drift: bool = param(False, "search only as far as the drift gate allows (within the window)")
     drift_xy: float = param(0.02, "the front end's position noise: std (m) after 1 m of path (a random walk)", ge=0)
     drift_yaw_deg: float = param(0.3, "... its yaw noise: std (deg) after 1 m of path ...", ge=0)
@@ -339,8 +325,6 @@ def close_loops_and_optimise(
              "verified_loops": 0, "confirmed_loops": 0, "wide_refused": 0, "unverified_left": 0,
              "weak_loops": 0, "wide_search_s": 0.0}
     refused = _refused_pairs(t, params.rejected_loops)
-    by_anchor = {sub.anchor: sub for sub in submaps}
-    views = _Views(params.loop_linear_window) if params.loop_candidates == "view" else None
     closed_until: dict[int, float] = {}  # submap -> path length before which it is not searched again
     wide_until: dict[int, float] = {}  # the same for wide searches
     path = np.r_[0.0, np.cumsum(np.hypot(*np.diff(poses[:, :2], axis=0).T))] if n > 1 else np.zeros(n)
@@ -394,18 +378,15 @@ def close_loops_and_optimise(
         correction = float(np.hypot(*(pose[:2] - cand.guess[:2])))
         loop = _Tentative(cand.sub, k, relative(poses[cand.sub.anchor], pose), score)
         if wide and params.wide_confirm:
-            group = confirm(cand, loop, pose, not _enough_known(known, len(scans_xy[k]), params.loop_min_known, params))
+            group = confirm(cand, loop, pose, known < params.loop_min_known)
+        elif correction > max(gate, cand.reach):
+            stats["loops_rejected_by_drift"] += 1  # more than the front end can have drifted
+            return 0
+        elif correction <= gate:
+            group = [loop]
         else:
-            kept = _kept_loops(loops, k, path, by_anchor) if params.loop_gate == "uncertainty" else []
-            verdict = _gate(loop, cand, pose, gate, kept, est, poses, unc, params)
-            if verdict == "refuse":
-                stats["loops_rejected_by_drift"] += 1  # beyond the drift or the uncertainty, or against the kept loops
-                return 0
-            if verdict == "accept":
-                group = [loop]
-            else:
-                group = _verify(loop, tentative, est, poses, path, unc, params)
-                stats["verified_loops"] += len(group)
+            group = _verify(loop, tentative, est, poses, path, unc, params)
+            stats["verified_loops"] += len(group)
         for loop in group:
             loops.add(loop.sub.anchor, loop.k, loop.z, loop.score)
             closed_until[loop.sub.index] = path[k] + params.loop_recheck_distance
@@ -419,14 +400,12 @@ def close_loops_and_optimise(
         if params.close_loops and k % params.loop_every == 0 and len(scans_xy[k]) and available:
             pts = adaptive_voxel_filter(scans_xy[k], params.loop_voxel, params.loop_max_points)
             same_floor = [sub for sub in available if sub.floor == floors[k]]  # no loop joins two floors
-            cands = _loop_candidates(k, same_floor, poses, est, path, params, sp.scans, unc, loops, loop_var,
-                                     views, pts)
+            cands = _loop_candidates(k, same_floor, poses, est, path, params, sp.scans, unc, loops, loop_var)
             found_here = 0
             for cand in cands:
                 if params.loop_max_per_query and found_here >= params.loop_max_per_query:
                     break
-                if (views is None and cand.near > params.loop_max_distance) \
-                        or closed_until.get(cand.sub.index, -1.0) > path[k] \
+                if cand.near > params.loop_max_distance or closed_until.get(cand.sub.index, -1.0) > path[k] \
                         or (cand.sub.anchor, k) in refused:
                     continue
                 stats["loop_queries"] += 1
@@ -460,8 +439,6 @@ def close_loops_and_optimise(
                     stats["wide_loops"] += accept(cand, k, *match, gate, wide=True)
         for sub in finished_at.get(k, []):
             available.append(sub)
-            if views is not None:
-                views.add(sub)
         # the interval grows with the graph (10 % of it), so a long survey does not re-solve its
         # whole graph every few seconds: the optimisations then cost O(N log N), not O(N²)
         if pending and (urgent or k - last_opt >= max(params.optimise_every, k // 10)):
@@ -566,37 +543,6 @@ def consistent(a: _Tentative, b: _Tentative, est: np.ndarray, poses: np.ndarray,
     return bool(off[0] ** 2 + off[1] ** 2 <= k2 * var_xy and wrap_angle(off[2]) ** 2 <= k2 * var_yaw)
 
 
-KEPT_HORIZON_M = 50.0  # the kept loops a new one is checked against: those of this much path before it
-
-
-def _kept_loops(loops: _Edges, k: int, path: np.ndarray, by_anchor: dict[int, Submap]) -> list[_Tentative]:
-    """The graph's kept loops whose scans lie within ``KEPT_HORIZON_M`` of path before node k."""
-    return [_Tentative(by_anchor[i], j, z, score) for i, j, z, score, on
-            in zip(loops.i, loops.j, loops.z, loops.score, loops.active)
-            if on and 0.0 <= path[k] - path[j] <= KEPT_HORIZON_M]
-
-
-def _gate(loop: _Tentative, cand: _Candidate, pose: np.ndarray, gate: float, kept: list[_Tentative],
-          est: np.ndarray, poses: np.ndarray, unc: Uncertainty, params: BackendParams) -> str:
-    """What becomes of a usual-window match ('accept', 'verify': wait for a pairwise partner,
-    'refuse'). ``loop_gate`` 'drift': at once within the drift ``gate`` (m), with a partner beyond
-    it but within the reach. 'uncertainty': refused beyond the propagated uncertainty
-    (``_plausible``); then the ``kept`` loops judge it pairwise (``consistent``): at once when
-    most agree, refused when most disagree (a loop into a stretch the front end bent places its
-    scan elsewhere than the loops before it), with a partner when there are none."""
-    correction = float(np.hypot(*(pose[:2] - cand.guess[:2])))
-    if params.loop_gate == "drift":
-        if correction > max(gate, cand.reach):
-            return "refuse"
-        return "accept" if correction <= gate else "verify"
-    if not _plausible(pose, cand):
-        return "refuse"
-    if not kept:
-        return "verify"
-    agree = sum(consistent(loop, other, est, poses, unc, params) for other in kept)
-    return "accept" if 2 * agree >= len(kept) else "refuse"
-
-
 def _plausible(pose: np.ndarray, cand: _Candidate) -> bool:
     """Whether a match's correction from the guess lies within the candidate's reach (the
     propagated uncertainty's ``search_sigmas``; position and yaw together, as a chi-square)."""
@@ -665,76 +611,14 @@ def _drift_path(k: int, sub: Submap, loops: _Edges, path: np.ndarray) -> float:
     return float(np.min(to_anchor + np.abs(path[k] - j), initial=along))
 
 
-class _Views:
-    """What every available submap observed, for choosing candidates by what a scan can see: per
-    submap the distance (in coarse cells of ``VIEW_CELLS`` submap cells, capped at 255) from each
-    cell to the nearest one it observed as occupied (a surface), on a grid padded by ``pad`` m, all packed into one buffer so
-    that a scan's overlap with every candidate is one gather."""
-
-    def __init__(self, pad: float) -> None:
-        self.pad = pad
-        self.buffer = np.zeros(0, np.uint8)
-        self.used = 0
-        self.slot: dict[int, int] = {}  # submap index -> row of the arrays below
-        self.offset: list[int] = []
-        self.shape: list[tuple[int, int]] = []
-        self.origin: list[np.ndarray] = []
-        self.cell: list[float] = []
-
-    def add(self, sub: Submap) -> None:
-        """Take in a finished submap's observed surfaces."""
-        f, res = VIEW_CELLS, sub.grid.resolution
-        h, w = sub.known.shape
-        blocks = np.zeros((-(-h // f), -(-w // f)), bool)
-        rows, cols = np.nonzero(sub.known & (sub.grid.prob > 0.5))  # what it saw as surfaces
-        blocks[rows // f, cols // f] = True
-        cell = f * res
-        pad = int(np.ceil(self.pad / cell))
-        blocks = np.pad(blocks, pad)
-        dist = np.minimum(np.ceil(distance_transform_edt(~blocks)), 255).astype(np.uint8) if blocks.any() \
-            else np.full(blocks.shape, 255, np.uint8)
-        if self.used + dist.size > len(self.buffer):
-            grown = np.zeros(max(2 * len(self.buffer), self.used + dist.size), np.uint8)
-            grown[:self.used] = self.buffer[:self.used]
-            self.buffer = grown
-        self.buffer[self.used:self.used + dist.size] = dist.ravel()
-        self.slot[sub.index] = len(self.offset)
-        self.offset.append(self.used)
-        self.used += dist.size
-        self.shape.append(dist.shape)
-        self.origin.append(sub.grid.cell0 * res - pad * cell)
-        self.cell.append(cell)
-
-    def overlap(self, subs: list[Submap], points: np.ndarray, guesses: np.ndarray, tolerance: np.ndarray) -> np.ndarray:
-        """Fraction of the scan's ``points`` (sensor frame), placed at each submap's guess, within
-        ``tolerance`` m (per submap) of what that submap observed."""
-        rows = np.array([self.slot[s.index] for s in subs])
-        origin, cell = np.array(self.origin)[rows], np.array(self.cell)[rows]
-        shape, offset = np.array(self.shape)[rows], np.array(self.offset)[rows]
-        cos, sin = np.cos(guesses[:, 2:3]), np.sin(guesses[:, 2:3])  # (S, 1): every guess's rotation
-        world = np.stack([guesses[:, :1] + cos * points[:, 0] - sin * points[:, 1],
-                          guesses[:, 1:2] + sin * points[:, 0] + cos * points[:, 1]], axis=2)  # (S, M, 2)
-        c = np.floor((world - origin[:, None, :]) / cell[:, None, None]).astype(np.int64)
-        inside = (c >= 0).all(axis=2) & (c[..., 0] < shape[:, None, 1]) & (c[..., 1] < shape[:, None, 0])
-        flat = np.where(inside, offset[:, None] + c[..., 1] * shape[:, None, 1] + c[..., 0], 0)
-        dist = np.where(inside, self.buffer[flat], 255)
-        return np.mean(dist <= (tolerance / cell)[:, None], axis=1)
-
-
-VIEW_CELLS = 4  # a submap's observed area for choosing candidates, on cells this many times its own
-
-
 def _loop_candidates(k: int, available: list[Submap], poses: np.ndarray, est: np.ndarray, path: np.ndarray,
                      params: BackendParams, submap_scans: int, unc: Uncertainty, loops: _Edges,
-                     loop_var: tuple[float, float], views: _Views | None = None,
-                     points: np.ndarray | None = None) -> list[_Candidate]:
-    """Finished submaps to search for node k, each with its reach. With ``loop_candidates`` 'path'
-    nearest first (by the distance from the node's guessed pose to the path the submap was built
-    along): a submap is a candidate when its path passes within ``loop_max_distance`` of the guess
-    plus that reach (at most ``wide_window``). With 'view' (``views`` and the scan's ``points``
-    given), most overlap first: a candidate when ``loop_min_overlap`` of the points at the guess
-    lie within the reach (at most the usual window) of the surfaces the submap observed. The most recent
-    submaps are skipped unless the scan may be far from them (a new segment re-attaches there)."""
+                     loop_var: tuple[float, float]) -> list[_Candidate]:
+    """Finished submaps to search for node k, nearest first (by the distance from the node's
+    guessed pose to the path the submap was built along), each with its reach: a submap is a
+    candidate when its path passes within ``loop_max_distance`` of the guess plus that reach (at
+    most ``wide_window``). The most recent submaps are skipped unless the scan may be far from them
+    (a new segment re-attaches there)."""
     subs = [s for s in available if not (params.loop_skip_recent > 0 and
                                          s.nodes[-1] > k - params.loop_skip_recent * submap_scans)]
     older = {id(s) for s in subs}  # by identity: a Submap's == compares every field
@@ -755,13 +639,9 @@ def _loop_candidates(k: int, available: list[Submap], poses: np.ndarray, est: np
     d = np.hypot(*(np.vstack([s.path_xy for s in subs]) - guesses[owner, :2]).T)
     near = np.minimum.reduceat(d, np.r_[0, np.cumsum(sizes)[:-1]])
     is_recent = np.arange(len(subs)) >= len(subs) - len(recent)
-    free = ~is_recent | (reach > params.loop_linear_window)
-    if views is not None and points is not None:
-        seen = views.overlap(subs, points, guesses, np.minimum(reach, params.loop_linear_window))
-        order = sorted(np.flatnonzero((seen >= params.loop_min_overlap) & free), key=lambda i: (-seen[i], subs[i].index))
-    else:
-        ok = (near <= params.loop_max_distance + np.minimum(reach, params.wide_window)) & free
-        order = sorted(np.flatnonzero(ok), key=lambda i: (near[i], subs[i].index))
+    ok = (near <= params.loop_max_distance + np.minimum(reach, params.wide_window)) & \
+        (~is_recent | (reach > params.loop_linear_window))
+    order = sorted(np.flatnonzero(ok), key=lambda i: (near[i], subs[i].index))
     return [_Candidate(subs[i], guesses[i], float(near[i]), float(reach[i]), float(yaw_reach[i])) for i in order]
 
 
@@ -839,13 +719,7 @@ def _match_loop(loop_map: _LoopMap, points: np.ndarray, scan: np.ndarray, guess:
         return None
     pose, _ = refine([loop_map.view], scan, found[0], translation_weight=0.0, rotation_weight=0.0, iterations=10)
     score, known = loop_map.score(transform_points(pose, scan))
-    return (pose, score, known) if score >= min_score and _enough_known(known, len(scan), min_known, params) else None
-
-
-def _enough_known(known: float, n_points: int, min_known: float, params: BackendParams) -> bool:
-    """Whether a match has enough of its scan on observed cells: the fraction ``min_known``, or
-    ``loop_min_known_points`` points (when set) however much else the scan sees beyond the map."""
-    return known >= min_known or 0 < params.loop_min_known_points <= known * n_points
+    return (pose, score, known) if score >= min_score and known >= min_known else None
 
 
 def _optimise_prefix(est: np.ndarray, poses: np.ndarray, loops: _Edges, m: int,

@@ -16,7 +16,7 @@ import pytest
 from h4lo.evaluate.slam import relation_errors
 from h4lo.geometry import Trajectory, compose, relative, transform_points
 from h4lo.importers.carmen import CarmenImporter, CarmenParams
-from h4lo.slam.backend import BackendParams, _Candidate, _gate, _Tentative, _verify, close_loops_and_optimise
+from h4lo.slam.backend import BackendParams, _Tentative, _verify, close_loops_and_optimise
 from h4lo.slam.uncertainty import Uncertainty
 from h4lo.slam.local import LocalParams, run_local_slam
 from h4lo.slam.plugin import scan_points
@@ -155,79 +155,3 @@ def test_a_revisit_seeing_far_beyond_its_submaps_closes_only_with_a_partner(exce
     strict = run(wide_min_known=BackendParams().loop_min_known)
     assert strict.stats["weak_loops"] == 0 and strict.stats["wide_loops"] == 0
     assert _revisit_error(t, strict.poses, revisit) > 1.0
-
-
-def _kept(sub, poses, ks) -> list[_Tentative]:
-    return [_Tentative(sub, k, relative(poses[sub.anchor], poses[k]), 0.7) for k in ks]
-
-
-def test_a_loop_into_a_bent_stretch_is_refused_by_the_loops_before_it(excerpt):
-    """The revisit of scan 712 (excerpt scans 360–375) is tied to the submap of its first visit by
-    two kept loops. A match of the next scan in the submap after it, built along a stretch the
-    front end bent by 1.2 m and 5°, lies well within the old drift gate (0.5 m + 8 % of the path
-    since) and entered at once; judged by the propagated uncertainty and pairwise against the kept
-    loops it is refused, while the right match there enters at once and, with no kept loop to
-    judge it, a match waits for a partner."""
-    t, poses, points, _ = excerpt
-    builder = SubmapBuilder(0.05, 60)
-    for k in range(0, 240):
-        builder.insert(k, poses[k], transform_points(poses[k], points[k]))
-    builder.finish_all()
-    first, bent = builder.submaps[0], builder.submaps[2]  # scans 0–119 and 120–239
-    path = np.r_[0.0, np.cumsum(np.hypot(*np.diff(poses[:, :2], axis=0).T))]
-    est = poses.copy()
-    k = 372
-    kept = _kept(first, poses, [360, 366])
-    bend = np.array([1.0, 0.65, np.radians(5.0)])
-    wrong = _Tentative(bent, k, compose(relative(poses[bent.anchor], poses[k]), bend), 0.7)
-    right = _kept(bent, poses, [k])[0]
-    for params in (BackendParams(), BackendParams(loop_gate="uncertainty")):
-        unc = Uncertainty(poses, est, params.drift_xy, np.radians(params.drift_yaw_deg), params.drift_turn,
-                          np.zeros(0, int), np.zeros((0, 3)))
-        var_xy, var_yaw = unc.to_nodes(k, np.array([bent.anchor]), [], (2 * params.loop_sigma_xy**2, 0.0))
-        cand = _Candidate(bent, poses[k], 0.0, float(params.search_sigmas * np.sqrt(var_xy[0])),
-                          float(params.search_sigmas * np.sqrt(var_yaw[0])))
-        gate = params.loop_max_correction + params.loop_drift * (path[k] - path[bent.nodes[-1]])
-        assert 1.2 < gate  # the old gate lets the bent stretch's match in
-        wrong_pose = compose(poses[bent.anchor], wrong.z)
-        verdict = _gate(wrong, cand, wrong_pose, gate, kept, est, poses, unc, params)
-        assert verdict == ("accept" if params.loop_gate == "drift" else "refuse")
-        assert _gate(right, cand, poses[k], gate, kept, est, poses, unc, params) == "accept"
-        if params.loop_gate == "uncertainty":  # within the uncertainty: the kept loops refuse it
-            assert _gate(wrong, cand, wrong_pose, gate, [], est, poses, unc, params) == "verify"
-            assert _gate(right, cand, poses[k], gate, [], est, poses, unc, params) == "verify"
-
-
-def test_a_revisit_beside_the_first_visits_path_is_searched_by_what_the_scan_sees(excerpt):
-    """Excerpt scans 300–325 see the first submap's corridor (scans 0–119) from 2.4–6 m beside the
-    path it was built along, after a yaw drift of 0.015° a scan from scan 120 on. With a small
-    propagated uncertainty the old rule (path within ``loop_max_distance`` plus the reach) never
-    searches that submap; choosing candidates by the overlap of the scan at its guess with what
-    the submap observed, the revisit closes and its drift goes."""
-    t, poses, points, _ = excerpt
-    end = 326
-    steps = relative(poses[:end - 1], poses[1:end])
-    steps[120:, 2] += np.radians(0.015)
-    drifted = [poses[0]]
-    for d in steps:
-        drifted.append(compose(drifted[-1], d))
-    drifted = np.array(drifted)
-    builder = SubmapBuilder(0.05, 60)
-    for k in range(120):
-        builder.insert(k, drifted[k], transform_points(drifted[k], points[k]))
-    builder.finish_all()
-
-    def error(est: np.ndarray) -> float:  # the revisit's scans relative to the first visit's scan 60
-        ks = np.arange(300, end)
-        d = relative(est[60], est[ks]) - relative(poses[60], poses[ks])
-        return float(np.hypot(d[:, 0], d[:, 1]).mean())
-
-    def run(rule: str):
-        params = BackendParams(drift_xy=0.005, drift_yaw_deg=0.05, loop_candidates=rule)
-        return close_loops_and_optimise(t[:end], drifted, points[:end], params, submaps=builder.submaps[:1])
-
-    assert error(drifted) > 0.4
-    by_path = run("path")
-    assert by_path.stats["loop_queries"] == 0 and error(by_path.poses) > 0.4
-    by_view = run("view")
-    assert by_view.graph["loop_closures"] >= 1 and error(by_view.poses) < 0.15
