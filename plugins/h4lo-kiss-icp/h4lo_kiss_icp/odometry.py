@@ -14,8 +14,8 @@ from functools import partial
 import numpy as np
 from scipy.spatial import cKDTree
 
-from h4lo.geometry import relative
-from h4lo_kiss_icp import kiss
+from h4lo.geometry import compose, relative
+from h4lo_kiss_icp import fusion, kiss
 from h4lo_kiss_icp.params import Params
 
 MIN_POINTS = 8               # fewer valid returns than this: keep the prediction, do not register
@@ -36,6 +36,8 @@ class Odometry:
     seconds: float           # wall-clock time of the registration loop
     cpu_seconds: float       # processor time of this process during the loop (fair on a busy machine)
     deskewed: bool           # whether the scans were deskewed (per-point times known)
+    fused: int = 0           # scans whose registration was weighed against the odometry's step
+    refused: int = 0         # scans whose registration disagreed with the odometry beyond both noises
 
     @property
     def scans_per_second(self) -> float:
@@ -142,13 +144,16 @@ def run_odometry(
     yaw: np.ndarray | None = None,
     prior: np.ndarray | None = None,
     progress: Callable[[int, int], None] | None = None,
+    commanded: bool = False,
 ) -> Odometry:
     """Register every scan against KISS-ICP's local voxel map; return the poses at the scan times.
 
     ``yaw`` (N,), when given, is an orientation sensor's yaw at the scan times (NaN where unknown):
     its change between scans replaces the constant-velocity rotation of the initial guess.
     ``prior`` (N, 3), when given, is another odometry (wheels) at the scan times (NaN where unknown):
-    its motion between scans replaces the constant-velocity guess altogether.
+    its motion between scans replaces the constant-velocity guess altogether, and with ``fuse_odometry``
+    each registration is weighed against that motion (:mod:`h4lo_kiss_icp.fusion`); ``commanded``:
+    the prior integrates motion commands, whose noise is ``command_sigma_*``.
 
     A scan measured before its time stamp (``point_dt`` <= 0: stamped at the revolution's end) is
     deskewed by the motion from the scan before, first the predicted one, then, after registration,
@@ -178,6 +183,7 @@ def run_odometry(
     poses = np.zeros((n, 3))
     frames = []
     registered = np.zeros(n, dtype=bool)
+    fused = refused = 0
     pose = np.zeros(3)
     last_delta, last_gap = np.zeros(3), 0.0
     started, started_cpu = time.perf_counter(), time.process_time()
@@ -209,6 +215,10 @@ def run_odometry(
                 frame_map, source = _samples(downsample, points, params)
                 new = align(points=source, initial_guess=new)
             new = se2_to_matrix(matrix_to_se2(new))                  # stay in the plane
+            step = _prior_step(i, prior) if params.fuse_odometry else None
+            if step is not None:
+                new, agreed = _fused(new, pose, step, source, frame_map, params, commanded)
+                fused, refused = fused + agreed, refused + (not agreed)
             threshold.update_model_deviation(np.linalg.inv(guess) @ new)
             local_map.update(frame_map, new)
             registered[i] = True
@@ -224,7 +234,7 @@ def run_odometry(
         if progress is not None and (i % 200 == 0 or i == n - 1):
             progress(i + 1, n)
     return Odometry(poses=poses, registered=registered, frames=frames, seconds=time.perf_counter() - started,
-                    cpu_seconds=time.process_time() - started_cpu, deskewed=deskew)
+                    cpu_seconds=time.process_time() - started_cpu, deskewed=deskew, fused=fused, refused=refused)
 
 
 def _samples(downsample: Callable, points: np.ndarray, params: Params) -> tuple[np.ndarray, np.ndarray]:
@@ -244,6 +254,26 @@ def _predict(i: int, j: int, t: np.ndarray, velocity: tuple[np.ndarray, float], 
     if yaw is not None and np.isfinite(yaw[i]) and np.isfinite(yaw[j]):
         delta[2] = np.angle(np.exp(1j * (yaw[j] - yaw[i])))
     return delta
+
+
+def _prior_step(i: int, prior: np.ndarray | None) -> np.ndarray | None:
+    """The prior's motion from scan i - 1 to scan i, or None where it is not known."""
+    if prior is None or i == 0 or not (np.isfinite(prior[i - 1]).all() and np.isfinite(prior[i]).all()):
+        return None
+    return relative(prior[i - 1], prior[i])
+
+
+def _fused(new: np.ndarray, pose: np.ndarray, step: np.ndarray, source: np.ndarray, frame_map: np.ndarray,
+           params: Params, commanded: bool) -> tuple[np.ndarray, bool]:
+    """The registered pose ``new`` (4x4) weighed against the odometry's ``step`` from ``pose``; and
+    whether the two agreed within their noise."""
+    scan_info = fusion.scan_information(source[:, :2], frame_map[:, :2], params.registration_sigma)
+    per_step, per_turn = ((params.command_sigma_step, params.command_sigma_turn) if commanded
+                          else (params.prior_sigma_step, params.prior_sigma_turn))
+    odo_info = fusion.odometry_information(step, params.prior_sigma_xy, per_step,
+                                           np.radians(params.prior_sigma_yaw_deg), per_turn)
+    result, agreed = fusion.fuse(matrix_to_se2(new), compose(pose, step), scan_info, odo_info)
+    return se2_to_matrix(result), agreed
 
 
 def _differ(a: np.ndarray, b: np.ndarray, degrees: float, metres: float) -> bool:

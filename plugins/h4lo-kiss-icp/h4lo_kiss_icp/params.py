@@ -73,6 +73,15 @@ class Params:
     imu: str = param("imu", "table with qw qx qy qz (BNO055 fused orientation)")
     use_odometry: bool = param(True, "use the odometry trajectory's motion as the initial guess")
     odometry: str = param("odometry", "trajectory stream of a wheel odometry (imported datasets)")
+    fuse_odometry: bool = param(True, "weigh each registration against the odometry's step by the scan's")
+                                        # information (a corridor constrains only across it)
+    registration_sigma: float = param(0.05, "m: noise of one scan point along its normal in that weighing")
+    prior_sigma_xy: float = param(0.03, "m: noise of the odometry's step ...")
+    prior_sigma_step: float = param(0.1, "... plus this fraction of the step length")
+    prior_sigma_yaw_deg: float = param(1.0, "deg: noise of the odometry's turn ...")
+    prior_sigma_turn: float = param(0.1, "... plus this fraction of the turn")
+    command_sigma_step: float = param(0.2, "commanded odometry: the step's noise as a fraction of the step")
+    command_sigma_turn: float = param(0.3, "commanded odometry: the turn's noise as a fraction of the turn")
     threads: int = param(1, "kiss-icp worker threads (0 = all cores)")
     submaps: SubmapParams = group(SubmapParams, "how loop-closure submaps are cut")
     backend: KissBackendParams = group(KissBackendParams, "loop closure and pose graph (h4lo's back end)")
@@ -83,12 +92,14 @@ class Params:
             value = getattr(self, f.name)
             if f.type in ("float", float) and not (isinstance(value, (int, float)) and math.isfinite(value)):
                 raise ValueError(f"expected {f.name} to be a finite number, got {value!r}")
-        positive = ("max_range", "voxel_size", "initial_threshold", "convergence")
+        positive = ("max_range", "voxel_size", "initial_threshold", "convergence", "registration_sigma",
+                    "prior_sigma_xy", "prior_sigma_yaw_deg")
         for name in positive:
             if not float(getattr(self, name)) > 0:
                 raise ValueError(f"expected {name} > 0, got {getattr(self, name)!r}")
         for name in ("min_range", "min_motion", "fixed_threshold", "scan_duration", "source_voxel",
-                     "second_guess_deg"):
+                     "second_guess_deg", "prior_sigma_step", "prior_sigma_turn", "command_sigma_step",
+                     "command_sigma_turn"):
             if not float(getattr(self, name)) >= 0:
                 raise ValueError(f"expected {name} >= 0, got {getattr(self, name)!r}")
         if self.min_range >= self.max_range:

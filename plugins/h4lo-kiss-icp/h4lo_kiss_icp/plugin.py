@@ -44,9 +44,10 @@ class KissIcpPoses:
         stages = 2 if params.backend.close_loops else 1
         yaw = _imu_yaw(session, params, scans.t)
         prior = _odometry(session, params, scans.t)
+        commanded = prior is not None and session.streams()[params.odometry].get("motion") == "commanded"
         odo = run_odometry(
             scans.t, scans.offsets, scans.angle, scans.range, scans.point_dt, params,
-            yaw=yaw, prior=prior, progress=lambda done, total: progress(done, stages * n),
+            yaw=yaw, prior=prior, progress=lambda done, total: progress(done, stages * n), commanded=commanded,
         )
         scans_xy = odo.frames  # deskewed: the loop search and the maps see the shapes the odometry matched
         track, _ = floors_by_scans(session_floor_tracker(session, params.floors), scans.t, odo.poses, scans_xy,
@@ -81,6 +82,9 @@ class KissIcpPoses:
             "deskewed": odo.deskewed,
             "imu_yaw": yaw is not None,
             "odometry_prior": prior is not None,
+            "commanded_odometry": commanded,
+            "fused": odo.fused,
+            "refused": odo.refused,
             "kiss_icp": kiss.installed_version(),
         }
         return StageResult(files=files, summary=summary)
