@@ -31,12 +31,6 @@ class KissBackendParams(BackendParams):
     window_from_drift: bool = param(True, "search loops only as far as that drift allows (within the window)")
     correction_distance: float = param(1.0, "a loop that moves its scan this far is optimised at once (m) ...", ge=0)
     correction_angle_deg: float = param(5.0, "... or one that turns it this much (deg; grid: 0.3 m, 3 deg)", ge=0)
-    loop_score_known: bool = param(False, "score a loop over all of the scan's points (unseen cells count 0.1; "
-                                          "grid's observed-cell score and merged maps are not measured with "
-                                          "KISS-ICP yet)")
-    loop_merge: int = param(0, "search a candidate submap alone (grid: merged with 1 neighbour on either side)", ge=0)
-    wide_confirm: bool = param(False, "wide-search loops pass the drift gate as the usual ones (grid: checked by "
-                                      "the scan after them instead)")
 
 
 @dataclass
@@ -75,7 +69,7 @@ class Params:
     odometry: str = param("odometry", "trajectory stream of a wheel odometry (imported datasets)")
     fuse_odometry: bool = param(True, "weigh each registration against the odometry's step by the scan's")
                                         # information (a corridor constrains only across it)
-    registration_sigma: float = param(0.05, "m: noise of one scan point along its normal in that weighing")
+    registration_sigma: float = param(0.02, "m: noise of one scan point along its normal in that weighing")
     prior_sigma_xy: float = param(0.03, "m: noise of the odometry's step ...")
     prior_sigma_step: float = param(0.1, "... plus this fraction of the step length")
     prior_sigma_yaw_deg: float = param(1.0, "deg: noise of the odometry's turn ...")
