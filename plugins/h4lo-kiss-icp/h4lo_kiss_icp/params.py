@@ -67,8 +67,8 @@ class Params:
     imu: str = param("imu", "table with qw qx qy qz (BNO055 fused orientation)")
     use_odometry: bool = param(True, "use the odometry trajectory's motion as the initial guess")
     odometry: str = param("odometry", "trajectory stream of a wheel odometry (imported datasets)")
-    fuse_odometry: bool = param(True, "weigh each registration against the odometry's step by the scan's")
-                                        # information (a corridor constrains only across it)
+    fuse_odometry: bool = param(True, "weigh each registration against the odometry's step by the scan's "
+                                      "information (a corridor constrains only across it)")
     registration_sigma: float = param(0.02, "m: noise of one scan point along its normal in that weighing")
     prior_sigma_xy: float = param(0.03, "m: noise of the odometry's step ...")
     prior_sigma_step: float = param(0.1, "... plus this fraction of the step length")
