@@ -76,6 +76,7 @@ def test_the_ble_robot_s_calib4_odometry_follows_the_authors_poses(datasets_dir,
     session = BleRobotImporter().import_session(datasets_dir / "ble-rss-robot", tmp_path / "calib4",
                                                 BleRobotParams(run="calib4"))
     scans, params = _read_scans(session, "lidar"), Params()
+    assert session.streams()["odometry"].get("motion") == "commanded"
     odo = run_odometry(scans.t, scans.offsets, scans.angle, scans.range, scans.point_dt, params,
-                       prior=_odometry(session, params, scans.t))
+                       prior=_odometry(session, params, scans.t), commanded=True)
     assert ate(Trajectory(scans.t, odo.poses), session.poses())["rmse"] < 0.2
