@@ -75,7 +75,9 @@ def smoothed_levels(grid: "ProbabilityGrid", factors: tuple[int, ...], sigma: fl
         if f > 1:
             prob, (r0, r1, c0, c1) = pooled[f]
             border = radius + 1
-            prob = np.pad(prob, border, constant_values=grid.p_min)
+            padded = np.full((prob.shape[0] + 2 * border, prob.shape[1] + 2 * border), grid.p_min, np.float32)
+            padded[border:-border, border:-border] = prob
+            prob = padded
             if sigma > 0:
                 prob = smooth(prob, weights, grid.p_min, r0 + border, r1 + border, c0 + border, c1 + border)
             origin = grid.origin - border * grid.resolution * f
@@ -146,13 +148,17 @@ class ProbabilityGrid:
             new0, new1 = np.minimum(new0, self.cell0), np.maximum(new1, top)
         new_w, new_h = (int(v) for v in new1 - new0)
         logodds = np.zeros((new_h, new_w), np.float32)
-        prob = np.full((new_h, new_w), self.p_min, np.float32)
         stamp = np.zeros((new_h, new_w), np.int32)
-        if h and w:
+        if not (h and w):
+            prob = np.full((new_h, new_w), self.p_min, np.float32)
+        else:  # the old cells are copied, only the new ones around them filled (each cell written once)
             c0, r0 = (int(v) for v in self.cell0 - new0)
             logodds[r0 : r0 + h, c0 : c0 + w] = self.logodds
-            prob[r0 : r0 + h, c0 : c0 + w] = self.prob
             stamp[r0 : r0 + h, c0 : c0 + w] = self.stamp
+            prob = np.empty((new_h, new_w), np.float32)
+            prob[:r0] = prob[r0 + h :] = self.p_min
+            prob[r0 : r0 + h, :c0] = prob[r0 : r0 + h, c0 + w :] = self.p_min
+            prob[r0 : r0 + h, c0 : c0 + w] = self.prob
         self.cell0, self.logodds, self.prob, self.stamp = new0, logodds, prob, stamp
 
     def observed_box(self) -> tuple[int, int, int, int]:
