@@ -241,28 +241,29 @@ def _samples_near_rows(oy: float, dy: float, length: float, step: float, inv: fl
     return j0, max(j0, j1)
 
 
-@numba.njit(cache=True, nogil=True)
-def _update_cells(lo: np.ndarray, p: np.ndarray, st: np.ndarray, scan: int, cell0: np.ndarray, rows: np.ndarray,
-                  cols: np.ndarray, m: int, change: float, l_min: float, l_max: float, memo_keys: np.ndarray,
-                  memo_prob: np.ndarray, with_prob: bool, memo: bool) -> None:
-    """The hit (``memo`` False: the probability computed) or miss (``memo``: from the table) update
-    of the global cells (rows[k], cols[k]), k < m, of one grid, each cell at most once per scan."""
-    bits = lo.view(np.uint32)
-    mask = np.uint32(memo_keys.shape[0] - 1)
-    for k in range(m):
-        r, c = rows[k] - cell0[1], cols[k] - cell0[0]
-        if st[r, c] == scan:
-            continue
-        st[r, c] = scan
-        old = bits[r, c]
-        v = min(max(lo[r, c] + change, l_min), l_max)
-        lo[r, c] = v
-        if not with_prob:
-            continue
-        if not memo:
-            p[r, c] = 1.0 / (1.0 + np.exp(-v))
-            continue
-        slot = ((old * np.uint32(2654435761)) >> np.uint32(16)) & mask
+@numba.njit(cache=True, nogil=True, inline="always")
+def _hit(lo: np.ndarray, p: np.ndarray, st: np.ndarray, scan: int, r: int, c: int, l_hit: float, l_min: float,
+         l_max: float, with_prob: bool) -> None:
+    if st[r, c] == scan:
+        return
+    st[r, c] = scan
+    v = min(max(lo[r, c] + l_hit, l_min), l_max)
+    lo[r, c] = v
+    if with_prob:
+        p[r, c] = 1.0 / (1.0 + np.exp(-v))
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _miss(lo: np.ndarray, bits: np.ndarray, p: np.ndarray, st: np.ndarray, scan: int, r: int, c: int, l_miss: float,
+          l_min: float, l_max: float, memo_keys: np.ndarray, memo_prob: np.ndarray, with_prob: bool) -> None:
+    if st[r, c] == scan:
+        return
+    st[r, c] = scan
+    old = bits[r, c]
+    v = min(max(lo[r, c] + l_miss, l_min), l_max)
+    lo[r, c] = v
+    if with_prob:
+        slot = ((old * np.uint32(2654435761)) >> np.uint32(16)) & np.uint32(memo_keys.shape[0] - 1)
         if memo_keys[slot] != old:
             memo_keys[slot] = old
             memo_prob[slot] = 1.0 / (1.0 + np.exp(-v))
@@ -290,37 +291,29 @@ def insert_scan(logodds, prob, stamp, scans: np.ndarray, cell0: np.ndarray, orig
     band = False
     for g in range(n):
         band = band or row_lo > cell0[g, 1] or row_hi < cell0[g, 1] + logodds[g].shape[0]
-    rows = np.empty(max(ends.shape[0], 1), np.int64)
-    cols = np.empty(max(ends.shape[0], 1), np.int64)
-    m = 0
     for i in range(ends.shape[0]):
         gy = int(np.floor(ends[i, 1] * inv))
         if gy < row_lo or gy >= row_hi:
             continue
-        rows[m], cols[m] = gy, int(np.floor(ends[i, 0] * inv))
-        m += 1
-    for g in range(n):
-        _update_cells(logodds[g], prob[g], stamp[g], scans[g], cell0[g], rows, cols, m, l_hit, l_min, l_max,
-                      memo_keys[g], memo_prob[g], with_prob, False)
+        gx = int(np.floor(ends[i, 0] * inv))
+        for g in range(n):
+            _hit(logodds[g], prob[g], stamp[g], scans[g], gy - cell0[g, 1], gx - cell0[g, 0], l_hit, l_min, l_max,
+                 with_prob)
     for i in range(ends.shape[0]):
         dx, dy = ends[i, 0] - origin[0], ends[i, 1] - origin[1]
         length = np.hypot(dx, dy)
         j0, j1 = 0, max(int(np.floor(length / step)) - 1, 0)
         if band:
             j0, j1 = _samples_near_rows(origin[1], dy, length, step, inv, row_lo, row_hi, j1)
-        if j1 - j0 > rows.shape[0]:
-            rows, cols = np.empty(2 * (j1 - j0), np.int64), np.empty(2 * (j1 - j0), np.int64)
-        m = 0
         for j in range(j0, j1):
             frac = (j + 0.5) * step / length
             gy = int(np.floor((origin[1] + frac * dy) * inv))
             if gy < row_lo or gy >= row_hi:
                 continue
-            rows[m], cols[m] = gy, int(np.floor((origin[0] + frac * dx) * inv))
-            m += 1
-        for g in range(n):
-            _update_cells(logodds[g], prob[g], stamp[g], scans[g], cell0[g], rows, cols, m, l_miss, l_min, l_max,
-                          memo_keys[g], memo_prob[g], with_prob, True)
+            gx = int(np.floor((origin[0] + frac * dx) * inv))
+            for g in range(n):
+                _miss(logodds[g], logodds[g].view(np.uint32), prob[g], stamp[g], scans[g], gy - cell0[g, 1],
+                      gx - cell0[g, 0], l_miss, l_min, l_max, memo_keys[g], memo_prob[g], with_prob)
 
 
 @numba.njit(cache=True)
