@@ -176,7 +176,17 @@ class ProbabilityGrid:
     def insert(self, origin: np.ndarray, points_world: np.ndarray, miss_step: float = 1.0) -> None:
         """Insert one scan seen from ``origin``: a hit at each point, misses every ``miss_step``
         cells along the rays; each cell updated at most once per scan (a hit wins over a miss)."""
-        insert_into([self], origin, points_world, miss_step)
+        if len(points_world) == 0:
+            return
+        origin = np.asarray(origin, float)[:2]
+        pts = np.ascontiguousarray(points_world, float)
+        lo, hi = scan_cells_box(pts, origin, 1.0 / self.resolution)
+        self._ensure(lo, hi)
+        self._saw(lo, hi)
+        self.inserts += 1
+        insert_scan(self.logodds, self.prob, self.stamp, self.inserts, self.cell0, origin, pts,
+                    self.resolution * miss_step, 1.0 / self.resolution, self.l_hit, self.l_miss, self.l_min,
+                    self.l_max, self._memo_keys, self._memo_prob, True, 0, self.shape[0])
 
     def insert_all(self, origins: np.ndarray, scans_world: list[np.ndarray], miss_step: float = 1.0,
                    threads: int = 2) -> None:
@@ -227,28 +237,3 @@ class ProbabilityGrid:
         inside = (c[:, 0] >= 0) & (c[:, 1] >= 0) & (c[:, 0] < w) & (c[:, 1] < h)
         vals = self.prob.reshape(-1)[np.where(inside, c[:, 1] * w + c[:, 0], 0)]
         return float(np.where(inside, vals, self.p_min).mean())
-
-
-def insert_into(grids: list[ProbabilityGrid], origin: np.ndarray, points_world: np.ndarray,
-                miss_step: float = 1.0) -> None:
-    """Insert one scan into each of ``grids`` (of one resolution and update rule) as its
-    :meth:`ProbabilityGrid.insert` would; the rays are cast once for all of them."""
-    if len(points_world) == 0 or not grids:
-        return
-    first = grids[0]
-    rule = (first.resolution, first.l_hit, first.l_miss, first.l_min, first.l_max)
-    if any((g.resolution, g.l_hit, g.l_miss, g.l_min, g.l_max) != rule for g in grids):
-        raise ValueError("expected grids of one resolution and update rule")
-    origin = np.asarray(origin, float)[:2]
-    pts = np.ascontiguousarray(points_world, float)
-    lo, hi = scan_cells_box(pts, origin, 1.0 / first.resolution)
-    for g in grids:
-        g._ensure(lo, hi)
-        g._saw(lo, hi)
-        g.inserts += 1
-    everywhere = np.iinfo(np.int64).max // 2
-    insert_scan(tuple(g.logodds for g in grids), tuple(g.prob for g in grids), tuple(g.stamp for g in grids),
-                np.array([g.inserts for g in grids], np.int64), np.array([g.cell0 for g in grids], np.int64), origin,
-                pts, first.resolution * miss_step, 1.0 / first.resolution, first.l_hit, first.l_miss, first.l_min,
-                first.l_max, tuple(g._memo_keys for g in grids), tuple(g._memo_prob for g in grids), True,
-                -everywhere, everywhere)

@@ -241,79 +241,62 @@ def _samples_near_rows(oy: float, dy: float, length: float, step: float, inv: fl
     return j0, max(j0, j1)
 
 
-@numba.njit(cache=True, nogil=True, inline="always")
-def _hit(lo: np.ndarray, p: np.ndarray, st: np.ndarray, scan: int, r: int, c: int, l_hit: float, l_min: float,
-         l_max: float, with_prob: bool) -> None:
-    if st[r, c] == scan:
-        return
-    st[r, c] = scan
-    v = min(max(lo[r, c] + l_hit, l_min), l_max)
-    lo[r, c] = v
-    if with_prob:
-        p[r, c] = 1.0 / (1.0 + np.exp(-v))
-
-
-@numba.njit(cache=True, nogil=True, inline="always")
-def _miss(lo: np.ndarray, bits: np.ndarray, p: np.ndarray, st: np.ndarray, scan: int, r: int, c: int, l_miss: float,
-          l_min: float, l_max: float, memo_keys: np.ndarray, memo_prob: np.ndarray, with_prob: bool) -> None:
-    if st[r, c] == scan:
-        return
-    st[r, c] = scan
-    old = bits[r, c]
-    v = min(max(lo[r, c] + l_miss, l_min), l_max)
-    lo[r, c] = v
-    if with_prob:
-        slot = ((old * np.uint32(2654435761)) >> np.uint32(16)) & np.uint32(memo_keys.shape[0] - 1)
-        if memo_keys[slot] != old:
-            memo_keys[slot] = old
-            memo_prob[slot] = 1.0 / (1.0 + np.exp(-v))
-        p[r, c] = memo_prob[slot]
-
-
 @numba.njit(cache=True, nogil=True)
-def insert_scan(logodds, prob, stamp, scans: np.ndarray, cell0: np.ndarray, origin: np.ndarray, ends: np.ndarray,
-                step: float, inv: float, l_hit: float, l_miss: float, l_min: float, l_max: float, memo_keys,
-                memo_prob, with_prob: bool, row_lo: int, row_hi: int) -> None:
-    """One scan's update of log-odds grids (tuples of arrays, one entry per grid: ``logodds``,
-    ``prob``, ``stamp``, ``memo_keys``, ``memo_prob``; rows = +y, global cells offset by
-    ``cell0[g]``): a hit at every end point, then a miss at the samples every ``step`` along each
-    ray origin → end (stopping one step short of the end) not hit; each cell at most once per scan
-    (``stamp`` holds the scan number ``scans[g]`` that last touched a cell; 0 = never observed).
-    Each sample's cell is computed once for all the grids (the active submaps see every scan), and
-    every grid gets the updates one insertion of its own would make. With ``with_prob`` the
-    probability view ``prob`` follows; a miss's new probability depends only on the cell's old
-    log-odds, so it is looked up in the table ``memo_keys`` / ``memo_prob`` (the old log-odds'
-    bits → probability, ``MEMO_SIZE`` entries, direct-mapped) and only computed when not there:
-    most cells share a few histories, and the exponential was a third of the insertion's time.
-    Only cells of the global rows ``row_lo`` to ``row_hi`` (exclusive) are touched: threads that
-    share out the rows make the same grid as one thread doing all."""
-    n = len(logodds)
-    band = False
-    for g in range(n):
-        band = band or row_lo > cell0[g, 1] or row_hi < cell0[g, 1] + logodds[g].shape[0]
+def insert_scan(logodds: np.ndarray, prob: np.ndarray, stamp: np.ndarray, scan: int, cell0: np.ndarray,
+                origin: np.ndarray, ends: np.ndarray, step: float, inv: float, l_hit: float, l_miss: float,
+                l_min: float, l_max: float, memo_keys: np.ndarray, memo_prob: np.ndarray, with_prob: bool,
+                row_lo: int, row_hi: int) -> None:
+    """One scan's update of a log-odds grid (rows = +y, global cells offset by ``cell0``): a hit at
+    every end point, then a miss at the samples every ``step`` along each ray origin → end (stopping
+    one step short of the end) not hit; each cell at most once per scan (``stamp`` holds the scan
+    number that last touched a cell; 0 = never observed). With ``with_prob`` the probability view
+    ``prob`` follows; a miss's new probability depends only on the cell's old log-odds, so it is
+    looked up in the table ``memo_keys`` / ``memo_prob`` (the old log-odds' bits → probability,
+    ``MEMO_SIZE`` entries, direct-mapped) and only computed when not there: most cells share a few
+    histories, and the exponential was a third of the insertion's time. Only cells of the grid's
+    rows ``row_lo`` to ``row_hi`` (exclusive) are touched: threads that share out the rows make
+    the same grid as one thread doing all."""
+    w = logodds.shape[1]
+    lo, p, st = logodds.reshape(-1), prob.reshape(-1), stamp.reshape(-1)
+    bits = lo.view(np.uint32)
+    mask = np.uint32(memo_keys.shape[0] - 1)
     for i in range(ends.shape[0]):
-        gy = int(np.floor(ends[i, 1] * inv))
-        if gy < row_lo or gy >= row_hi:
+        row = int(np.floor(ends[i, 1] * inv)) - cell0[1]
+        if row < row_lo or row >= row_hi:
             continue
-        gx = int(np.floor(ends[i, 0] * inv))
-        for g in range(n):
-            _hit(logodds[g], prob[g], stamp[g], scans[g], gy - cell0[g, 1], gx - cell0[g, 0], l_hit, l_min, l_max,
-                 with_prob)
+        idx = row * w + int(np.floor(ends[i, 0] * inv)) - cell0[0]
+        if st[idx] == scan:
+            continue
+        st[idx] = scan
+        v = min(max(lo[idx] + l_hit, l_min), l_max)
+        lo[idx] = v
+        if with_prob:
+            p[idx] = 1.0 / (1.0 + np.exp(-v))
+    band = row_lo > 0 or row_hi < logodds.shape[0]
     for i in range(ends.shape[0]):
         dx, dy = ends[i, 0] - origin[0], ends[i, 1] - origin[1]
         length = np.hypot(dx, dy)
         j0, j1 = 0, max(int(np.floor(length / step)) - 1, 0)
         if band:
-            j0, j1 = _samples_near_rows(origin[1], dy, length, step, inv, row_lo, row_hi, j1)
+            j0, j1 = _samples_near_rows(origin[1], dy, length, step, inv, cell0[1] + row_lo, cell0[1] + row_hi, j1)
         for j in range(j0, j1):
             frac = (j + 0.5) * step / length
-            gy = int(np.floor((origin[1] + frac * dy) * inv))
-            if gy < row_lo or gy >= row_hi:
+            row = int(np.floor((origin[1] + frac * dy) * inv)) - cell0[1]
+            if row < row_lo or row >= row_hi:
                 continue
-            gx = int(np.floor((origin[0] + frac * dx) * inv))
-            for g in range(n):
-                _miss(logodds[g], logodds[g].view(np.uint32), prob[g], stamp[g], scans[g], gy - cell0[g, 1],
-                      gx - cell0[g, 0], l_miss, l_min, l_max, memo_keys[g], memo_prob[g], with_prob)
+            idx = row * w + int(np.floor((origin[0] + frac * dx) * inv)) - cell0[0]
+            if st[idx] == scan:
+                continue
+            st[idx] = scan
+            old = bits[idx]
+            v = min(max(lo[idx] + l_miss, l_min), l_max)
+            lo[idx] = v
+            if with_prob:
+                slot = ((old * np.uint32(2654435761)) >> np.uint32(16)) & mask
+                if memo_keys[slot] != old:
+                    memo_keys[slot] = old
+                    memo_prob[slot] = 1.0 / (1.0 + np.exp(-v))
+                p[idx] = memo_prob[slot]
 
 
 @numba.njit(cache=True)
@@ -338,11 +321,9 @@ def insert_scans(logodds: np.ndarray, stamp: np.ndarray, first: int, cell0: np.n
     rows ``row_lo`` to ``row_hi``; releases the GIL, so threads can fill a grid's rows side by side."""
     none_f = np.zeros((1, 1), np.float32)
     keys, probs = np.zeros(1, np.uint32), np.zeros(1, np.float32)
-    cells0 = cell0.reshape(1, 2)
     for s in range(origins.shape[0]):
-        insert_scan((logodds,), (none_f,), (stamp,), np.array([first + s]), cells0, origins[s],
-                    ends[offsets[s]:offsets[s + 1]], step, inv, l_hit, l_miss, l_min, l_max, (keys,), (probs,), False,
-                    cell0[1] + row_lo, cell0[1] + row_hi)
+        insert_scan(logodds, none_f, stamp, first + s, cell0, origins[s], ends[offsets[s]:offsets[s + 1]], step, inv,
+                    l_hit, l_miss, l_min, l_max, keys, probs, False, row_lo, row_hi)
 
 
 @numba.njit(cache=True)

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from h4lo.params import Params, param
-from h4lo.slam.grid import GridView, ProbabilityGrid, insert_into, smoothed_levels
+from h4lo.slam.grid import GridView, ProbabilityGrid, smoothed_levels
 
 
 @dataclass
@@ -95,8 +95,8 @@ class SubmapBuilder:
                          floor=floor)
             self.submaps.append(sub)
             self.active.append(sub)
-        insert_into([sub.grid for sub in self.active], pose[:2], points_world, self.miss_step)
         for sub in self.active:
+            sub.grid.insert(pose[:2], points_world, self.miss_step)
             sub.nodes.append(node)
             sub.positions.append(np.asarray(pose[:2], float))
         if len(self.active[0].nodes) >= 2 * self.scans_per_submap:

@@ -1,10 +1,9 @@
 """The probability grid's compiled shortcuts give what the plain definitions give, to the bit."""
 
 import numpy as np
-import pytest
 
 from h4lo.geometry import transform_points
-from h4lo.slam.grid import ProbabilityGrid, insert_into, smoothed_levels, voxel_filter
+from h4lo.slam.grid import ProbabilityGrid, smoothed_levels, voxel_filter
 from h4lo.slam.kernels import pool2, smooth
 from tests.slam.conftest import scan_at
 
@@ -50,31 +49,6 @@ def test_insertion_matches_the_plain_update_to_the_bit(room):
     assert np.array_equal(grid.stamp, stamp)
     assert np.array_equal(grid.logodds, lo)
     assert np.array_equal(grid.prob, prob)  # the table of miss updates changes nothing
-
-
-def test_one_scan_into_several_grids_gives_each_its_own_insertion(room):
-    # like the active submaps: the grids started at different scans, so they differ in insert
-    # count, cells and table of miss updates
-    rng = np.random.default_rng(9)
-    poses, scans = _scans(room, 9, rng)
-    together = [ProbabilityGrid(0.05, margin=0.5) for _ in range(3)]
-    alone = [ProbabilityGrid(0.05, margin=0.5) for _ in range(3)]
-    for k, (p, pts) in enumerate(zip(poses, scans)):
-        started = [g for i, g in enumerate(together) if k >= 3 * i]
-        insert_into(started, p[:2], pts, 2.0)
-        for i, g in enumerate(alone):
-            if k >= 3 * i:
-                g.insert(p[:2], pts, 2.0)
-    for a, b in zip(together, alone):
-        assert a.inserts == b.inserts > 0 and np.array_equal(a.cell0, b.cell0)
-        for name in ("logodds", "prob", "stamp", "_memo_keys", "_memo_prob"):
-            assert np.array_equal(getattr(a, name), getattr(b, name)), name
-    assert len({g.inserts for g in together}) == 3 and not np.array_equal(together[0].prob, together[2].prob)
-
-
-def test_grids_of_different_update_rules_are_not_filled_together():
-    with pytest.raises(ValueError, match="one resolution"):
-        insert_into([ProbabilityGrid(0.05), ProbabilityGrid(0.1)], np.zeros(2), np.ones((3, 2)))
 
 
 def test_threads_sharing_the_rows_build_the_same_map(room):
