@@ -29,7 +29,6 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.stats import chi2
 
 from h4lo.geometry import compose, relative, transform_points, wrap_angle
 from h4lo.params import Params, param
@@ -72,9 +71,6 @@ class LocalParams(Params):
                                      "once more (scans with point delays)")
     unknown: float = param(0.5, "probability of never observed cells in matching (0.5: neither hit nor free)",
                            gt=0, lt=1)
-    fuse_odometry: bool = param(False, "weigh each match against the odometry's step by the match's information "
-                                       "(its point-to-line Hessian) and the step's noise (prior_sigma_*)")
-    match_sigma: float = param(0.05, "fuse_odometry: noise of each matched point along its normal (m)", gt=0)
     levels: tuple[int, ...] = field(default=(2, 1), metadata={"help": "matching levels (pooling factors)"}, init=False)
     smoothing: float = field(default=0.5, init=False)
     refresh_every: int = field(default=4, init=False)
@@ -230,10 +226,6 @@ def run_local_slam(
                 pose, _ = refine(levels, pts, pose, pose, params.translation_weight, params.rotation_weight,
                                  params.iterations, coarse_iterations=params.coarse_iterations)
                 score = sub.grid.score(transform_points(pose, pts))
-            if params.fuse_odometry and odometry is not None and sigma is not None:
-                pose, agreed = fuse_with_odometry(pose, guesses[0], match_information(pts, pose, params.match_sigma), sigma)
-                if agreed:
-                    score = sub.grid.score(transform_points(pose, pts))
         slip = _slip(k, prev, breaks[-1] if breaks else 0, pose, score, scores, poses, odometry, imu_yaw, sigma,
                      params) if sub is not None else None
         if slip is not None:  # the better fit is kept; loop closure decides between the two
@@ -259,46 +251,6 @@ def deskew(points: np.ndarray, dt: np.ndarray, rate: np.ndarray) -> np.ndarray:
     c, s = np.cos(step[:, 2]), np.sin(step[:, 2])
     x, y = points[:, 0], points[:, 1]
     return np.column_stack([step[:, 0] + c * x - s * y, step[:, 1] + s * x + c * y])
-
-
-FUSION_GATE = float(chi2.ppf(0.999, 3))  # beyond it match and odometry disagree (3 dof, 99.9 %)
-NEIGHBOUR_GAP = 0.3  # m: farther neighbouring beams give a point no normal
-
-
-def match_information(points: np.ndarray, pose: np.ndarray, sigma: float) -> np.ndarray:
-    """(3, 3) information on the world pose (x, y, yaw) of a match of sensor-frame ``points`` (in
-    beam order) at ``pose``: the point-to-line Hessian, each point one measurement of standard
-    deviation ``sigma`` (m) along its normal (from the beams before and after it, where the three
-    lie on a line within ``NEIGHBOUR_GAP``); a corridor's walls constrain the pose only across it."""
-    if len(points) < 3:
-        return np.zeros((3, 3))
-    world = transform_points(pose, points)
-    before, at, after = world[:-2], world[1:-1], world[2:]
-    back, ahead = at - before, after - at
-    near = (np.hypot(*back.T) < NEIGHBOUR_GAP) & (np.hypot(*ahead.T) < NEIGHBOUR_GAP)
-    straight = np.einsum("ij,ij->i", back, ahead) > np.cos(np.radians(30.0)) * np.hypot(*back.T) * np.hypot(*ahead.T)
-    tangent = (after - before)[near & straight]
-    normal = np.column_stack([-tangent[:, 1], tangent[:, 0]]) / np.hypot(*tangent.T)[:, None]
-    arm = at[near & straight] - pose[:2]
-    jacobian = np.column_stack([normal, normal[:, 1] * arm[:, 0] - normal[:, 0] * arm[:, 1]])
-    return jacobian.T @ jacobian / sigma**2
-
-
-def fuse_with_odometry(matched: np.ndarray, predicted: np.ndarray, information: np.ndarray,
-                       sigma: tuple[float, float]) -> tuple[np.ndarray, bool]:
-    """The world pose that best explains the match ``matched`` (``information``, see
-    :func:`match_information`) and the odometry's ``predicted`` pose (standard deviation ``sigma``
-    (m, rad), :func:`_prior_sigma`), and whether the two agree within their noise (chi-square,
-    :data:`FUSION_GATE`); when they do not, the match is kept as it is (the odometry slipped)."""
-    odometry = np.diag([sigma[0] ** -2, sigma[0] ** -2, sigma[1] ** -2])
-    e = predicted - matched
-    e[2] = wrap_angle(e[2])
-    step = np.linalg.solve(information + odometry, odometry @ e)
-    if float(e @ odometry @ (e - step)) > FUSION_GATE:  # e' (S_odometry + S_match)^-1 e
-        return matched, False
-    fused = matched + step
-    fused[2] = wrap_angle(fused[2])
-    return fused, True
 
 
 def _prior_sigma(k: int, prev: int, odometry: np.ndarray | None, imu_yaw: np.ndarray | None,

@@ -4,7 +4,7 @@ matches clearly better."""
 
 import numpy as np
 
-from h4lo.slam.local import LocalParams, fuse_with_odometry, match_information, run_local_slam
+from h4lo.slam.local import LocalParams, run_local_slam
 from h4lo.slam.submaps import SubmapParams
 
 from tests.slam.conftest import boxes, scan_at
@@ -39,31 +39,3 @@ def test_commanded_odometry_is_the_only_guess():
     t, scans, truth = _corridor_walk()
     local = run_local_slam(t, scans, LocalParams(), SubmapParams(), truth.copy(), commanded=True)
     assert abs(local.poses[-1, 0] - truth[-1, 0]) < 0.05
-
-
-def test_fused_with_the_odometry_the_track_follows_it_along_the_corridor():
-    """Weighed by its information, the match says nothing along the corridor: the pose kept there
-    is the odometry's, while across it (where the walls constrain it) it stays the match's."""
-    t, scans, truth = _corridor_walk()
-    local = run_local_slam(t, scans, LocalParams(fuse_odometry=True), SubmapParams(), truth.copy())
-    assert abs(local.poses[-1, 0] - truth[-1, 0]) < 0.05
-    assert np.abs(local.poses[:, 1]).max() < 0.05  # the first scan's pose is the origin
-
-
-def test_a_match_the_odometry_contradicts_beyond_both_noises_is_kept():
-    """A room's walls fix the pose in every direction: within the noises the odometry moves it a
-    little, a stalled odometry (0.3 m behind, ten times its noise) not at all."""
-    points = scan_at(boxes((-4, -3, 5, 4)), np.zeros(3))
-    matched = np.array([0.3, 0.0, 0.0])
-    information = match_information(points, matched, 0.05)
-    assert np.all(np.linalg.eigvalsh(information) > 1e3)
-    near, agreed = fuse_with_odometry(matched, np.array([0.28, 0.0, 0.0]), information, (0.03, 0.02))
-    assert agreed and 0.28 < near[0] < 0.3
-    kept, agreed = fuse_with_odometry(matched, np.zeros(3), information, (0.03, 0.02))
-    assert not agreed and np.array_equal(kept, matched)
-
-
-def test_a_corridor_s_match_knows_nothing_along_it():
-    points = scan_at(boxes((-50, 0, 50, 2)), np.array([0.0, 1.0, 0.0]), max_range=4.0)
-    information = match_information(points, np.zeros(3), 0.05)
-    assert information[0, 0] < 1e-6 * information[1, 1]
