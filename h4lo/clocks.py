@@ -144,17 +144,20 @@ def stream_clock(session, stream: str, min_confidence: float = 0.2,
         report["method"] = "manifest (unknown clock, no accelerometer pair to estimate it)"
         return model, report
     imu = session.read_table("imu")
-    tables = {n: session.read_table(n) for n in acc}
-    found = [n for n in acc if all(k in tables[n] for k in ("ax", "ay", "az"))]
-    if not found or not all(k in imu for k in ("ax", "ay", "az")):
+    found, dev = None, None
+    for n in acc:  # the first with accelerometer columns; the rest (an RSS log may be large) not read
+        dev = session.read_table(n)
+        if all(k in dev for k in ("ax", "ay", "az")):
+            found = n
+            break
+    if found is None or not all(k in imu for k in ("ax", "ay", "az")):
         report["method"] = "manifest (accelerometer columns ax ay az missing)"
         return model, report
-    dev = tables[found[0]]
     scale = 1.0 + model.drift_ppm * 1e-6
     est = estimate_clock_offset(imu["t"], np.column_stack([imu["ax"], imu["ay"], imu["az"]]),
                                 dev["t"] * scale, np.column_stack([dev["ax"], dev["ay"], dev["az"]]),
                                 max_offset_s=max_offset_s)
-    report.update(estimated_offset_s=est.offset_s, confidence=est.confidence, from_stream=found[0])
+    report.update(estimated_offset_s=est.offset_s, confidence=est.confidence, from_stream=found)
     if est.confidence >= min_confidence:
         model = ClockModel(est.offset_s, model.drift_ppm, known=False)
         report.update(offset_s=est.offset_s, method="motion-energy cross-correlation")

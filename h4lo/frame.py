@@ -218,13 +218,22 @@ def match_to(session, other) -> tuple[np.ndarray, str, dict]:
     return compose(building_pose(other), m.pose), frame_id(other), detail
 
 
+def require_one_source(to, points, checkpoints: bool, transform) -> None:
+    """H4loError unless exactly one way of registering is given (``register``'s arguments, or the
+    command's options before their files are read)."""
+    if sum(v is not None for v in (to, points, transform)) + bool(checkpoints) != 1:
+        raise H4loError("h4lo frame: give exactly one of --to REF_SESSION, --points FILE, --checkpoints, --transform x,y,deg")
+
+
 def register(session, *, to=None, points: tuple[np.ndarray, np.ndarray] | None = None,
-             transform: np.ndarray | None = None, reference: str = "") -> dict:
+             checkpoints: bool = False, transform: np.ndarray | None = None, reference: str = "") -> dict:
     """Put ``session`` into a building frame and write ``[frame]`` (what ``h4lo frame`` does): by
     map matching ``to`` a reference session, by control ``points`` ``(session xy, building xy)``
-    or by a known ``transform`` ``(x, y, yaw)``. Returns the written frame as a dict."""
-    if sum(v is not None for v in (to, points, transform)) != 1:
-        raise H4loError("h4lo frame: give exactly one of --to REF_SESSION, --points FILE, --checkpoints, --transform x,y,deg")
+    or those of its ``checkpoints`` (:func:`checkpoint_control_points`), or by a known
+    ``transform`` ``(x, y, yaw)``. Returns the written frame as a dict."""
+    require_one_source(to, points, checkpoints, transform)
+    if checkpoints:
+        points = checkpoint_control_points(session)
     name = reference or f"building:{session.manifest.get('name')}"
     detail: dict = {}
     if transform is not None:

@@ -6,7 +6,6 @@ from pathlib import Path
 import click
 
 from h4lo.cli_output import emit
-from h4lo.errors import H4loError
 
 
 @click.command()
@@ -16,21 +15,19 @@ from h4lo.errors import H4loError
 @click.option("--checkpoints", is_flag=True,
               help="Control points from the session's checkpoints.csv (where the surveyor was, at >= 2 times).")
 @click.option("--transform", help="Known transform x,y,deg (session -> building).")
-@click.option("--reference", default="", help="Name of the building frame (with --points/--transform).")
+@click.option("--reference", default="", help="Name of the building frame (with --points/--checkpoints/--transform).")
 @click.option("--json", "json_mode", is_flag=True, help="Print the result as JSON.")
 def frame(session, ref, points, checkpoints, transform, reference, json_mode):
     """Put SESSION into a building frame (writes [frame] into its session.toml)."""
     from h4lo import frame as fr
     from h4lo.session import Session
 
-    if points is not None and checkpoints:
-        raise H4loError("h4lo frame: give exactly one of --to REF_SESSION, --points FILE, --checkpoints, "
-                        "--transform x,y,deg")
+    fr.require_one_source(ref, points, checkpoints, transform)
     opened = Session.open(session)
     with opened.locked():
         out = fr.register(opened, to=Session.open(ref) if ref is not None else None,
-                          points=(fr.read_control_points(points) if points is not None
-                                  else fr.checkpoint_control_points(opened) if checkpoints else None),
+                          points=fr.read_control_points(points) if points is not None else None,
+                          checkpoints=checkpoints,
                           transform=fr.parse_transform(transform) if transform is not None else None,
                           reference=reference)
     lines = [f"{session}: frame {out['reference']!r} by {out['method']}: x {out['x']:.3f} m, "

@@ -82,8 +82,8 @@ class FingerprintPlugin(PluginBase):
     def stillness(session, t: np.ndarray, params) -> np.ndarray | None:
         """Per observation time ``t`` (session clock) the probability that the wearer was still over
         the step before it, from the wearable's accelerometer; None when the session has none or
-        the model does not use it (``params.still_move`` 1 or absent)."""
-        if getattr(params, "still_move", 1.0) >= 1.0:
+        the model does not use it (``params.still_move`` 1 or absent), or without a session."""
+        if session is None or getattr(params, "still_move", 1.0) >= 1.0:
             return None
         acc = wearer_acceleration(session)
         if acc is None:
@@ -173,7 +173,7 @@ class FingerprintPlugin(PluginBase):
         if len(obs) == 0:
             raise H4loError(f"{source}: no RSS rows to localise")
         dt, new = steps(obs)
-        est = self.infer(obs.rss, dt, new, rm, params, self.stillness(session, obs.t, params) if session is not None else None)
+        est = self.infer(obs.rss, dt, new, rm, params, self.stillness(session, obs.t, params))
         ok = est["explained"]
         if not ok.any():
             raise H4loError(f"{source}: the model explains none of the {len(obs)} observations (every "

@@ -181,8 +181,10 @@ def wearer_acceleration(session) -> tuple[np.ndarray, np.ndarray] | None:
 
     streams = session.streams()
     device = streams.get("rss", {}).get("device")
+    if device is None:
+        return None
     for name, entry in streams.items():
-        if name in ("rss", "imu") or entry.get("kind") != "table" or device is None or entry.get("device") != device:
+        if name in ("rss", "imu") or entry.get("kind") != "table" or entry.get("device") != device:
             continue   # the helmet's IMU is the surveyor's, not the wearer's
         table = session.read_table(name)
         if all(k in table for k in ("ax", "ay", "az")) and len(table["t"]):

@@ -7,9 +7,11 @@ change without notice.
 
 from h4lo.slam.backend import BackendParams, BackendResult, close_loops_and_optimise
 from h4lo.slam.climbs import floors_by_scans
+from h4lo.slam.local import step_sigma
 from h4lo.slam.mapping import ProbabilityMap, build_map, floor_map_files
 from h4lo.slam.plugin import sensor_mount
 from h4lo.slam.submaps import SubmapParams
 
 __all__ = ["BackendParams", "BackendResult", "ProbabilityMap", "SubmapParams", "build_map",
-           "close_loops_and_optimise", "floor_map_files", "floors_by_scans", "sensor_mount"]
+           "close_loops_and_optimise", "floor_map_files", "floors_by_scans", "sensor_mount",
+           "step_sigma"]

@@ -260,15 +260,22 @@ def _prior_sigma(k: int, prev: int, odometry: np.ndarray | None, imu_yaw: np.nda
     to its commands (``command_sigma_*``: the BLE robot's turns come out 0.7-1.9 times the
     commanded turn), measured motion as its wheels (``prior_sigma_*``)."""
     if odometry is not None:
-        step = relative(odometry[prev], odometry[k])
-        per_step, per_turn = ((params.command_sigma_step, params.command_sigma_turn) if commanded
-                              else (params.prior_sigma_step, params.prior_sigma_turn))
-        return (params.prior_sigma_xy + per_step * np.hypot(step[0], step[1]),
-                np.radians(params.prior_sigma_yaw_deg) + per_turn * abs(wrap_angle(step[2])))
+        return step_sigma(relative(odometry[prev], odometry[k]), params, commanded)
     if imu_yaw is not None:
         turn = wrap_angle(imu_yaw[k] - imu_yaw[prev])
         return 0.0, np.radians(params.prior_sigma_yaw_deg) + params.prior_sigma_turn * abs(turn)
     return None
+
+
+def step_sigma(step: np.ndarray, params, commanded: bool = False) -> tuple[float, float]:
+    """Standard deviation (m, rad) of an odometry step (x, y, yaw) under the noise model of
+    ``params`` (any parameters with ``prior_sigma_*`` and ``command_sigma_*``, as
+    :class:`LocalParams`): ``prior_sigma_xy`` plus a fraction of the step, ``prior_sigma_yaw_deg``
+    plus a fraction of the turn; the fractions of commanded motion when ``commanded``."""
+    per_step, per_turn = ((params.command_sigma_step, params.command_sigma_turn) if commanded
+                          else (params.prior_sigma_step, params.prior_sigma_turn))
+    return (params.prior_sigma_xy + per_step * np.hypot(step[0], step[1]),
+            np.radians(params.prior_sigma_yaw_deg) + per_turn * abs(wrap_angle(step[2])))
 
 
 def _search_window(sigma: tuple[float, float] | None, params: LocalParams) -> tuple[float, float]:

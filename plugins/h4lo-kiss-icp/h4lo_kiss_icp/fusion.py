@@ -42,13 +42,10 @@ def scan_information(points: np.ndarray, neighbours: np.ndarray, sigma: float) -
     return jacobian.T @ jacobian / sigma**2
 
 
-def odometry_information(step: np.ndarray, sigma_xy: float, per_step: float, sigma_yaw: float,
-                         per_turn: float) -> np.ndarray:
-    """(3, 3) information of one odometry step (x, y, yaw): standard deviations ``sigma_xy`` (m) plus
-    ``per_step`` of its length, ``sigma_yaw`` (rad) plus ``per_turn`` of its turn, uncorrelated."""
-    s_xy = sigma_xy + per_step * np.hypot(step[0], step[1])
-    s_yaw = sigma_yaw + per_turn * abs(wrap_angle(step[2]))
-    return np.diag([1 / s_xy**2, 1 / s_xy**2, 1 / s_yaw**2])
+def odometry_information(sigma_xy: float, sigma_yaw: float) -> np.ndarray:
+    """(3, 3) information of one odometry step of standard deviations ``sigma_xy`` (m, in x and y)
+    and ``sigma_yaw`` (rad), uncorrelated (:func:`h4lo.slam.local.step_sigma`)."""
+    return np.diag([1 / sigma_xy**2, 1 / sigma_xy**2, 1 / sigma_yaw**2])
 
 
 def fuse(registered: np.ndarray, predicted: np.ndarray, scan_info: np.ndarray,

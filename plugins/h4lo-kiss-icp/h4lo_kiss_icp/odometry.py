@@ -15,6 +15,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from h4lo.geometry import compose, relative
+from h4lo.slam import step_sigma
 from h4lo_kiss_icp import fusion, kiss
 from h4lo_kiss_icp.params import Params
 
@@ -268,10 +269,7 @@ def _fused(new: np.ndarray, pose: np.ndarray, step: np.ndarray, source: np.ndarr
     """The registered pose ``new`` (4x4) weighed against the odometry's ``step`` from ``pose``; and
     whether the two agreed within their noise."""
     scan_info = fusion.scan_information(source[:, :2], frame_map[:, :2], params.registration_sigma)
-    per_step, per_turn = ((params.command_sigma_step, params.command_sigma_turn) if commanded
-                          else (params.prior_sigma_step, params.prior_sigma_turn))
-    odo_info = fusion.odometry_information(step, params.prior_sigma_xy, per_step,
-                                           np.radians(params.prior_sigma_yaw_deg), per_turn)
+    odo_info = fusion.odometry_information(*step_sigma(step, params, commanded))  # grid's noise model
     result, agreed = fusion.fuse(matrix_to_se2(new), compose(pose, step), scan_info, odo_info)
     return se2_to_matrix(result), agreed
 

@@ -39,7 +39,7 @@ def test_fusion_keeps_the_odometry_along_a_corridor_and_the_scan_across_it():
     """A registration that slid 0.3 m along a corridor and an odometry 0.04 m off across it: the fused
     pose takes each direction from whichever knows it."""
     info = fusion.scan_information(corridor()[::2], corridor(), sigma=0.05)
-    odometry = fusion.odometry_information(np.array([0.2, 0.0, 0.0]), 0.03, 0.1, np.radians(1.0), 0.1)
+    odometry = fusion.odometry_information(0.03 + 0.1 * 0.2, np.radians(1.0))  # a 0.2 m step
     registered, predicted = np.array([10.3, 5.0, 0.0]), np.array([10.0, 5.04, 0.0])
     pose, agreed = fusion.fuse(registered, predicted, info, odometry)
     assert agreed
@@ -50,7 +50,7 @@ def test_fusion_keeps_the_odometry_along_a_corridor_and_the_scan_across_it():
 
 def test_a_room_keeps_the_registration_and_a_slip_is_refused():
     info = fusion.scan_information(room()[::2], room(), sigma=0.05)
-    odometry = fusion.odometry_information(np.array([0.2, 0.0, 0.0]), 0.03, 0.1, np.radians(1.0), 0.1)
+    odometry = fusion.odometry_information(0.03 + 0.1 * 0.2, np.radians(1.0))  # a 0.2 m step
     registered = np.array([1.0, 2.0, 0.3])
     pose, agreed = fusion.fuse(registered, registered + [0.03, -0.02, np.radians(0.5)], info, odometry)
     assert agreed and np.abs(relative(registered, pose)).max() < 0.005
